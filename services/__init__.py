@@ -1,0 +1,1 @@
+"""sensorimotor services: thin processes that wire library code to the Zenoh bus."""

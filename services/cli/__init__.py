@@ -1,0 +1,1 @@
+"""The ``sensorimotor`` command line."""

@@ -1,0 +1,57 @@
+"""Entry point of the ``sensorimotor`` command.
+
+Each sub-command lives in its own module of this package and exposes
+``register(subparsers)``; that function adds its parser and sets ``func`` (called
+with the parsed namespace, returning an exit code). Adding a command means adding
+a module and one line to :data:`COMMAND_MODULES`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from sensorimotor import __version__
+from sensorimotor.errors import SensorimotorError
+
+COMMAND_MODULES = (
+    "sensorimotor_services.cli.demo",
+    "sensorimotor_services.cli.bench",
+    "sensorimotor_services.cli.reproduce",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sensorimotor",
+        description=(
+            "Learned perception-action mappings: PSOM associative memory, LLM networks "
+            "and neural zooming, served over Zenoh and HTTP, recorded to MCAP."
+        ),
+        epilog="Run 'sensorimotor COMMAND --help' for the options of one command.",
+    )
+    parser.add_argument("--version", action="version", version=f"sensorimotor {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except SensorimotorError as exc:
+        print(f"sensorimotor: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
