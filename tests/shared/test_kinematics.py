@@ -1,0 +1,134 @@
+"""Forward kinematics of both arms against known poses, invariants and pybullet on the URDFs."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from sensorimotor.kinematics import puma, urdf
+from sensorimotor.kinematics import redundant_arm as ra
+from sensorimotor.kinematics.bullet import BulletArm
+from sensorimotor.kinematics.errors import JointArrayShapeError, UnknownArmError
+
+angles6 = arrays(float, (6,), elements=st.floats(-np.pi, np.pi))
+angles4 = arrays(float, (4,), elements=st.floats(-np.pi, np.pi))
+
+
+def test_puma_zero_pose_matches_corke_puma560():
+    pose = puma.fk(np.zeros(6))
+    np.testing.assert_allclose(pose.position, [0.4521, -0.15005, 0.4318], atol=1e-12)
+    np.testing.assert_allclose(pose.approach, [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(pose.normal, [1, 0, 0], atol=1e-12)
+
+
+def test_puma_home_and_training_box_lie_inside_joint_limits():
+    assert np.all(puma.RANGES[:, 0] >= puma.JOINT_LIMITS[:, 0])
+    assert np.all(puma.RANGES[:, 1] <= puma.JOINT_LIMITS[:, 1])
+    np.testing.assert_allclose(puma.RANGES[:, 1] - puma.RANGES[:, 0], np.pi / 2)
+    # The nominal home (0, pi/4, pi, 0, pi/4, 0) and ours give the same pose.
+    nominal = puma.fk(np.array([0, np.pi / 4, np.pi, 0, np.pi / 4, 0]))
+    for a, b in zip(puma.fk(puma.HOME), nominal, strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(angles6, angles6)
+def test_puma_wrist_centre_depends_on_first_three_joints_only(q, other):
+    mixed = np.concatenate([q[:3], other[3:]])
+    np.testing.assert_allclose(puma.fk(q).position, puma.fk(mixed).position, atol=1e-12)
+    np.testing.assert_allclose(puma.position(q[:3]), puma.fk(q).position, atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(angles6)
+def test_puma_rotation_is_orthonormal_and_vectors_are_its_columns(q):
+    rot = puma.rotation(q)
+    np.testing.assert_allclose(rot @ rot.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(rot) == pytest.approx(1.0)
+    pose = puma.fk(q)
+    np.testing.assert_allclose(rot[:, 2], pose.approach)
+    np.testing.assert_allclose(rot[:, 0], pose.normal)
+
+
+def test_puma_embedding_order_and_batch_shape():
+    q = puma.sample_joints(5, np.random.default_rng(0))
+    w = puma.embed(q)
+    assert w.shape == (5, 15) and len(puma.PUMA_DIMS) == 15
+    pose = puma.fk(q)
+    np.testing.assert_array_equal(w[:, :6], q)
+    np.testing.assert_array_equal(w[:, 6:9], pose.position)
+    np.testing.assert_array_equal(w[:, 9:12], pose.approach)
+    np.testing.assert_array_equal(w[:, 12:], pose.normal)
+    assert puma.embed(q[0]).shape == (15,)
+    assert puma.embed_position(q[:, :3]).shape == (5, 6)
+
+
+def test_joint_arrays_of_wrong_shape_are_refused():
+    with pytest.raises(JointArrayShapeError, match=r"\(B, 6\)"):
+        puma.fk(np.zeros((2, 5)))
+    with pytest.raises(JointArrayShapeError):
+        ra.fk(np.zeros(3))
+
+
+def test_redundant_arm_known_poses():
+    np.testing.assert_allclose(ra.fk(np.zeros(4)), [2.5, 0, 0], atol=1e-12)
+    up = np.deg2rad([90, 90, -90, 0])  # base link up, the rest horizontal, along +y
+    np.testing.assert_allclose(ra.fk(up), [0, 1.5, 1.0], atol=1e-12)
+    np.testing.assert_allclose(ra.features(up), [np.pi**2 / 16, 0.0, np.pi / 2], atol=1e-12)
+    down = np.deg2rad([0, 90, -90, -90])  # distal link straight down
+    assert ra.features(down)[2] == pytest.approx(0.0)
+
+
+@settings(max_examples=50, deadline=None)
+@given(angles4)
+def test_redundant_arm_links_keep_their_lengths_and_plane(q):
+    pts = ra.link_points(q)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(pts, axis=0), axis=1), ra.LINK_LENGTHS)
+    normal = np.array([-np.sin(q[0]), np.cos(q[0]), 0.0])  # the arm plane contains z
+    np.testing.assert_allclose(pts @ normal, 0.0, atol=1e-12)
+    w = ra.embed(q)
+    assert w.shape == (10,) and len(ra.ARM_DIMS) == 10
+    assert w[7] == pytest.approx(((q[2] - q[3]) / 2) ** 2)
+
+
+def test_urdf_has_one_revolute_joint_per_dof_and_a_fixed_tool():
+    for arm, n in (("puma560", 6), ("redundant_arm", 4)):
+        root = ET.fromstring(urdf.urdf_text(arm))
+        kinds = [j.get("type") for j in root.iter("joint")]
+        assert kinds == ["revolute"] * n + ["fixed"]
+    with pytest.raises(UnknownArmError):
+        urdf.urdf_text("scara")
+
+
+def test_write_urdf_to_a_given_path(tmp_path):
+    path = urdf.write_urdf("puma560", tmp_path / "p.urdf")
+    assert path.read_text().startswith("<?xml")
+
+
+@pytest.mark.parametrize("arm", ["puma560", "redundant_arm"])
+def test_pybullet_link_frame_agrees_with_numpy_fk_on_1000_random_poses(arm):
+    rng = np.random.default_rng(1)
+    n = puma.N_JOINTS if arm == "puma560" else ra.N_JOINTS
+    q = rng.uniform(-np.pi, np.pi, size=(1000, n))
+    with BulletArm(arm) as sim:
+        pos, rot = sim.fk(q)
+    if arm == "puma560":
+        pose = puma.fk(q)
+        np.testing.assert_allclose(pos, pose.position, atol=1e-6, rtol=0)
+        np.testing.assert_allclose(rot[:, :, 2], pose.approach, atol=1e-6, rtol=0)
+        np.testing.assert_allclose(rot[:, :, 0], pose.normal, atol=1e-6, rtol=0)
+    else:
+        np.testing.assert_allclose(pos, ra.fk(q), atol=1e-6, rtol=0)
+
+
+def test_pybullet_position_ik_on_the_puma_reaches_targets():
+    rng = np.random.default_rng(2)
+    targets = puma.fk(puma.sample_joints(20, rng)).position
+    with BulletArm("puma560") as sim:
+        q, seconds = sim.ik(targets, puma.HOME)
+    err = np.linalg.norm(puma.fk(q).position - targets, axis=1)
+    assert err.max() < 1e-3 and seconds > 0
