@@ -1,0 +1,33 @@
+"""Errors of the LLM networks; each name says what went wrong."""
+
+from __future__ import annotations
+
+from sensorimotor.errors import InvalidInputError, SensorimotorError
+
+
+class LLMError(SensorimotorError):
+    """Root of the errors raised by :mod:`sensorimotor.llm`."""
+
+
+class ShapeMismatchError(LLMError, InvalidInputError):
+    """An array has the wrong number of dimensions, rows or columns."""
+
+
+class EmptyDataError(LLMError, InvalidInputError):
+    """Training or query data has no rows (or too few for the requested nodes)."""
+
+
+class NonFiniteInputError(LLMError, InvalidInputError):
+    """An input array holds NaN or infinite values."""
+
+
+class InvalidParameterError(LLMError, InvalidInputError):
+    """A hyperparameter is outside its valid range."""
+
+
+class NotFittedError(LLMError, RuntimeError):
+    """The network was used before ``fit`` (or ``load``) gave it prototypes."""
+
+
+class ModelFileError(LLMError, OSError):
+    """A saved model file is missing, unreadable or not an LLM model."""

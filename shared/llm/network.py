@@ -1,0 +1,101 @@
+"""The LLM network's forward pass: node outputs (1), soft-max gating (2) and blending (3).
+
+The parameters of a network with N nodes, L inputs and M outputs are
+
+- ``w_in``  : shape (N, L), input prototypes w_r^(in);
+- ``w_out`` : shape (N, M), output prototypes w_r^(out);
+- ``A``     : shape (N, M, L), the local Jacobians A_r.
+
+Node r answers ``y_r(x) = w_out_r + A_r (x - w_in_r)`` (eq. 1).  The network's answer is
+either the best-matching node's (winner-take-all, ``beta = inf``) or the blend
+``y(x) = sum_r g_r(x) y_r(x)`` with ``g_r = softmax(-beta d_r(x))`` (eqs. 2-3), where
+``d_r(x) = ||x - w_in_r|| / scale``.  The distance ``scale`` makes beta dimensionless
+(see :class:`~sensorimotor.llm.estimators.LLMRegressor`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def distances(X: np.ndarray, w_in: np.ndarray) -> np.ndarray:
+    """Euclidean distances d_r(x).
+
+    Parameters
+    ----------
+    X : shape (n, L)
+    w_in : shape (N, L)
+
+    Returns
+    -------
+    shape (n, N)
+    """
+    sq = (
+        np.einsum("nl,nl->n", X, X)[:, None]
+        - 2.0 * X @ w_in.T
+        + np.einsum("rl,rl->r", w_in, w_in)[None, :]
+    )
+    return np.sqrt(np.maximum(sq, 0.0))
+
+
+def activities(d: np.ndarray, beta: float) -> np.ndarray:
+    """Soft-max activities g_r(x) of eq. (2); one-hot winner for ``beta = inf``.
+
+    Parameters
+    ----------
+    d : shape (n, N), scaled distances.
+    beta : inverse temperature, > 0, or ``math.inf`` for winner-take-all.
+
+    Returns
+    -------
+    shape (n, N), rows summing to 1.
+    """
+    if math.isinf(beta):
+        g = np.zeros_like(d)
+        g[np.arange(d.shape[0]), np.argmin(d, axis=1)] = 1.0
+        return g
+    z = -beta * (d - d.min(axis=1, keepdims=True))
+    g = np.exp(z)
+    g /= g.sum(axis=1, keepdims=True)
+    return g
+
+
+def node_outputs(X: np.ndarray, w_in: np.ndarray, w_out: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """Every node's answer y_r(x) of eq. (1).
+
+    Returns
+    -------
+    shape (n, N, M)
+    """
+    offset = w_out - np.einsum("rml,rl->rm", A, w_in)  # (N, M)
+    return np.einsum("rml,nl->nrm", A, X) + offset[None]
+
+
+def blend(
+    X: np.ndarray, g: np.ndarray, w_in: np.ndarray, w_out: np.ndarray, A: np.ndarray
+) -> np.ndarray:
+    """Network output of eq. (3) for given activities.
+
+    Only the nodes with non-zero activity are evaluated when g is sparse (the
+    winner-take-all case), which keeps recall O(n M L) instead of O(n N M L).
+
+    Parameters
+    ----------
+    X : shape (n, L)
+    g : shape (n, N), activities.
+
+    Returns
+    -------
+    shape (n, M)
+    """
+    nnz = np.count_nonzero(g, axis=1)
+    if np.all(nnz == 1):
+        win = np.argmax(g, axis=1)
+        dx = X - w_in[win]
+        return w_out[win] + np.einsum("nml,nl->nm", A[win], dx)
+    offset = w_out - np.einsum("rml,rl->rm", A, w_in)  # (N, M)
+    n_nodes, m_out, n_in = A.shape
+    lin = (X @ A.reshape(n_nodes * m_out, n_in).T).reshape(-1, n_nodes, m_out)
+    return np.einsum("nr,nrm->nm", g, lin) + g @ offset
