@@ -1,0 +1,58 @@
+"""Errors of the recording package (root: :class:`sensorimotor.errors.SensorimotorError`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sensorimotor.errors import InvalidInputError, SensorimotorError
+
+
+class RecordingError(SensorimotorError):
+    """Root of the errors raised while writing or reading MCAP recordings."""
+
+
+class NotARecordingError(RecordingError):
+    """The file does not start with the MCAP magic bytes, so it is not an MCAP file."""
+
+    def __init__(self, path: str | Path, detail: str = "") -> None:
+        self.path = Path(path)
+        extra = f" ({detail})" if detail else ""
+        super().__init__(
+            f"{self.path} is not an MCAP recording{extra}; pass a file written by "
+            "'sensorimotor record' or another MCAP writer")
+
+
+class RecordingNotFoundError(RecordingError, FileNotFoundError):
+    """The recording file (or, for a rotated set, any of its parts) does not exist."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        super().__init__(f"no recording at {self.path}; check the path")
+
+
+class TruncatedRecordingError(RecordingError):
+    """The file ends without a footer; only its complete chunks can be read.
+
+    Raised only by readers asked for a complete file (``require_complete=True``);
+    the default readers recover the complete chunks instead.
+    """
+
+    def __init__(self, path: str | Path, offset: int) -> None:
+        self.path = Path(path)
+        self.offset = offset
+        super().__init__(
+            f"{self.path} has no footer (the recorder was killed?); its records end "
+            f"at byte {offset}. Run 'sensorimotor recordings recover {self.path}' to "
+            "write a complete copy of every complete chunk")
+
+
+class WriterClosedError(RecordingError):
+    """A message was written after the writer was closed."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        super().__init__(f"the recording {self.path} is already finished; open a new writer")
+
+
+class InvalidRecordingOptionError(RecordingError, InvalidInputError):
+    """A writer or rotation option is out of range; the message names the option."""

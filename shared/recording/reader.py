@@ -1,0 +1,312 @@
+"""Read MCAP recordings, including files that lost their footer.
+
+A recorder killed with SIGKILL leaves a file with no summary and no footer, so the
+``mcap`` library's seeking reader fails on it. :class:`McapScan` reads a file
+front to back instead and stops cleanly at the first record that is incomplete (or
+whose chunk fails its CRC): every complete chunk before that is recovered.
+:func:`recover` writes those records into a new, properly finished file.
+
+Rotated recordings (``<stem>_0000.mcap``, ``<stem>_0001.mcap``, ...) read as one
+stream through :func:`resolve_parts` / :func:`open_recording`.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import MAGIC_SIZE, CRCValidationError, breakup_chunk
+from mcap.writer import CompressionType, Writer
+from sensorimotor.recording.errors import (
+    NotARecordingError,
+    RecordingNotFoundError,
+    TruncatedRecordingError,
+)
+
+MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
+_RECORD_HEADER = struct.Struct("<BQ")
+
+
+@dataclass(frozen=True)
+class RecordedMessage:
+    """One message of a recording, with its channel resolved.
+
+    Attributes
+    ----------
+    topic : str
+        Key expression of its channel.
+    schema_name : str
+    log_time, publish_time : int
+        Nanoseconds since the epoch.
+    sequence : int
+        Per-topic counter written by the recorder.
+    data : bytes
+        The JSON payload.
+    channel_id : int
+        Id of its channel in its own file (ids differ between parts of a rotation).
+    """
+
+    topic: str
+    schema_name: str
+    log_time: int
+    publish_time: int
+    sequence: int
+    data: bytes
+    channel_id: int = 0
+
+    def decoded(self) -> Any:
+        """The payload parsed as JSON."""
+        return json.loads(self.data)
+
+
+@dataclass
+class McapScan:
+    """Sequential reader of one file; iterate it for messages, then read its fields.
+
+    Attributes (filled while iterating)
+    -----------------------------------
+    header : Header or None
+    schemas, channels : dict
+        Records by id, as defined so far.
+    metadata : dict
+        Metadata record name -> {key: value}.
+    chunks : int
+        Complete chunks read.
+    complete : bool
+        True when the footer and closing magic were read.
+    end_offset : int
+        Byte offset after the last complete record.
+    problem : str
+        Why reading stopped early ("" for a complete file).
+    """
+
+    path: Path
+    header: Header | None = None
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    chunks: int = 0
+    complete: bool = False
+    end_offset: int = 0
+    problem: str = ""
+
+    def __iter__(self) -> Iterator[RecordedMessage]:
+        if not self.path.is_file():
+            raise RecordingNotFoundError(self.path)
+        with open(self.path, "rb") as stream:
+            magic = stream.read(MAGIC_SIZE)
+            if magic != MAGIC:
+                raise NotARecordingError(self.path, "bad magic bytes")
+            self.end_offset = MAGIC_SIZE
+            for opcode, body in self._records(stream):
+                yield from self._handle(opcode, body)
+                if self.complete:
+                    break
+
+    def _records(self, stream: io.BufferedReader) -> Iterator[tuple[int, bytes]]:
+        while True:
+            head = stream.read(_RECORD_HEADER.size)
+            if len(head) < _RECORD_HEADER.size:
+                self.problem = "file ends without a footer" if not head else "cut inside a record"
+                return
+            opcode, length = _RECORD_HEADER.unpack(head)
+            body = stream.read(length)
+            if len(body) < length:
+                self.problem = f"cut inside a {_opcode_name(opcode)} record"
+                return
+            yield opcode, body
+            if self.problem:
+                return
+            self.end_offset += _RECORD_HEADER.size + length
+
+    def _handle(self, opcode: int, body: bytes) -> Iterator[RecordedMessage]:
+        stream = ReadDataStream(io.BytesIO(body))
+        if opcode == Opcode.HEADER:
+            self.header = Header.read(stream)
+        elif opcode == Opcode.SCHEMA:
+            self._define(Schema.read(stream))
+        elif opcode == Opcode.CHANNEL:
+            self._define(Channel.read(stream))
+        elif opcode == Opcode.METADATA:
+            record = Metadata.read(stream)
+            self.metadata[record.name] = dict(record.metadata)
+        elif opcode == Opcode.MESSAGE:
+            yield self._message(Message.read(stream, len(body)))
+        elif opcode == Opcode.CHUNK:
+            try:
+                records = breakup_chunk(Chunk.read(stream), validate_crc=True)
+            except (CRCValidationError, McapError, struct.error) as exc:
+                self.problem = f"corrupt chunk ({exc})"
+                return
+            self.chunks += 1
+            for record in records:
+                if isinstance(record, Message):
+                    yield self._message(record)
+                else:
+                    self._define(record)
+        elif opcode == Opcode.FOOTER:
+            Footer.read(stream)
+            self.complete = True
+
+    def _define(self, record: Any) -> None:
+        if isinstance(record, Schema):
+            self.schemas[record.id] = record
+        elif isinstance(record, Channel):
+            self.channels[record.id] = record
+
+    def _message(self, record: Message) -> RecordedMessage:
+        channel = self.channels[record.channel_id]
+        schema = self.schemas.get(channel.schema_id)
+        return RecordedMessage(channel.topic, schema.name if schema else "", record.log_time,
+                               record.publish_time, record.sequence, record.data,
+                               record.channel_id)
+
+
+def resolve_parts(path: str | Path) -> list[Path]:
+    """The file itself, or the parts ``<stem>_NNNN<suffix>`` of a rotated recording."""
+    path = Path(path)
+    if path.is_file():
+        return [path]
+    parts = sorted(path.parent.glob(f"{path.stem}_[0-9][0-9][0-9][0-9]{path.suffix or '.mcap'}"))
+    if not parts:
+        raise RecordingNotFoundError(path)
+    return parts
+
+
+@dataclass
+class Recording:
+    """A whole recording in memory: messages of every part in order, and their metadata."""
+
+    paths: list[Path]
+    messages: list[RecordedMessage]
+    metadata: dict[str, dict[str, str]]
+    schemas: dict[str, Schema]
+    complete: bool
+    problems: dict[Path, str]
+
+    def topics(self) -> list[str]:
+        return sorted({m.topic for m in self.messages})
+
+
+def iter_messages(path: str | Path, *, require_complete: bool = False,
+                  scans: list[McapScan] | None = None) -> Iterator[RecordedMessage]:
+    """Messages of a recording (all parts) in file order.
+
+    Parameters
+    ----------
+    require_complete : bool
+        Raise :class:`TruncatedRecordingError` at a part without footer instead of
+        yielding only its complete chunks.
+    scans : list, optional
+        Receives the :class:`McapScan` of each part (for metadata and completeness).
+    """
+    for part in resolve_parts(path):
+        scan = McapScan(part)
+        if scans is not None:
+            scans.append(scan)
+        yield from scan
+        if require_complete and not scan.complete:
+            raise TruncatedRecordingError(part, scan.end_offset)
+
+
+def open_recording(path: str | Path, *, require_complete: bool = False) -> Recording:
+    """Read a whole recording (every part) into memory."""
+    scans: list[McapScan] = []
+    messages = list(iter_messages(path, require_complete=require_complete, scans=scans))
+    metadata: dict[str, dict[str, str]] = {}
+    schemas: dict[str, Schema] = {}
+    for scan in scans:
+        metadata.update(scan.metadata)
+        schemas.update({s.name: s for s in scan.schemas.values()})
+    return Recording([s.path for s in scans], messages, metadata, schemas,
+                     all(s.complete for s in scans),
+                     {s.path: s.problem for s in scans if not s.complete})
+
+
+@dataclass(frozen=True)
+class RecoveryReport:
+    """What :func:`recover` salvaged."""
+
+    source: Path
+    output: Path
+    messages: int
+    chunks: int
+    was_complete: bool
+    lost_bytes: int
+    problem: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"source": str(self.source), "output": str(self.output),
+                "messages": self.messages, "chunks": self.chunks,
+                "was_complete": self.was_complete, "lost_bytes": self.lost_bytes,
+                "problem": self.problem}
+
+
+def recover(source: str | Path, output: str | Path | None = None) -> RecoveryReport:
+    """Copy every complete chunk of ``source`` into a finished MCAP file.
+
+    Parameters
+    ----------
+    source : path
+        A file, usually one without footer.
+    output : path, optional
+        Defaults to ``<stem>.recovered<suffix>`` beside the source.
+    """
+    source = Path(source)
+    output = Path(output) if output else source.with_name(
+        f"{source.stem}.recovered{source.suffix or '.mcap'}")
+    scan = McapScan(source)
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    count = 0
+    with open(output, "wb") as stream:
+        writer = Writer(stream, compression=CompressionType.ZSTD)
+        started = False
+        for message in scan:
+            if not started:
+                writer.start(profile=scan.header.profile if scan.header else "",
+                             library=scan.header.library if scan.header else "")
+                for name, data in scan.metadata.items():
+                    writer.add_metadata(name, data)
+                started = True
+            channel_ids.setdefault(message.channel_id, _copy_channel(
+                writer, scan, message.channel_id, schema_ids))
+            writer.add_message(channel_ids[message.channel_id], log_time=message.log_time,
+                               data=message.data, publish_time=message.publish_time,
+                               sequence=message.sequence)
+            count += 1
+        if not started:
+            writer.start(library=scan.header.library if scan.header else "")
+            for name, data in scan.metadata.items():
+                writer.add_metadata(name, data)
+        writer.finish()
+    size = source.stat().st_size
+    return RecoveryReport(source, output, count, scan.chunks, scan.complete,
+                          0 if scan.complete else size - scan.end_offset, scan.problem)
+
+
+def _copy_channel(writer: Writer, scan: McapScan, channel_id: int,
+                  schema_ids: dict[int, int]) -> int:
+    channel = scan.channels[channel_id]
+    if channel.schema_id and channel.schema_id not in schema_ids:
+        schema = scan.schemas[channel.schema_id]
+        schema_ids[channel.schema_id] = writer.register_schema(
+            schema.name, schema.encoding, schema.data)
+    return writer.register_channel(channel.topic, channel.message_encoding,
+                                   schema_ids.get(channel.schema_id, 0), dict(channel.metadata))
+
+
+def _opcode_name(opcode: int) -> str:
+    try:
+        return Opcode(opcode).name.lower()
+    except ValueError:
+        return f"opcode-{opcode:#x}"

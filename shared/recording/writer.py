@@ -1,0 +1,299 @@
+"""Write messages to MCAP files that the ``mcap`` tools and Foxglove open.
+
+One channel per key expression (topic), with the JSON Schema of its messages
+(schema encoding ``jsonschema``, message encoding ``json``); each message keeps
+its log time (when the recorder got it) and its publish time. Metadata records
+(sensorimotor version, models' content hashes, configuration) open every file.
+
+Durability: the ``mcap`` writer keeps the open chunk in memory, so this writer
+closes the chunk and flushes the file at least every ``flush_interval`` seconds
+(:meth:`RecordingWriter.poll` is meant to be called while idle). A process killed
+with SIGKILL therefore loses at most the last interval; the complete chunks
+before it are recovered by :func:`sensorimotor.recording.reader.scan`.
+
+Rotation: with :class:`Rotation`, the files are ``<stem>_0000<suffix>``,
+``<stem>_0001<suffix>``, ...; the message that would overflow a file is the first
+one of the next file, so consecutive files leave no gap. Sequence numbers count
+per topic across files, so a gap would show.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import IO, Any
+
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+from sensorimotor import __version__
+from sensorimotor.recording.errors import InvalidRecordingOptionError, WriterClosedError
+from sensorimotor.recording.schemas import ANY_OBJECT, RAW_PAYLOAD, MessageSchema, SchemaResolver
+
+LIBRARY = f"sensorimotor/{__version__}; {LIBRARY_IDENTIFIER}"
+
+
+class Compression(Enum):
+    """Chunk compression (zstd is what the ``mcap`` CLI writes by default)."""
+
+    NONE = CompressionType.NONE
+    LZ4 = CompressionType.LZ4
+    ZSTD = CompressionType.ZSTD
+
+
+@dataclass(frozen=True)
+class Rotation:
+    """Start a new file when the current one reaches ``max_bytes`` or spans ``max_duration`` s.
+
+    Either limit may be ``None``; the duration is measured in log time.
+    """
+
+    max_bytes: int | None = None
+    max_duration: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.max_bytes is None and self.max_duration is None:
+            raise InvalidRecordingOptionError("Rotation needs max_bytes or max_duration")
+        if self.max_bytes is not None and self.max_bytes < 1024:
+            raise InvalidRecordingOptionError(
+                f"Rotation.max_bytes={self.max_bytes}: use at least 1024 bytes")
+        if self.max_duration is not None and not self.max_duration > 0:
+            raise InvalidRecordingOptionError(
+                f"Rotation.max_duration={self.max_duration}: must be > 0 seconds")
+
+
+@dataclass(frozen=True)
+class WriterOptions:
+    """How a :class:`RecordingWriter` writes.
+
+    Attributes
+    ----------
+    flush_interval : float
+        Longest time (s) a message may stay in the open chunk (in memory).
+    chunk_size : int
+        Chunk size (bytes of uncompressed records) at which a chunk closes anyway.
+    compression : Compression
+    rotation : Rotation or None
+    fsync : bool
+        Also ``os.fsync`` at every flush (survives power loss, not only SIGKILL).
+    """
+
+    flush_interval: float = 1.0
+    chunk_size: int = 1 << 20
+    compression: Compression = Compression.ZSTD
+    rotation: Rotation | None = None
+    fsync: bool = False
+
+    def __post_init__(self) -> None:
+        if not 0 < self.flush_interval <= 60:
+            raise InvalidRecordingOptionError(
+                f"flush_interval={self.flush_interval}: must be in (0, 60] seconds")
+        if self.chunk_size < 1024:
+            raise InvalidRecordingOptionError(f"chunk_size={self.chunk_size}: use >= 1024")
+
+
+def time_msg(ns: int) -> dict[str, int]:
+    """Nanoseconds since the epoch as the ``{sec, nsec}`` object Foxglove reads as a time."""
+    sec, nsec = divmod(int(ns), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def rotated_path(path: Path, index: int) -> Path:
+    """Name of part ``index`` of a rotated recording ``path``."""
+    return path.with_name(f"{path.stem}_{index:04d}{path.suffix or '.mcap'}")
+
+
+class _File:
+    """One open MCAP file: its stream, writer and channel/schema ids."""
+
+    def __init__(self, path: Path, options: WriterOptions) -> None:
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.stream: IO[bytes] = open(path, "wb")  # closed in finish()
+        self.writer = Writer(self.stream, chunk_size=options.chunk_size,
+                             compression=options.compression.value)
+        self.writer.start(profile="", library=LIBRARY)
+        self.schema_ids: dict[str, int] = {}
+        self.channel_ids: dict[tuple[str, str], int] = {}
+        self.first_log_time: int | None = None
+        self.messages = 0
+
+    def channel(self, topic: str, schema: MessageSchema) -> int:
+        key = (topic, schema.name)
+        if key not in self.channel_ids:
+            if schema.name not in self.schema_ids:
+                self.schema_ids[schema.name] = self.writer.register_schema(
+                    schema.name, SchemaEncoding.JSONSchema, schema.encoded())
+            self.channel_ids[key] = self.writer.register_channel(
+                topic, MessageEncoding.JSON, self.schema_ids[schema.name])
+        return self.channel_ids[key]
+
+    def finish(self) -> None:
+        self.writer.finish()
+        self.stream.close()
+
+
+class RecordingWriter:
+    """Append messages to an MCAP recording (one writer thread; not thread-safe).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file, or with rotation the name its parts derive from.
+    schemas : callable, optional
+        ``topic -> MessageSchema | None``; topics without one get ``sensorimotor.AnyObject``.
+    metadata : mapping, optional
+        ``name -> {key: value}`` records opening every file (non-string values are JSON).
+    options : WriterOptions
+    clock : callable
+        Monotonic clock (s) deciding when to flush; injectable for tests.
+    """
+
+    def __init__(self, path: str | Path, *, schemas: SchemaResolver | None = None,
+                 metadata: Mapping[str, Mapping[str, Any]] | None = None,
+                 options: WriterOptions | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.path = Path(path)
+        self.options = options or WriterOptions()
+        self._schemas = schemas or (lambda topic: None)
+        self._metadata: dict[str, dict[str, str]] = {}
+        self._clock = clock
+        self._sequence: dict[str, int] = {}
+        self._index = 0
+        self.paths: list[Path] = []
+        self.message_count = 0
+        self._file: _File | None = None
+        self._closed = False
+        self._open_next()
+        for name, data in (metadata or {}).items():
+            self.add_metadata(name, data)
+
+    # -- writing ------------------------------------------------------------------
+    def write(self, topic: str, payload: bytes, *, log_time: int,
+              publish_time: int | None = None, encoding: str = "application/json") -> None:
+        """Append one message.
+
+        Parameters
+        ----------
+        topic : str
+            Key expression the message was published on.
+        payload : bytes
+            The payload as received; a JSON object is stored as is, anything else is
+            wrapped as ``sensorimotor.RawPayload`` (base64).
+        log_time, publish_time : int
+            Nanoseconds since the epoch; ``publish_time`` defaults to ``log_time``.
+        encoding : str
+            The payload's Zenoh encoding, kept for wrapped payloads.
+        """
+        file = self._writable()
+        schema = self._schemas(topic) or ANY_OBJECT
+        if not _is_json_object(payload):
+            payload = json.dumps({"encoding": encoding,
+                                  "data": base64.b64encode(payload).decode()}).encode()
+            schema = RAW_PAYLOAD
+        if self._should_rotate(file, log_time, len(payload)):
+            file = self._rotate()
+        seq = self._sequence.get(topic, 0)
+        self._sequence[topic] = seq + 1
+        file.writer.add_message(file.channel(topic, schema), log_time=log_time, data=payload,
+                                publish_time=log_time if publish_time is None else publish_time,
+                                sequence=seq)
+        if file.first_log_time is None:
+            file.first_log_time = log_time
+        file.messages += 1
+        self.message_count += 1
+        self._pending += len(payload) + 64
+        self.poll()
+
+    def write_json(self, topic: str, message: Mapping[str, Any], *, log_time: int,
+                   publish_time: int | None = None) -> None:
+        """Append a message given as a JSON-serialisable mapping."""
+        self.write(topic, json.dumps(message, separators=(",", ":")).encode(),
+                   log_time=log_time, publish_time=publish_time)
+
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
+        """Write a metadata record now and repeat it at the start of every later part."""
+        record = {str(k): v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+                  for k, v in data.items()}
+        self._metadata[name] = record
+        self._writable().writer.add_metadata(name, record)
+
+    # -- durability -----------------------------------------------------------------
+    def poll(self) -> bool:
+        """Flush if the open chunk is older than ``flush_interval``; True if it flushed."""
+        if self._pending and self._clock() - self._last_flush >= self.options.flush_interval:
+            self.flush()
+            return True
+        return False
+
+    def flush(self) -> None:
+        """Close the open chunk and hand everything written so far to the OS."""
+        file = self._writable()
+        file.writer.flush()
+        if self.options.fsync:
+            os.fsync(file.stream.fileno())
+        self._pending = 0
+        self._last_flush = self._clock()
+
+    def close(self) -> None:
+        """Finish the file (summary, footer); the writer cannot be used afterwards."""
+        if not self._closed:
+            self._closed = True
+            if self._file is not None:
+                self._file.finish()
+                self._file = None
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    # -- internals ----------------------------------------------------------------
+    def _writable(self) -> _File:
+        if self._closed or self._file is None:
+            raise WriterClosedError(self.path)
+        return self._file
+
+    def _open_next(self) -> _File:
+        rotation = self.options.rotation
+        path = rotated_path(self.path, self._index) if rotation else self.path
+        self._index += 1
+        self._file = _File(path, self.options)
+        self.paths.append(path)
+        self._pending = 0
+        self._last_flush = self._clock()
+        for name, record in self._metadata.items():
+            self._file.writer.add_metadata(name, record)
+        return self._file
+
+    def _should_rotate(self, file: _File, log_time: int, size: int) -> bool:
+        rotation = self.options.rotation
+        if rotation is None or file.messages == 0:
+            return False
+        if rotation.max_bytes is not None:
+            if file.stream.tell() + self._pending + size > rotation.max_bytes:
+                return True
+        if rotation.max_duration is not None and file.first_log_time is not None:
+            return log_time - file.first_log_time >= rotation.max_duration * 1e9
+        return False
+
+    def _rotate(self) -> _File:
+        assert self._file is not None
+        self._file.finish()
+        return self._open_next()
+
+
+def _is_json_object(payload: bytes) -> bool:
+    """True if ``payload`` is UTF-8 JSON whose top level is an object."""
+    if not payload.lstrip()[:1] == b"{":
+        return False
+    try:
+        return isinstance(json.loads(payload), dict)
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        return False
