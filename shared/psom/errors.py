@@ -1,0 +1,27 @@
+"""Errors raised by the PSOM, all under :class:`PSOMError`."""
+
+from sensorimotor.errors import InvalidInputError, SensorimotorError
+
+
+class PSOMError(SensorimotorError):
+    """Root of the PSOM's errors."""
+
+
+class GridError(PSOMError, InvalidInputError):
+    """The node grid is unusable: an axis with fewer than 2 nodes, duplicate or non-finite nodes."""
+
+
+class PrototypeError(PSOMError, InvalidInputError):
+    """The prototype array does not match the grid, is not finite, or the dimension names are bad."""
+
+
+class QueryError(PSOMError, InvalidInputError):
+    """A completion query is malformed: wrong length, bad weights, a missing value that is weighted."""
+
+
+class NotFittedError(PSOMError):
+    """The PSOM was used before :meth:`PSOM.fit` gave it prototypes."""
+
+
+class ModelFormatError(PSOMError, InvalidInputError):
+    """A saved or uploaded model document is not a valid ``sensorimotor.psom`` document."""

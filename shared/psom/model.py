@@ -1,0 +1,282 @@
+"""The Parametrized Self-Organizing Map: a continuous associative memory (paper section 5).
+
+A PSOM is a d-dimensional manifold in R^D through N = prod(n_i) prototypes placed on
+a cartesian grid of node positions (eq. 7-9, basis eq. 12). Given a partial vector
+and per-dimension weights it finds the best-match location s (eq. 10) by
+Levenberg-Marquardt and returns the completed vector w(s) (eq. 11).
+
+Where the time goes (profile of `sensorimotor bench completion`, puma6 model,
+batch 1000): about half in the two GEMMs H @ W and dH @ W of every iteration
+(2 x (d + 1) N D flops per query), a third in forming the basis and its gradient
+(prefix/suffix outer products), the rest in the batched d x d solves and
+bookkeeping. Single queries are dominated by numpy call overhead (~60 calls per
+iteration), not arithmetic.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from sensorimotor.psom.basis import LagrangeBasis
+from sensorimotor.psom.errors import NotFittedError, PrototypeError, QueryError
+from sensorimotor.psom.grid import validate_nodes
+from sensorimotor.psom.lm import LMOptions, levenberg_marquardt
+from sensorimotor.psom.query import named_query, prepare_queries
+from sensorimotor.psom.results import BatchCompletion, Completion
+
+CHUNK = 64
+"""Points per chunk when evaluating the manifold for a large batch."""
+
+DEFAULT_MARGIN = 0.1
+"""Default widening of the box for s beyond the grid's hull, as a fraction of each axis span."""
+
+
+class PSOM:
+    """Parametrized Self-Organizing Map.
+
+    Parameters
+    ----------
+    nodes : sequence of d array-likes, axis i of shape (n_i,)
+        Node positions along each axis of the grid (any distinct finite values,
+        e.g. :func:`equidistant_nodes` or :func:`chebyshev_nodes`).
+    margin : float, default 0.1
+        The best-match search keeps s inside the grid's hull widened on each side by
+        ``margin`` times the axis span: the Lagrange polynomials extrapolate poorly far
+        outside the nodes. Ignored for axes given in ``bounds``.
+    bounds : sequence of d (low, high) pairs, optional
+        Explicit box for s; ``None`` or +-inf entries leave a side open.
+    n_starts : int, default 1
+        Default number of starts of the search: the best discrete nodes under the
+        query's weighted distance; the completion with the lowest residual wins.
+    max_iter : int, default 100
+        Levenberg-Marquardt iteration limit per start.
+
+    Attributes
+    ----------
+    prototypes_ : array, shape (N, D)
+        Prototypes in C order of the grid (last axis fastest); set by :meth:`fit`.
+    dims_ : list of str or None
+        Names of the D embedding dimensions.
+    lower_, upper_ : arrays, shape (d,)
+        The box of the best-match search.
+    """
+
+    def __init__(self, nodes: Sequence[Sequence[float]], *, margin: float = DEFAULT_MARGIN,
+                 bounds: Sequence[tuple[float | None, float | None]] | None = None,
+                 n_starts: int = 1, max_iter: int = 100):
+        self.nodes = validate_nodes(nodes)
+        if not np.isfinite(margin) or margin < 0:
+            raise PrototypeError(f"margin must be a finite number >= 0, got {margin}")
+        if int(n_starts) < 1 or int(max_iter) < 1:
+            raise QueryError("n_starts and max_iter must be at least 1")
+        self.margin = float(margin)
+        self.bounds = None if bounds is None else [tuple(b) for b in bounds]
+        self.n_starts = int(n_starts)
+        self.max_iter = int(max_iter)
+        self.basis_ = LagrangeBasis(self.nodes)
+        self.lower_, self.upper_ = self._box()
+
+    # -- construction -------------------------------------------------------------------------
+    def _box(self) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.array([t.min() for t in self.nodes]) - self.margin * 2 * self.basis_.half_span
+        hi = np.array([t.max() for t in self.nodes]) + self.margin * 2 * self.basis_.half_span
+        if self.bounds is not None:
+            if len(self.bounds) != self.d:
+                raise QueryError(f"bounds must give {self.d} (low, high) pairs")
+            for i, (b_lo, b_hi) in enumerate(self.bounds):
+                lo[i] = -np.inf if b_lo is None else float(b_lo)
+                hi[i] = np.inf if b_hi is None else float(b_hi)
+                if not lo[i] < hi[i]:
+                    raise QueryError(f"bounds of axis {i}: low must be below high")
+        return lo, hi
+
+    def fit(self, prototypes, dims: Sequence[str] | None = None) -> PSOM:
+        """Attach the prototypes ``w_r`` (paper eq. 7).
+
+        Parameters
+        ----------
+        prototypes : array-like, shape (N, D) or (n_1, ..., n_d, D)
+            One prototype per grid node in C order (last axis fastest).
+        dims : sequence of D str, optional
+            Names of the embedding dimensions (unique).
+
+        Returns
+        -------
+        self
+        """
+        try:
+            W = np.asarray(prototypes, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise PrototypeError(f"prototypes must be numbers ({exc})") from None
+        N = int(np.prod(self.grid_shape))
+        if W.ndim == self.d + 1 and W.shape[:-1] == self.grid_shape:
+            W = W.reshape(N, W.shape[-1])
+        if W.ndim != 2 or W.shape[0] != N or W.shape[1] < 1:
+            raise PrototypeError(f"prototypes must have shape ({N}, D) for a grid of shape "
+                                 f"{self.grid_shape}, got {W.shape}")
+        if not np.all(np.isfinite(W)):
+            raise PrototypeError("prototypes must be finite (found NaN or inf)")
+        if dims is not None:
+            dims = [str(n) for n in dims]
+            if len(dims) != W.shape[1] or len(set(dims)) != len(dims):
+                raise PrototypeError(f"dims must be {W.shape[1]} unique names, got {dims}")
+        self.prototypes_ = np.ascontiguousarray(W)
+        self.dims_ = dims
+        self._w_sq = (W * W).T.copy()  # (D, N), for the discrete best-match search
+        return self
+
+    # -- shape ----------------------------------------------------------------------------------
+    @property
+    def d(self) -> int:
+        """Intrinsic dimension of the manifold (number of grid axes)."""
+        return len(self.nodes)
+
+    @property
+    def D(self) -> int:
+        """Embedding dimension."""
+        return self._prototypes().shape[1]
+
+    @property
+    def grid_shape(self) -> tuple[int, ...]:
+        return self.basis_.shape
+
+    def _prototypes(self) -> np.ndarray:
+        if not hasattr(self, "prototypes_"):
+            raise NotFittedError("this PSOM has no prototypes yet; call fit(prototypes) first")
+        return self.prototypes_
+
+    # -- the manifold ---------------------------------------------------------------------------
+    def _evaluate(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """w(s) (B, D) and the transposed Jacobian (B, d, D) for s (B, d).
+
+        Large batches go in chunks of :data:`CHUNK` points so that the basis gradient
+        (chunk x d x N) stays in cache: measured 1.5x faster than one pass at B = 1000.
+        """
+        W = self._prototypes()
+        B = s.shape[0]
+        w = np.empty((B, W.shape[1]))
+        Jt = np.empty((B, self.d, W.shape[1]))
+        for a in range(0, B, CHUNK):
+            H, dH = self.basis_.evaluate(s[a:a + CHUNK])
+            b = H.shape[0]
+            w[a:a + b] = H @ W
+            Jt[a:a + b] = (dH.reshape(b * self.d, -1) @ W).reshape(b, self.d, W.shape[1])
+        return w, Jt
+
+    def value(self, s) -> np.ndarray:
+        """The manifold point ``w(s)``: shape (D,) for s (d,), (B, D) for s (B, d)."""
+        s = np.asarray(s, dtype=float)
+        H, _ = self.basis_.evaluate(np.atleast_2d(s), gradient=False)
+        w = H @ self._prototypes()
+        return w[0] if s.ndim == 1 else w
+
+    def jacobian(self, s) -> np.ndarray:
+        """The analytic Jacobian ``dw/ds``: shape (D, d) for s (d,), (B, D, d) for s (B, d)."""
+        s = np.asarray(s, dtype=float)
+        _, Jt = self._evaluate(np.atleast_2d(s))
+        J = Jt.transpose(0, 2, 1)
+        return J[0] if s.ndim == 1 else J
+
+    # -- associative completion -----------------------------------------------------------------
+    def best_nodes(self, X: np.ndarray, C: np.ndarray, k: int = 1) -> np.ndarray:
+        """Indices (B, k) of the k discrete nodes nearest under the weighted distance, best first."""
+        W = self._prototypes()
+        Xc = np.where(C > 0, X, 0.0)
+        dist = (C * Xc * Xc).sum(axis=1)[:, None] - 2.0 * (C * Xc) @ W.T + C @ self._w_sq
+        k = min(k, dist.shape[1])
+        if k == 1:
+            return np.argmin(dist, axis=1)[:, None]
+        part = np.argpartition(dist, k - 1, axis=1)[:, :k]
+        order = np.argsort(np.take_along_axis(dist, part, axis=1), axis=1)
+        return np.take_along_axis(part, order, axis=1)
+
+    def node_positions(self, index: np.ndarray) -> np.ndarray:
+        """Grid coordinates s of flat node indices, shape index.shape + (d,)."""
+        multi = np.unravel_index(index, self.grid_shape)
+        return np.stack([self.nodes[i][m] for i, m in enumerate(multi)], axis=-1)
+
+    def complete_batch(self, X, C=None, S0=None, n_starts: int | None = None) -> BatchCompletion:
+        """Complete B partial vectors at once (vectorized; no Python loop per query).
+
+        Parameters
+        ----------
+        X : array-like, shape (B, D)
+            Query vectors, NaN (or None) where a component is missing.
+        C : array-like, shape (B, D) or (D,), optional
+            Weights ``c_i >= 0``; default 1 where given, 0 where missing (eq. 11).
+        S0 : array-like, shape (B, d) or (d,), optional
+            Start of the search; default: the best discrete node.
+        n_starts : int, optional
+            Start from the k best discrete nodes (and S0, if given, in place of the
+            first) and keep the lowest residual. Default: the model's ``n_starts``.
+
+        Returns
+        -------
+        BatchCompletion
+        """
+        W = self._prototypes()
+        X, C, S0 = prepare_queries(X, C, S0, W.shape[1], self.d, self.dims_)
+        B = X.shape[0]
+        k = self.n_starts if n_starts is None else int(n_starts)
+        if k < 1:
+            raise QueryError(f"n_starts must be at least 1, got {k}")
+        k = min(k, W.shape[0])
+        starts = self.node_positions(self.best_nodes(X, C, k))  # (B, k, d)
+        if S0 is not None:
+            starts[:, 0, :] = S0
+        Xr, Cr = np.repeat(X, k, axis=0), np.repeat(C, k, axis=0)
+        res = levenberg_marquardt(self._evaluate, Xr, Cr, starts.reshape(B * k, self.d),
+                                  self.lower_, self.upper_, LMOptions(max_iter=self.max_iter))
+        best = np.argmin(res.cost.reshape(B, k), axis=1)
+        pick = np.arange(B) * k + best
+        return BatchCompletion(
+            x=res.w[pick], s=res.s[pick], residual=res.cost[pick],
+            iterations=res.iterations.reshape(B, k).sum(axis=1),
+            converged=res.converged[pick],
+            underdetermined=(C > 0).sum(axis=1) < self.d,
+        )
+
+    def complete(self, x, c=None, s0=None, n_starts: int | None = None) -> Completion:
+        """Complete one partial vector ``x`` (D,); see :meth:`complete_batch`."""
+        x = np.asarray(x, dtype=object if not isinstance(x, np.ndarray) else x.dtype)
+        if x.ndim != 1:
+            raise QueryError(f"x must be one vector of {self.D} components, got shape {x.shape}")
+        c = None if c is None else [c]
+        s0 = None if s0 is None else [s0]
+        return self.complete_batch([x], c, s0, n_starts)[0]
+
+    def named_query(self, given: Mapping[str, float] | None = None,
+                    weights: Mapping[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(x, c) from targets and weights keyed by dimension name; see :func:`named_query`."""
+        self._prototypes()
+        return named_query(given, weights, self.dims_)
+
+    # -- persistence ----------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        """The model as a portable JSON-ready document; see :mod:`sensorimotor.psom.io`."""
+        from sensorimotor.psom.io import to_dict
+
+        return to_dict(self)
+
+    @classmethod
+    def from_dict(cls, doc: Mapping) -> PSOM:
+        from sensorimotor.psom.io import from_dict
+
+        return from_dict(doc)
+
+    def save(self, path) -> None:
+        from sensorimotor.psom.io import save
+
+        save(self, path)
+
+    @classmethod
+    def load(cls, path) -> PSOM:
+        from sensorimotor.psom.io import load
+
+        return load(path)
+
+    def content_hash(self) -> str:
+        from sensorimotor.psom.io import content_hash
+
+        return content_hash(self)
