@@ -16,7 +16,7 @@ import numpy as np
 
 
 def _lagrange_coefficients(tau: np.ndarray) -> np.ndarray:
-    """Coefficients (increasing powers) of the Lagrange polynomials on nodes ``tau``, shape (n, n)."""
+    """Lagrange polynomial coefficients (increasing powers) on nodes ``tau``, shape (n, n)."""
     n = tau.size
     coef = np.zeros((n, n))
     for j in range(n):
@@ -73,7 +73,8 @@ class LagrangeBasis:
         derivs = np.einsum("bip,ijp->bij", upow[..., :-1], self._dcoef) / self.half_span[:, None]
         return values, derivs
 
-    def evaluate(self, s: np.ndarray, gradient: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    def evaluate(self, s: np.ndarray,
+                 gradient: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Basis values ``H(r, s)`` and, optionally, their gradient.
 
         Parameters
@@ -107,7 +108,8 @@ class LagrangeBasis:
         dH = np.empty((B, self.d, H.shape[1]))
         for i, n in enumerate(self.shape):
             dL = derivs[:, i, :n]
-            outer = prefix[i][:, :, None, None] * dL[:, None, :, None] * suffix[i + 1][:, None, None, :]
+            outer = (prefix[i][:, :, None, None] * dL[:, None, :, None]
+                     * suffix[i + 1][:, None, None, :])
             dH[:, i, :] = outer.reshape(B, -1)
         return H, dH
 

@@ -12,11 +12,11 @@ class GridError(PSOMError, InvalidInputError):
 
 
 class PrototypeError(PSOMError, InvalidInputError):
-    """The prototype array does not match the grid, is not finite, or the dimension names are bad."""
+    """The prototypes do not match the grid, are not finite, or the dimension names are bad."""
 
 
 class QueryError(PSOMError, InvalidInputError):
-    """A completion query is malformed: wrong length, bad weights, a missing value that is weighted."""
+    """A completion query is malformed: wrong length, bad weights, a weighted missing value."""
 
 
 class NotFittedError(PSOMError):

@@ -180,7 +180,7 @@ class PSOM:
 
     # -- associative completion -----------------------------------------------------------------
     def best_nodes(self, X: np.ndarray, C: np.ndarray, k: int = 1) -> np.ndarray:
-        """Indices (B, k) of the k discrete nodes nearest under the weighted distance, best first."""
+        """Indices (B, k) of the k nodes nearest under the weighted distance, best first."""
         W = self._prototypes()
         Xc = np.where(C > 0, X, 0.0)
         dist = (C * Xc * Xc).sum(axis=1)[:, None] - 2.0 * (C * Xc) @ W.T + C @ self._w_sq
