@@ -1,0 +1,25 @@
+"""Errors of the vision pipeline; each name says what went wrong."""
+
+from __future__ import annotations
+
+from sensorimotor.errors import InvalidInputError, SensorimotorError
+
+
+class VisionError(SensorimotorError):
+    """Root of the errors raised by :mod:`sensorimotor.vision`."""
+
+
+class ImageFormatError(VisionError, InvalidInputError):
+    """An image has the wrong dimensions, dtype or channel count."""
+
+
+class PointsShapeError(VisionError, InvalidInputError):
+    """Jet points are not a finite (P, 2) array of (x, y) pixel coordinates."""
+
+
+class GaborConfigError(VisionError, InvalidInputError):
+    """A Gabor bank parameter (wavelength, orientation count, scale...) is invalid."""
+
+
+class ClassifierNotTrainedError(VisionError, RuntimeError):
+    """The recognition pipeline was asked for labels before it was trained or loaded."""

@@ -1,0 +1,214 @@
+"""Banks of Gabor wavelets (OpenCV kernels) and jets evaluated at arbitrary image points.
+
+A *jet* is the vector of responses of every wavelet in the bank, centred on one image
+point.  The bank has ``len(wavelengths) * n_orientations`` complex wavelets; each is an
+even (cosine, psi = 0) and an odd (sine, psi = pi/2) kernel from ``cv2.getGaborKernel``,
+the even one made zero-mean so that flat image regions answer 0 (DC suppression), both
+normalised to unit L2 norm so that responses are comparable across scales.
+
+The jet is evaluated only where it is needed: image patches around the P points are
+gathered with one fancy-indexing step and contracted with the kernel stack of each
+wavelength, so the cost is O(P F K^2) instead of a full-image convolution.  The per-call
+``scale`` multiplies every wavelength, sigma and kernel size, so a zoom cascade can shrink
+the wavelets with its window; kernels are cached per scale.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+from sensorimotor.vision.errors import GaborConfigError, ImageFormatError, PointsShapeError
+
+JET_MODES = ("magnitude", "complex", "real")
+
+
+@dataclass(frozen=True)
+class GaborBankConfig:
+    """Parameters of a Gabor bank, all lengths in pixels at ``scale = 1``.
+
+    wavelengths : the wavelengths lambda of the scales.
+    n_orientations : orientations theta = k pi / n_orientations, k = 0..n-1.
+    sigma_per_wavelength : envelope sigma / lambda (0.56 gives about one octave bandwidth).
+    gamma : spatial aspect ratio of the envelope.
+    support : kernel half-size in units of sigma.
+    """
+
+    wavelengths: tuple[float, ...] = (4.0, 8.0, 16.0)
+    n_orientations: int = 4
+    sigma_per_wavelength: float = 0.56
+    gamma: float = 1.0
+    support: float = 2.5
+
+    def validate(self) -> None:
+        if len(self.wavelengths) == 0 or any(not (w > 0) for w in self.wavelengths):
+            raise GaborConfigError(f"wavelengths must be positive, got {self.wavelengths}")
+        if self.n_orientations < 1:
+            raise GaborConfigError(f"n_orientations must be >= 1, got {self.n_orientations}")
+        if not (self.sigma_per_wavelength > 0 and self.gamma > 0 and self.support > 0):
+            raise GaborConfigError("sigma_per_wavelength, gamma and support must be > 0")
+
+    @property
+    def n_filters(self) -> int:
+        """Number of complex wavelets F."""
+        return len(self.wavelengths) * self.n_orientations
+
+
+def gabor_pair(wavelength: float, theta: float, sigma: float, gamma: float, half: int):
+    """Even and odd kernels of one wavelet, shape (2 half + 1, 2 half + 1) each."""
+    size = (2 * half + 1, 2 * half + 1)
+    even = cv2.getGaborKernel(size, sigma, theta, wavelength, gamma, 0.0, ktype=cv2.CV_64F)
+    odd = cv2.getGaborKernel(size, sigma, theta, wavelength, gamma, math.pi / 2, ktype=cv2.CV_64F)
+    env = cv2.getGaborKernel(size, sigma, theta, 1e9, gamma, 0.0, ktype=cv2.CV_64F)
+    even = even - env * (even.sum() / env.sum())  # zero DC, keeping the envelope's shape
+    even /= np.linalg.norm(even)
+    odd /= np.linalg.norm(odd)
+    return even, odd
+
+
+@lru_cache(maxsize=64)
+def _kernel_groups(config: GaborBankConfig, scale: float):
+    """Per wavelength: (half size, real stack (2*n_or, K, K)) at ``scale``; cached."""
+    groups = []
+    for lam in config.wavelengths:
+        lam_s = lam * scale
+        sigma = config.sigma_per_wavelength * lam_s
+        half = max(1, int(math.ceil(config.support * sigma)))
+        stack = []
+        for k in range(config.n_orientations):
+            theta = k * math.pi / config.n_orientations
+            stack.extend(gabor_pair(lam_s, theta, sigma, config.gamma, half))
+        arr = np.stack(stack)  # (2 n_or, K, K), even/odd interleaved
+        arr.setflags(write=False)
+        groups.append((half, arr))
+    return tuple(groups)
+
+
+def _as_grey(image) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] in (3, 4):
+        img = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2GRAY)
+    if img.ndim != 2 or img.size == 0:
+        raise ImageFormatError(f"image must be 2-D grey or (H, W, 3) RGB, got shape {img.shape}")
+    return img.astype(np.float32, copy=False)
+
+
+def _as_points(points) -> np.ndarray:
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim == 1 and pts.shape == (2,):
+        pts = pts[None]
+    if pts.ndim != 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
+        raise PointsShapeError(f"points must be a finite (P, 2) array of (x, y), got {pts.shape}")
+    return pts
+
+
+class GaborBank:
+    """A bank of complex Gabor wavelets.
+
+    Parameters
+    ----------
+    config : :class:`GaborBankConfig`.
+    """
+
+    def __init__(self, config: GaborBankConfig | None = None) -> None:
+        self.config = config or GaborBankConfig()
+        self.config.validate()
+
+    @property
+    def n_filters(self) -> int:
+        return self.config.n_filters
+
+    def kernels(self, scale: float = 1.0) -> list[np.ndarray]:
+        """The complex kernels at ``scale``, ordered (wavelength, orientation); list of F arrays."""
+        out = []
+        for _, stack in _kernel_groups(self.config, _check_scale(scale)):
+            out.extend(stack[0::2] + 1j * stack[1::2])
+        return out
+
+    def jet(self, image, points, scale: float = 1.0, mode: str = "magnitude",
+            border: str = "constant") -> np.ndarray:
+        """Jets at ``points``.
+
+        Parameters
+        ----------
+        image : shape (H, W) grey or (H, W, 3) RGB (converted to grey), any numeric dtype.
+        points : shape (P, 2), (x, y) = (column, row) pixel coordinates, rounded to the
+            nearest pixel; points may lie anywhere, outside pixels count as 0
+            (``border="constant"``) or as the mirrored image (``"reflect"``).
+        scale : multiplies the wavelengths, sigmas and kernel sizes.
+        mode : ``"magnitude"`` (|response|, shape (P, F)), ``"complex"`` (shape (P, F),
+            complex) or ``"real"`` (even and odd parts, shape (P, 2F)).
+
+        Returns
+        -------
+        The jets, ordered wavelength-major (index = i_wavelength * n_orientations + k).
+        """
+        if mode not in JET_MODES:
+            raise GaborConfigError(f"mode must be one of {JET_MODES}, got {mode!r}")
+        img = _as_grey(image)
+        pts = _as_points(points)
+        groups = _kernel_groups(self.config, _check_scale(scale))
+        pad = max(h for h, _ in groups)
+        cv_border = cv2.BORDER_CONSTANT if border == "constant" else cv2.BORDER_REFLECT_101
+        padded = cv2.copyMakeBorder(img, pad, pad, pad, pad, cv_border, value=0)
+        h, w = img.shape
+        col = np.clip(np.rint(pts[:, 0]).astype(int), -pad, w - 1 + pad) + pad
+        row = np.clip(np.rint(pts[:, 1]).astype(int), -pad, h - 1 + pad) + pad
+        parts = []
+        for half, stack in groups:
+            off = np.arange(-half, half + 1)
+            rr = np.clip(row[:, None] + off[None, :], 0, padded.shape[0] - 1)
+            cc = np.clip(col[:, None] + off[None, :], 0, padded.shape[1] - 1)
+            patches = padded[rr[:, :, None], cc[:, None, :]]  # (P, K, K)
+            resp = patches.reshape(len(pts), -1).astype(np.float64) @ stack.reshape(
+                stack.shape[0], -1).T  # (P, 2 n_or)
+            parts.append(resp)
+        real = np.concatenate(parts, axis=1)  # even/odd interleaved
+        even, odd = real[:, 0::2], real[:, 1::2]
+        if mode == "magnitude":
+            return np.hypot(even, odd)
+        if mode == "complex":
+            return even + 1j * odd
+        return np.concatenate([even, odd], axis=1)
+
+
+def _check_scale(scale: float) -> float:
+    scale = float(scale)
+    if not (scale > 0) or not math.isfinite(scale):
+        raise GaborConfigError(f"scale must be a positive finite number, got {scale}")
+    return round(scale, 6)
+
+
+def lattice_points(centers, shape: tuple[int, int] = (3, 3), spacing: float = 8.0) -> np.ndarray:
+    """Points of a ``shape`` lattice of ``spacing`` pixels around each centre.
+
+    Parameters
+    ----------
+    centers : shape (P, 2) or (2,), (x, y).
+
+    Returns
+    -------
+    shape (P * shape[0] * shape[1], 2), the lattice of centre 0 first (row-major).
+    """
+    c = _as_points(centers)
+    gy = (np.arange(shape[0]) - (shape[0] - 1) / 2.0) * spacing
+    gx = (np.arange(shape[1]) - (shape[1] - 1) / 2.0) * spacing
+    off = np.stack(np.meshgrid(gx, gy, indexing="xy"), axis=-1).reshape(-1, 2)
+    return (c[:, None, :] + off[None, :, :]).reshape(-1, 2)
+
+
+def orientation_invariant(jets: np.ndarray, n_orientations: int) -> np.ndarray:
+    """Make magnitude jets invariant to in-plane rotation by steps of pi / n_orientations.
+
+    A rotation of the image shifts each scale's orientation profile cyclically; the
+    modulus of its discrete Fourier transform over orientations is unchanged by that
+    shift.  Returns shape (P, n_scales * (n_orientations // 2 + 1)).
+    """
+    p, f = jets.shape
+    if f % n_orientations:
+        raise GaborConfigError(f"jet length {f} is not a multiple of {n_orientations}")
+    prof = jets.reshape(p, f // n_orientations, n_orientations)
+    return np.abs(np.fft.rfft(prof, axis=2)).reshape(p, -1)
