@@ -105,6 +105,9 @@ class McapScan:
         with open(self.path, "rb") as stream:
             magic = stream.read(MAGIC_SIZE)
             if magic != MAGIC:
+                if MAGIC.startswith(magic):  # killed before the header reached the disk
+                    self.problem = "file ends inside the magic bytes"
+                    return
                 raise NotARecordingError(self.path, "bad magic bytes")
             self.end_offset = MAGIC_SIZE
             for opcode, body in self._records(stream):

@@ -221,7 +221,9 @@ class RecordingWriter:
         record = {str(k): v if isinstance(v, str) else json.dumps(v, sort_keys=True)
                   for k, v in data.items()}
         self._metadata[name] = record
-        self._writable().writer.add_metadata(name, record)
+        file = self._writable()
+        file.writer.add_metadata(name, record)
+        file.stream.flush()
 
     # -- durability -----------------------------------------------------------------
     def poll(self) -> bool:
@@ -270,6 +272,7 @@ class RecordingWriter:
         self._last_flush = self._clock()
         for name, record in self._metadata.items():
             self._file.writer.add_metadata(name, record)
+        self._file.stream.flush()  # a valid (empty) MCAP file from the first moment
         return self._file
 
     def _should_rotate(self, file: _File, log_time: int, size: int) -> bool:
