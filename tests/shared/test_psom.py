@@ -1,0 +1,301 @@
+"""Tests of the PSOM (paper eq. 7-12): basis, manifold, completion, errors, persistence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import least_squares
+
+from sensorimotor.errors import SensorimotorError
+from sensorimotor.psom import (
+    PSOM,
+    GridError,
+    ModelFormatError,
+    NotFittedError,
+    PrototypeError,
+    QueryError,
+    chebyshev_nodes,
+    equidistant_nodes,
+    grid_points,
+)
+from sensorimotor.psom.basis import LagrangeBasis
+
+
+def random_nodes(rng: np.random.Generator, d: int, max_n: int = 4) -> list[np.ndarray]:
+    """Random distinct, unevenly spaced node positions per axis."""
+    nodes = []
+    for _ in range(d):
+        n = int(rng.integers(2, max_n + 1))
+        gaps = rng.uniform(0.3, 1.0, n)
+        nodes.append(rng.uniform(-2, 2) + np.cumsum(gaps))
+    return nodes
+
+
+def smooth_psom(rng: np.random.Generator, d: int = 3, D: int = 7, n: int = 4) -> PSOM:
+    """A PSOM through a smooth random map whose first d components are s itself."""
+    nodes = [equidistant_nodes(-1, 1, n) for _ in range(d)]
+    G = grid_points(nodes)
+    M = rng.normal(size=(d, D - d))
+    W = np.c_[G, np.sin(G @ M * 0.7)]
+    return PSOM(nodes).fit(W)
+
+
+# -- basis: eq. (8), (9), Jacobian --------------------------------------------------------------
+@pytest.mark.parametrize("seed", range(5))
+def test_basis_is_kronecker_delta_at_nodes(seed):
+    rng = np.random.default_rng(seed)
+    nodes = random_nodes(rng, d=int(rng.integers(1, 5)))
+    H, _ = LagrangeBasis(nodes).evaluate(grid_points(nodes))
+    np.testing.assert_allclose(H, np.eye(H.shape[0]), atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_basis_sums_to_one_everywhere(seed):
+    rng = np.random.default_rng(seed)
+    nodes = random_nodes(rng, d=int(rng.integers(1, 5)))
+    s = np.stack([rng.uniform(t.min() - 0.5, t.max() + 0.5, 200) for t in nodes], axis=1)
+    basis = LagrangeBasis(nodes)
+    for B in (1, 200):  # both the gathered (few points) and the outer-product path
+        H, dH = basis.evaluate(s[:B])
+        np.testing.assert_allclose(H.sum(axis=1), 1.0, atol=1e-11)
+        np.testing.assert_allclose(dH.sum(axis=2), 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_jacobian_matches_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    nodes = random_nodes(rng, d=3)
+    W = rng.normal(size=(grid_points(nodes).shape[0], 5))
+    psom = PSOM(nodes).fit(W)
+    s = np.stack([rng.uniform(t.min(), t.max(), 50) for t in nodes], axis=1)
+    J = psom.jacobian(s)
+    h = 1e-6
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = h
+        fd = (psom.value(s + e) - psom.value(s - e)) / (2 * h)
+        np.testing.assert_allclose(J[:, :, i], fd, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(psom.jacobian(s[0]), J[0], atol=1e-12)
+
+
+def test_chebyshev_nodes_move_border_inward():
+    t = chebyshev_nodes(0.0, 1.0, 3)
+    assert 0 < t[0] < 0.1 and 0.9 < t[-1] < 1 and abs(t[1] - 0.5) < 1e-12
+
+
+# -- completion ---------------------------------------------------------------------------------
+def test_completion_returns_each_prototype_at_its_node():
+    rng = np.random.default_rng(1)
+    psom = smooth_psom(rng, d=2, D=5, n=3)
+    W = psom.prototypes_
+    X = W.copy()
+    X[:, 2:] = np.nan  # give the grid coordinates, complete the rest
+    out = psom.complete_batch(X)
+    np.testing.assert_allclose(out.x, W, atol=1e-10)
+    np.testing.assert_allclose(out.s, grid_points(psom.nodes), atol=1e-10)
+
+
+def test_inverse_completion_recovers_the_manifold_point():
+    rng = np.random.default_rng(2)
+    psom = smooth_psom(rng, d=3, D=9, n=4)
+    s_true = rng.uniform(-0.9, 0.9, (100, 3))
+    X = psom.value(s_true)
+    X[:, :3] = np.nan  # reverse direction: complete s from the 6 other components
+    out = psom.complete_batch(X, n_starts=3)
+    assert out.converged.all()
+    assert np.median(np.abs(out.s - s_true)) < 1e-8
+    assert not out.underdetermined.any()
+
+
+def test_residual_no_worse_than_scipy_least_squares():
+    rng = np.random.default_rng(3)
+    psom = smooth_psom(rng, d=3, D=8, n=4)
+    X = psom.value(rng.uniform(-1, 1, (40, 3))) + rng.normal(0, 0.05, (40, 8))
+    X[:, :3] = np.nan
+    C = np.where(np.isnan(X), 0.0, 1.0)
+    ours = psom.complete_batch(X)
+    for i in range(len(X)):
+        c, x = np.sqrt(C[i]), np.nan_to_num(X[i])
+
+        def fun(s, c=c, x=x):
+            return c * (x - psom.value(s))
+
+        def jac(s, c=c):
+            return -c[:, None] * psom.jacobian(s)
+
+        ref = least_squares(fun, ours.s[i] * 0 + psom.node_positions(
+            psom.best_nodes(X[i:i + 1], C[i:i + 1])[0, 0]), jac=jac, method="lm")
+        assert ours.residual[i] <= 2 * ref.cost + 1e-12  # scipy's cost is half the sum
+
+
+@settings(max_examples=25, deadline=None)
+@given(shift=st.lists(st.floats(-50, 50), min_size=6, max_size=6), seed=st.integers(0, 1000))
+def test_completion_invariant_under_global_translation(shift, seed):
+    rng = np.random.default_rng(seed)
+    psom = smooth_psom(rng, d=2, D=6, n=3)
+    t = np.array(shift)
+    moved = PSOM(psom.nodes).fit(psom.prototypes_ + t)
+    x = psom.value(rng.uniform(-0.8, 0.8, 2))
+    x[:2] = np.nan
+    a, b = psom.complete(x), moved.complete(x + t)
+    np.testing.assert_allclose(a.s, b.s, atol=1e-6)
+    np.testing.assert_allclose(a.x + t, b.x, atol=1e-6)
+
+
+def test_batch_equals_one_by_one():
+    rng = np.random.default_rng(4)
+    psom = smooth_psom(rng, d=3, D=7, n=3)
+    X = psom.value(rng.uniform(-1, 1, (30, 3)))
+    mask = rng.random(X.shape) < 0.4
+    mask[:, :3] = True  # missing s; other gaps vary per query
+    X[mask] = np.nan
+    X[np.arange(30), 3 + np.arange(30) % 4] = psom.value(rng.uniform(-1, 1, (30, 3)))[
+        np.arange(30), 3 + np.arange(30) % 4]  # at least one given value per row
+    batch = psom.complete_batch(X)
+    for i in range(len(X)):
+        one = psom.complete(X[i])
+        # One query takes the gathered basis path, the batch the outer-product one: equal
+        # to rounding, so a flat minimum may stop an iteration apart; the answers agree.
+        np.testing.assert_allclose(one.x, batch.x[i], atol=1e-7)
+        assert one.residual == pytest.approx(batch.residual[i], rel=1e-6, abs=1e-20)
+        assert one.converged == batch.converged[i]
+
+
+def test_weights_select_the_constraint():
+    """A weighted extra dimension pulls the completion; weight 0 ignores it."""
+    nodes = [equidistant_nodes(-1, 1, 3), equidistant_nodes(-1, 1, 3)]
+    G = grid_points(nodes)
+    psom = PSOM(nodes).fit(np.c_[G[:, 0] + G[:, 1], G[:, 0], G[:, 1]], dims=["sum", "a", "b"])
+    x, c = psom.named_query(given={"sum": 0.5, "a": 0.0}, weights={"a": 1e-3})
+    pulled = psom.complete(x, c)
+    assert abs(pulled.x[0] - 0.5) < 1e-3 and abs(pulled.x[1]) < 0.01
+    free = psom.complete([0.5, None, None])
+    assert free.underdetermined and abs(free.x[0] - 0.5) < 1e-9
+
+
+def test_multistart_keeps_lowest_residual():
+    # A curve folding back on itself: x = s^2 has two preimages; only one is near s = 0.8.
+    nodes = [equidistant_nodes(-1, 1, 5)]
+    G = grid_points(nodes)
+    psom = PSOM(nodes).fit(np.c_[G, G**2], dims=["s", "sq"])
+    one = psom.complete([0.7, 0.64], c=[1e-4, 1.0], n_starts=1)
+    many = psom.complete([0.7, 0.64], c=[1e-4, 1.0], n_starts=5)
+    assert many.residual <= one.residual + 1e-15
+    assert abs(many.s[0] - 0.8) < 1e-2
+
+
+def test_search_stays_inside_the_box():
+    nodes = [equidistant_nodes(0, 1, 3)]
+    psom = PSOM(nodes, margin=0.1).fit(np.c_[grid_points(nodes)])
+    out = psom.complete([5.0])
+    assert out.s[0] == pytest.approx(1.1)
+    bounded = PSOM(nodes, bounds=[(None, 0.5)]).fit(np.c_[grid_points(nodes)])
+    assert bounded.complete([5.0]).s[0] == pytest.approx(0.5)
+
+
+# -- persistence --------------------------------------------------------------------------------
+def test_save_load_round_trip(tmp_path):
+    rng = np.random.default_rng(5)
+    psom = smooth_psom(rng, d=2, D=4, n=3)
+    psom.fit(psom.prototypes_, dims=["a", "b", "c", "e"])
+    path = tmp_path / "m.json"
+    psom.save(path)
+    back = PSOM.load(path)
+    np.testing.assert_array_equal(back.prototypes_, psom.prototypes_)
+    assert back.dims_ == psom.dims_ and back.content_hash() == psom.content_hash()
+    x = [0.1, None, 0.2, None]
+    np.testing.assert_array_equal(back.complete(x).x, psom.complete(x).x)
+    other = PSOM(psom.nodes).fit(psom.prototypes_ + 1e-9)
+    assert other.content_hash() != psom.content_hash()
+
+
+@pytest.mark.parametrize("doc, match", [
+    ([1, 2], "JSON object"),
+    ({"format": "other", "nodes": [], "prototypes": []}, "not a sensorimotor.psom"),
+    ({"nodes": [[0, 1]]}, "lacks"),
+    ({"nodes": [[0, 1]], "prototypes": [[0], [1]], "options": {"speed": 1}}, "options"),
+])
+def test_bad_documents_are_refused(doc, match):
+    with pytest.raises(ModelFormatError, match=match):
+        PSOM.from_dict(doc)
+
+
+def test_load_refuses_non_json(tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text("{not json")
+    with pytest.raises(ModelFormatError, match="not JSON"):
+        PSOM.load(path)
+
+
+# -- bad input ----------------------------------------------------------------------------------
+@pytest.fixture
+def psom3():
+    nodes = [equidistant_nodes(0, 1, 3), equidistant_nodes(0, 1, 3)]
+    G = grid_points(nodes)
+    return PSOM(nodes).fit(np.c_[G, G.sum(axis=1)], dims=["a", "b", "s"])
+
+
+@pytest.mark.parametrize("x, c, match", [
+    ([0.1, 0.2], None, "3 components"),
+    ([0.1, 0.2, 0.3, 0.4], None, "3 components"),
+    ([np.inf, 0.2, None], None, "not finite"),
+    ([None, 0.2, None], [1, 1, 0], "missing"),
+    ([0.1, 0.2, None], [1, -1, 0], ">= 0"),
+    ([0.1, 0.2, None], [1, np.nan, 0], ">= 0"),
+    ([0.1, 0.2, None], [0, 0, 0], "all weights are zero"),
+    ([None, None, None], None, "all weights are zero"),
+    ([0.1, 0.2, None], [1, 1], "3 components"),
+    ([True, 0.2, None], None, "numbers or null"),
+    (["0.1", 0.2, None], None, "numbers or null"),
+])
+def test_bad_queries_raise_query_error(psom3, x, c, match):
+    with pytest.raises(QueryError, match=match):
+        psom3.complete(x, c)
+
+
+def test_bad_named_queries(psom3):
+    with pytest.raises(QueryError, match="unknown dimension"):
+        psom3.named_query(given={"zz": 1.0})
+    with pytest.raises(QueryError, match="unknown dimension"):
+        psom3.named_query(given={"a": 1.0}, weights={"q": 1.0})
+
+
+def test_bad_start_point(psom3):
+    with pytest.raises(QueryError, match="s0"):
+        psom3.complete([0.1, 0.2, None], s0=[0.1])
+
+
+@pytest.mark.parametrize("nodes, match", [
+    ([[0.0]], "at least 2 nodes"),
+    ([[0.0, 1.0], [0.5, 0.5, 1.0]], "duplicate"),
+    ([[0.0, np.nan]], "finite"),
+    ([], "at least one axis"),
+    (np.array([0.0, 1.0]), "list of per-axis"),
+    ([["a", "b"]], "numbers"),
+])
+def test_bad_grids_raise_grid_error(nodes, match):
+    with pytest.raises(GridError, match=match):
+        PSOM(nodes)
+
+
+@pytest.mark.parametrize("W, dims, match", [
+    (np.zeros((4, 2)), None, r"shape \(3, D\)"),
+    (np.full((3, 2), np.nan), None, "finite"),
+    (np.zeros((3, 2)), ["a"], "unique names"),
+    (np.zeros((3, 2)), ["a", "a"], "unique names"),
+])
+def test_bad_prototypes_raise_prototype_error(W, dims, match):
+    with pytest.raises(PrototypeError, match=match):
+        PSOM([[0.0, 0.5, 1.0]]).fit(W, dims=dims)
+
+
+def test_unfitted_psom_says_so():
+    with pytest.raises(NotFittedError, match="fit"):
+        PSOM([[0.0, 1.0]]).complete([0.5])
+
+
+def test_all_errors_share_the_library_root():
+    for exc in (GridError, PrototypeError, QueryError, NotFittedError, ModelFormatError):
+        assert issubclass(exc, SensorimotorError)
