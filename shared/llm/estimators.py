@@ -6,6 +6,7 @@ import math
 from dataclasses import asdict
 
 import numpy as np
+
 from sensorimotor.llm import lstsq, network
 from sensorimotor.llm.adaptive import AdaptiveSchedule, Params, adapt
 from sensorimotor.llm.errors import InvalidParameterError, NotFittedError, ShapeMismatchError

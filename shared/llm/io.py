@@ -7,6 +7,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+
 from sensorimotor.llm.adaptive import AdaptiveSchedule
 from sensorimotor.llm.errors import ModelFileError
 

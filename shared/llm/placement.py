@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+from sklearn.cluster import KMeans
+from threadpoolctl import threadpool_limits
+
 from sensorimotor.llm.errors import EmptyDataError, InvalidParameterError
 from sensorimotor.som import SOM, SOMSchedule, near_square_shape
-from sklearn.cluster import KMeans
 
 PLACEMENTS = ("kmeans", "som", "random")
 
@@ -46,7 +48,9 @@ def place_prototypes(
         if n_nodes == 1:
             return X.mean(axis=0, keepdims=True)
         km = KMeans(n_clusters=n_nodes, init="random", n_init=3, random_state=seed)
-        return km.fit(X).cluster_centers_.astype(np.float64)
+        # one thread: KMeans' OpenMP pool oversubscribes a busy machine (1 s instead of 5 ms)
+        with threadpool_limits(limits=1):
+            return km.fit(X).cluster_centers_.astype(np.float64)
     topology = som_topology if som_topology is not None else near_square_shape(n_nodes)
     som = SOM(topology, SOMSchedule(n_epochs=som_epochs), random_state=seed).fit(X)
     if som.prototypes_.shape[0] != n_nodes:

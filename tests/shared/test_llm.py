@@ -1,0 +1,252 @@
+"""Tests of the LLM networks (sensorimotor.llm)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sensorimotor.llm import (
+    AdaptiveSchedule,
+    EmptyDataError,
+    InvalidParameterError,
+    LLMClassifier,
+    LLMRegressor,
+    ModelFileError,
+    NonFiniteInputError,
+    NotFittedError,
+    ShapeMismatchError,
+    load,
+    network,
+)
+
+
+def smooth_map(X: np.ndarray) -> np.ndarray:
+    return np.c_[np.sin(2.0 * X[:, 0]) * X[:, 1], np.cos(3.0 * X[:, 1]) + X[:, 0] ** 2]
+
+
+@pytest.fixture(scope="module")
+def data_2d():
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-1, 1, (1500, 2))
+    Xt = rng.uniform(-1, 1, (400, 2))
+    return X, smooth_map(X), Xt, smooth_map(Xt)
+
+
+def rmse(a, b) -> float:
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+# ---------------------------------------------------------------- the paper's properties
+def test_one_node_learns_affine_map_exactly():
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(200, 3))
+    B = rng.normal(size=(2, 3))
+    Y = X @ B.T + np.array([0.5, -2.0])
+    net = LLMRegressor(n_nodes=1, ridge=0.0).fit(X, Y)
+    Xt = rng.normal(size=(50, 3))
+    assert np.allclose(net.predict(Xt), Xt @ B.T + np.array([0.5, -2.0]), atol=1e-8)
+    assert np.allclose(net.jacobians_[0], B, atol=1e-8)
+
+
+def test_one_node_adaptive_rules_converge_to_affine_map():
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(300, 2))
+    B = np.array([[1.5, -0.5]])
+    Y = X @ B.T + 0.3
+    sched = AdaptiveSchedule(n_epochs=40, batch_size=1, eps_start=(0.0, 0.5, 0.5),
+                             eps_end=(0.0, 0.01, 0.1))
+    net = LLMRegressor(n_nodes=1, fit_method="adaptive", schedule=sched).fit(X, Y)
+    assert rmse(net.predict(X), Y) < 1e-3
+    assert np.allclose(net.jacobians_[0], B, atol=1e-2)
+
+
+def test_softmax_is_continuous_where_winner_take_all_jumps():
+    rng = np.random.default_rng(3)
+    X = rng.uniform(-1, 1, (400, 1))
+    Y = np.abs(X) + 0.5 * (X > 0)  # a kinked, stepped target gives distinct node maps
+    line = np.linspace(-1, 1, 4001)[:, None]
+    step = line[1, 0] - line[0, 0]
+    soft = LLMRegressor(n_nodes=4, beta_train=math.inf, beta_recall=2.0).fit(X, Y)
+    wta = LLMRegressor(n_nodes=4, beta_train=math.inf).fit(X, Y)
+    jump_soft = np.abs(np.diff(soft.predict(line)[:, 0])).max()
+    jump_wta = np.abs(np.diff(wta.predict(line)[:, 0])).max()
+    assert jump_wta > 0.05  # a discontinuity at a Voronoi border
+    assert jump_soft < 50 * step  # Lipschitz-small steps everywhere
+    assert jump_wta > 20 * jump_soft
+
+
+def test_error_falls_as_nodes_are_added(data_2d):
+    X, Y, Xt, Yt = data_2d
+    errors = [rmse(LLMRegressor(n_nodes=n, beta_train=2.0).fit(X, Y).predict(Xt), Yt)
+              for n in (1, 4, 16, 64)]
+    assert all(a > b for a, b in zip(errors, errors[1:], strict=False)), errors
+    assert errors[-1] < errors[0] / 20
+
+
+@pytest.mark.parametrize("placement", ["kmeans", "som", "random"])
+@pytest.mark.parametrize("fit_method", ["lstsq", "adaptive", "both"])
+def test_every_placement_and_fit_learns_the_smooth_map(data_2d, placement, fit_method):
+    X, Y, Xt, Yt = data_2d
+    sched = AdaptiveSchedule(n_epochs=10, batch_size=32)
+    net = LLMRegressor(n_nodes=16, placement=placement, fit_method=fit_method,
+                       schedule=sched).fit(X, Y)
+    assert rmse(net.predict(Xt), Yt) < 0.08 * Yt.std()
+
+
+def _blobs(rng, centres, n_per=100, spread=0.05):
+    return np.vstack([c + spread * rng.normal(size=(n_per, 2)) for c in centres])
+
+
+def _n_clusters(points: np.ndarray, tol: float) -> int:
+    labels = -np.ones(len(points), int)
+    k = 0
+    for i in range(len(points)):
+        if labels[i] < 0:
+            labels[np.linalg.norm(points - points[i], axis=1) < tol] = k
+            k += 1
+    return k
+
+
+def test_activity_weighted_rule_clusters_prototypes_for_small_beta():
+    rng = np.random.default_rng(5)
+    centres = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], float)
+    X = _blobs(rng, centres)
+    Y = np.zeros((len(X), 1))
+    sched = AdaptiveSchedule(n_epochs=60, batch_size=8, eps_start=(0.3, 0.1, 0.1),
+                             eps_end=(0.01, 0.01, 0.01))
+    common = dict(n_nodes=8, placement="random", fit_method="adaptive", activity_weighted=True,
+                  schedule=sched, standardize=False, normalize_distance=False)
+    cold = LLMRegressor(beta_train=0.5, **common).fit(X, Y)  # below the critical beta
+    hot = LLMRegressor(beta_train=60.0, **common).fit(X, Y)
+    # small beta: every prototype coalesces at the (weighted) mean of the data
+    assert np.abs(cold.prototypes_ - X.mean(axis=0)).max() < 0.05
+    assert _n_clusters(cold.prototypes_, 0.1) == 1
+    # large beta: the single cluster has split, at least one cluster per blob
+    assert _n_clusters(hot.prototypes_, 0.1) >= 4
+    near = np.linalg.norm(hot.prototypes_[:, None] - centres[None], axis=2).min(axis=0)
+    assert near.max() < 0.15
+
+
+def test_wta_joint_and_local_lstsq_agree(data_2d):
+    X, Y, Xt, _ = data_2d
+    a = LLMRegressor(n_nodes=9, beta_train=math.inf, lstsq_mode="joint").fit(X, Y)
+    b = LLMRegressor(n_nodes=9, beta_train=math.inf, lstsq_mode="local").fit(X, Y)
+    assert np.allclose(a.predict(Xt), b.predict(Xt), atol=1e-6)
+
+
+def test_joint_lstsq_fits_the_blended_output_at_least_as_well(data_2d):
+    X, Y, _, _ = data_2d
+    a = LLMRegressor(n_nodes=9, beta_train=1.0, lstsq_mode="joint", ridge=1e-6).fit(X, Y)
+    b = LLMRegressor(n_nodes=9, beta_train=1.0, lstsq_mode="local", ridge=1e-6).fit(X, Y)
+    assert rmse(a.predict(X), Y) <= rmse(b.predict(X), Y) + 1e-9
+
+
+# ---------------------------------------------------------------- invariants
+@settings(max_examples=30, deadline=None)
+@given(beta=st.floats(0.01, 50.0), seed=st.integers(0, 1000))
+def test_activities_are_a_partition_of_unity(beta, seed):
+    rng = np.random.default_rng(seed)
+    d = rng.uniform(0, 10, (7, 5))
+    g = network.activities(d, beta)
+    assert np.all(g >= 0) and np.allclose(g.sum(axis=1), 1.0)
+    assert np.all(np.argmax(g, axis=1) == np.argmin(d, axis=1))
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 1000), n_nodes=st.integers(1, 6), beta=st.floats(0.1, 20.0))
+def test_a_constant_target_is_reproduced_everywhere(seed, n_nodes, beta):
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(60, 3))
+    Y = np.tile([2.0, -1.0], (60, 1))
+    net = LLMRegressor(n_nodes=n_nodes, beta_train=beta, random_state=seed).fit(X, Y)
+    assert np.allclose(net.predict(rng.normal(size=(10, 3))), [2.0, -1.0], atol=1e-5)
+
+
+def test_fit_is_deterministic_for_a_seed(data_2d):
+    X, Y, Xt, _ = data_2d
+    kw = dict(n_nodes=8, fit_method="both", schedule=AdaptiveSchedule(n_epochs=3), random_state=4)
+    a = LLMRegressor(**kw).fit(X, Y).predict(Xt)
+    b = LLMRegressor(**kw).fit(X, Y).predict(Xt)
+    assert np.array_equal(a, b)
+
+
+# ---------------------------------------------------------------- classification
+def test_classifier_separates_blobs_and_gives_proper_probabilities():
+    rng = np.random.default_rng(2)
+    centres = np.array([[0, 0], [3, 0], [0, 3]], float)
+    X = _blobs(rng, centres, n_per=60, spread=0.7)
+    y = np.repeat(np.array(["a", "b", "c"]), 60)
+    Xt = _blobs(rng, centres, n_per=30, spread=0.7)
+    yt = np.repeat(np.array(["a", "b", "c"]), 30)
+    clf = LLMClassifier(n_nodes=6, beta_train=2.0).fit(X, y)
+    assert clf.score(Xt, yt) > 0.95
+    proba = clf.predict_proba(Xt)
+    assert proba.shape == (90, 3) and np.allclose(proba.sum(axis=1), 1.0) and np.all(proba >= 0)
+    assert set(clf.predict(Xt)) <= {"a", "b", "c"}
+
+
+def test_stratified_placement_gives_every_class_a_node():
+    rng = np.random.default_rng(0)
+    X = np.vstack([rng.normal(0, 1, (200, 2)), rng.normal(5, 0.1, (5, 2))])
+    y = np.r_[np.zeros(200, int), np.ones(5, int)]
+    clf = LLMClassifier(n_nodes=4, stratified=True).fit(X, y)
+    assert np.linalg.norm(clf.prototypes_ - 5.0, axis=1).min() < 0.5
+
+
+# ---------------------------------------------------------------- errors
+def test_errors_for_bad_shapes_empty_and_non_finite_data():
+    X = np.zeros((10, 2))
+    net = LLMRegressor(n_nodes=2)
+    with pytest.raises(ShapeMismatchError):
+        net.fit(X, np.zeros((9, 1)))
+    with pytest.raises(ShapeMismatchError):
+        net.fit(np.zeros(10), np.zeros(10))
+    with pytest.raises(EmptyDataError):
+        net.fit(np.zeros((0, 2)), np.zeros((0, 1)))
+    with pytest.raises(EmptyDataError):
+        LLMRegressor(n_nodes=20).fit(X, np.zeros(10))
+    bad = X.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(NonFiniteInputError):
+        net.fit(bad, np.zeros(10))
+    with pytest.raises(NotFittedError):
+        net.predict(X)
+    rng = np.random.default_rng(0)
+    net.fit(rng.normal(size=(10, 2)), np.zeros(10))
+    with pytest.raises(ShapeMismatchError):
+        net.predict(np.zeros((3, 5)))
+    with pytest.raises(NonFiniteInputError):
+        net.predict(np.full((1, 2), np.inf))
+    for kwargs in ({"beta_train": 0.0}, {"placement": "grid"}, {"fit_method": "sgd"},
+                   {"n_nodes": 0}, {"ridge": -1.0}):
+        with pytest.raises(InvalidParameterError):
+            LLMRegressor(**kwargs).fit(rng.normal(size=(10, 2)), np.zeros(10))
+    with pytest.raises(ValueError):  # the errors are ValueErrors too
+        net.predict(np.zeros((3, 5)))
+
+
+def test_save_load_round_trip(tmp_path, data_2d):
+    X, Y, Xt, _ = data_2d
+    net = LLMRegressor(n_nodes=5, beta_train=3.0, beta_recall=1.0, fit_method="both",
+                       schedule=AdaptiveSchedule(n_epochs=2)).fit(X, Y)
+    net.save(tmp_path / "reg.npz")
+    back = LLMRegressor.load(tmp_path / "reg.npz")
+    assert np.array_equal(back.predict(Xt), net.predict(Xt))
+    assert back.get_params() == net.get_params()
+    labels = (X[:, 0] > 0).astype(int)
+    clf = LLMClassifier(n_nodes=4).fit(X, labels)
+    clf.save(tmp_path / "clf.npz")
+    back_clf = load(tmp_path / "clf.npz")
+    assert isinstance(back_clf, LLMClassifier)
+    assert np.array_equal(back_clf.predict(Xt), clf.predict(Xt))
+    with pytest.raises(InvalidParameterError):
+        LLMClassifier.load(tmp_path / "reg.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a model")
+    with pytest.raises(ModelFileError):
+        load(tmp_path / "junk.npz")
+    with pytest.raises(ModelFileError):
+        load(tmp_path / "missing.npz")
