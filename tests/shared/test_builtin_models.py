@@ -1,0 +1,85 @@
+"""The built-in robot PSOMs: stable names, shapes, speed and accuracy by forward kinematics."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from sensorimotor.errors import InvalidInputError
+from sensorimotor.kinematics import puma
+from sensorimotor.kinematics import redundant_arm as ra
+from sensorimotor.models import BUILTIN_MODELS, build
+from sensorimotor.psom import PSOM, grid_points
+
+
+def test_names_and_shapes_are_stable():
+    assert set(BUILTIN_MODELS) == {"puma-ik", "puma-position", "redundant-arm"}
+    expected = {
+        "puma-ik": ((3,) * 6, puma.PUMA_DIMS),
+        "puma-position": ((5,) * 3, puma.POSITION_DIMS),
+        "redundant-arm": ((5,) * 4, ra.ARM_DIMS),
+    }
+    for name, (shape, dims) in expected.items():
+        model = build(name)
+        assert model.grid_shape == shape and model.dims_ == dims
+    with pytest.raises(InvalidInputError, match="puma-ik"):
+        build("scara")
+
+
+@pytest.mark.parametrize("name", sorted(BUILTIN_MODELS))
+def test_factories_are_fast_and_prototypes_are_the_kinematics(name):
+    t0 = time.perf_counter()
+    model = BUILTIN_MODELS[name]()
+    assert time.perf_counter() - t0 < 1.0
+    s = grid_points(model.nodes)
+    embed = {"puma-ik": puma.embed, "puma-position": puma.embed_position,
+             "redundant-arm": ra.embed}[name]
+    np.testing.assert_allclose(model.prototypes_, embed(s))
+    # The search box is the training box of joint angles.
+    assert np.all(model.lower_ <= s.min(axis=0)) and np.all(model.upper_ >= s.max(axis=0))
+    clone = PSOM.from_dict(model.to_dict())
+    assert clone.content_hash() == model.content_hash()
+
+
+def _complete_angles(model, targets, dims, n_joints):
+    """Joint angles (B, n_joints) completed from targets (B, len(dims)) given by name."""
+    X = np.full((len(targets), model.D), np.nan)
+    for j, name in enumerate(dims):
+        X[:, model.dims_.index(name)] = targets[:, j]
+    return model.complete_batch(X, n_starts=2).x[:, :n_joints]
+
+
+def test_puma_position_inverts_to_a_tenth_of_a_millimetre():
+    rng = np.random.default_rng(7)
+    q_true = puma.sample_joints(40, rng, 3)
+    targets = puma.position(q_true)
+    q = _complete_angles(build("puma-position"), targets, ["x", "y", "z"], 3)
+    err = np.linalg.norm(puma.position(q) - targets, axis=1)
+    assert err.mean() < 2e-4 and err.max() < 1e-3
+
+
+def test_puma_ik_reaches_poses_with_small_position_nrms():
+    rng = np.random.default_rng(8)
+    q_true = puma.sample_joints(40, rng)
+    w = puma.embed(q_true)
+    model = build("puma-ik")
+    X = w.copy()
+    X[:, :6] = np.nan
+    q = model.complete_batch(X).x[:, :6]
+    err = np.linalg.norm(puma.fk(q).position - w[:, 6:9], axis=1)
+    spread = np.sqrt(((w[:, 6:9] - w[:, 6:9].mean(0)) ** 2).sum(1).mean())
+    assert np.sqrt((err**2).mean()) / spread < 0.045
+
+
+def test_redundant_arm_positions_with_the_soft_joint_variance_constraint():
+    targets = np.array([[0.0, 1.2, 0.0], [0.8, 1.6, -0.4], [-0.8, 0.8, 0.4]])
+    model = build("redundant-arm")
+    x, c = model.named_query(given={"x": 0, "y": 0, "z": 0, "joint_variance": 0.0},
+                             weights={"joint_variance": 0.01})
+    X = np.tile(x, (3, 1))
+    X[:, 4:7] = targets
+    q = model.complete_batch(X, c).x[:, :4]
+    assert np.linalg.norm(ra.fk(q) - targets, axis=1).max() < 0.004
+    np.testing.assert_allclose(q[:, 2], q[:, 3], atol=np.deg2rad(1.0))
