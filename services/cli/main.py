@@ -19,6 +19,8 @@ COMMAND_MODULES = (
     "sensorimotor_services.cli.demo",
     "sensorimotor_services.cli.bench",
     "sensorimotor_services.cli.reproduce",
+    "sensorimotor_services.cli.up",
+    "sensorimotor_services.cli.serve",
 )
 
 

@@ -1,0 +1,183 @@
+"""``sensorimotor up``: the whole system on this machine, each service in its own process.
+
+It starts a Zenoh router (``sensorimotor serve router``), then each service
+(``sensorimotor serve NAME``) in the order of the registry, waits until each holds
+its liveliness token, prints where to reach the system, and on Ctrl-C (or SIGTERM)
+stops the services, then the router. Children also end if ``up`` itself is killed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+from sensorimotor.service.client import AliveServices
+from sensorimotor.service.config import (
+    DEFAULT_ROUTER_ENDPOINT,
+    check_endpoint,
+    endpoint_port,
+    open_session,
+    remote_settings,
+)
+from sensorimotor.service.errors import ConfigError, ServiceError
+from sensorimotor.service.keys import DEFAULT_NAMESPACE, check_namespace
+from sensorimotor_services import registry
+from sensorimotor_services.common import PARENT_ENV, setup_logging
+
+START_TIMEOUT = 60.0
+STOP_TIMEOUT = 10.0
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "up", help="start the whole system here (router, PSOM server, gateway)",
+        description="Start a Zenoh router and every service, each in its own process; "
+                    "print the gateway URL and the Zenoh endpoint; Ctrl-C stops everything.")
+    names = registry.available()
+    parser.add_argument("--services", metavar="LIST",
+                        help=f"comma-separated subset to start (default: {','.join(names)})")
+    parser.add_argument("--zenoh-endpoint", default=DEFAULT_ROUTER_ENDPOINT, metavar="ENDPOINT",
+                        help=f"where the router listens (default {DEFAULT_ROUTER_ENDPOINT})")
+    parser.add_argument("--namespace", default=DEFAULT_NAMESPACE,
+                        help=f"key expression prefix (default {DEFAULT_NAMESPACE})")
+    parser.add_argument("--log-level", default="INFO",
+                        choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    for name in names:
+        module = registry.load(name)
+        if hasattr(module, "add_up_arguments"):
+            module.add_up_arguments(parser.add_argument_group(name))
+    parser.set_defaults(func=run)
+
+
+@dataclass
+class Child:
+    name: str
+    process: subprocess.Popen
+
+
+def _chosen(args: argparse.Namespace) -> list[str]:
+    known = registry.available()
+    if not args.services:
+        return [n for n in known
+                if getattr(registry.load(n), "in_up", lambda _a: True)(args)]
+    wanted = [s.strip() for s in args.services.split(",") if s.strip()]
+    unknown = [s for s in wanted if s not in known]
+    if unknown:
+        raise ConfigError(f"unknown service(s) {unknown}; known: {', '.join(known)}")
+    return [n for n in known if n in wanted]
+
+
+def _spawn(argv: list[str]) -> subprocess.Popen:
+    env = {**os.environ, PARENT_ENV: str(os.getpid())}
+    return subprocess.Popen([sys.executable, "-m", "sensorimotor_services.cli.main", *argv],
+                            env=env)
+
+
+def _wait_for_port(endpoint: str, process: subprocess.Popen, timeout: float) -> None:
+    host = endpoint.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
+    port = endpoint_port(endpoint)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise ConfigError(f"the router exited ({process.returncode}): is {endpoint} in use?")
+        try:
+            with socket.create_connection((host, port), timeout=0.2):
+                return
+        except OSError:
+            time.sleep(0.02)
+    raise ConfigError(f"the router did not listen on {endpoint} within {timeout:g} s")
+
+
+def run(args: argparse.Namespace) -> int:
+    setup_logging(args.log_level)
+    endpoint = check_endpoint(args.zenoh_endpoint)
+    namespace = check_namespace(args.namespace)
+    names = _chosen(args)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    children: list[Child] = []
+    common = ["--namespace", namespace, "--log-level", args.log_level]
+    try:
+        router = _spawn(["serve", "router", "--listen", endpoint, *common])
+        children.append(Child("router", router))
+        _wait_for_port(endpoint, router, 10.0)
+        with open_session(remote_settings(endpoint, namespace)) as session, \
+                AliveServices(session, remote_settings(endpoint, namespace).keys) as alive:
+            for name in names:
+                module = registry.load(name)
+                extra = module.up_argv(args) if hasattr(module, "up_argv") else []
+                children.append(Child(name, _spawn(["serve", name, "--connect", endpoint,
+                                                    *common, *extra])))
+            _wait_started(children, alive, names, stop)
+            if not stop.is_set():
+                _banner(args, endpoint, namespace, names, children)
+                _watch(children, stop)
+        return 0 if all(c.process.returncode in (None, 0) for c in children) else 1
+    except ServiceError as exc:
+        print(f"sensorimotor up: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        _stop_all(children)
+
+
+def _wait_started(children: list[Child], alive: AliveServices, names: list[str],
+                  stop: threading.Event) -> None:
+    deadline = time.monotonic() + START_TIMEOUT
+    while not stop.is_set():
+        dead = [c for c in children if c.process.poll() is not None]
+        if dead:
+            raise ConfigError(f"{dead[0].name} exited with code {dead[0].process.returncode} "
+                              "while starting (see its log above)")
+        if alive.wait_for(names, 0.1):
+            return
+        if time.monotonic() > deadline:
+            missing = [n for n in names if not alive.is_alive(n)]
+            raise ConfigError(f"{', '.join(missing)} did not start within {START_TIMEOUT:g} s")
+
+
+def _banner(args, endpoint: str, namespace: str, names: list[str], children) -> None:
+    lines = ["", "sensorimotor is up:"]
+    if "gateway" in names:
+        url = registry.load("gateway").url(args)
+        lines += [f"  gateway        {url}   (API docs: {url}/docs)"]
+    lines += [f"  zenoh endpoint {endpoint}   (namespace {namespace})",
+              "  processes      " + ", ".join(f"{c.name} {c.process.pid}" for c in children)]
+    if "gateway" in names:
+        url = registry.load("gateway").url(args)
+        lines += ["  try:", f"    curl -s {url}/v1/models/puma-ik/complete "
+                  "-H 'content-type: application/json' \\",
+                  "      -d '{\"given\": {\"x\": 0.6579, \"y\": -0.0197, \"z\": -0.0314}}'"]
+    lines += ["Ctrl-C stops everything.", ""]
+    print("\n".join(lines), flush=True)
+
+
+def _watch(children: list[Child], stop: threading.Event) -> None:
+    """Until Ctrl-C/SIGTERM, or until a child dies (then everything stops)."""
+    while not stop.wait(0.2):
+        for child in children:
+            if child.process.poll() is not None:
+                print(f"sensorimotor up: {child.name} exited with code "
+                      f"{child.process.returncode}; stopping everything", file=sys.stderr)
+                return
+
+
+def _stop_all(children: list[Child]) -> None:
+    """SIGTERM the services (newest first), then the router; SIGKILL what hangs."""
+    for child in reversed(children):
+        if child.process.poll() is None:
+            child.process.send_signal(signal.SIGTERM)
+        try:
+            child.process.wait(STOP_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            print(f"sensorimotor up: {child.name} did not stop in {STOP_TIMEOUT:g} s; killing it",
+                  file=sys.stderr)
+            child.process.kill()
+            child.process.wait()

@@ -1,0 +1,84 @@
+"""What every service process shares: Zenoh options from the command line and environment,
+and logging."""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import logging
+import os
+import signal
+import sys
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from sensorimotor.service.config import DEFAULT_ROUTER_ENDPOINT, ZenohSettings
+from sensorimotor.service.keys import DEFAULT_NAMESPACE
+
+PARENT_ENV = "SENSORIMOTOR_PARENT_PID"
+_LOOPBACK_HOSTS = ("127.", "localhost", "[::1]")
+
+
+class CommonSettings(BaseSettings):
+    """Zenoh settings every service reads from the environment (``SENSORIMOTOR_*``)."""
+
+    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_", frozen=True,
+                                      extra="ignore")
+
+    namespace: str = Field(DEFAULT_NAMESPACE, description="key expression prefix")
+    zenoh_endpoint: str = Field(DEFAULT_ROUTER_ENDPOINT, description="the router's endpoint")
+    zenoh_mode: str | None = Field(None, description="peer or client (default: by endpoint)")
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("Zenoh")
+    group.add_argument("--connect", metavar="ENDPOINT",
+                       help="the Zenoh router to join (default $SENSORIMOTOR_ZENOH_ENDPOINT or "
+                       f"{DEFAULT_ROUTER_ENDPOINT})")
+    group.add_argument("--namespace", metavar="NS",
+                       help=f"key expression prefix (default {DEFAULT_NAMESPACE})")
+    group.add_argument("--mode", choices=("peer", "client"),
+                       help="peer (default for a loopback router) or client (default for a "
+                       "router on another host)")
+    group.add_argument("--log-level", default="INFO",
+                       choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="default INFO")
+
+
+def is_loopback_endpoint(endpoint: str) -> bool:
+    address = endpoint.split("/", 1)[-1]
+    return address.startswith(_LOOPBACK_HOSTS)
+
+
+def zenoh_settings_from(args: argparse.Namespace) -> ZenohSettings:
+    """Zenoh settings from ``--connect/--namespace/--mode`` over the environment.
+
+    A router on loopback is joined as a peer (listening on loopback only); a router
+    elsewhere as a client, so that nothing listens beyond this machine by default.
+    """
+    env = CommonSettings()
+    endpoint = getattr(args, "connect", None) or env.zenoh_endpoint
+    mode = getattr(args, "mode", None) or env.zenoh_mode or (
+        "peer" if is_loopback_endpoint(endpoint) else "client")
+    namespace = getattr(args, "namespace", None) or env.namespace
+    return ZenohSettings(mode=mode, connect=(endpoint,), namespace=namespace)  # type: ignore
+
+
+def setup_logging(level: str = "INFO") -> None:
+    logging.basicConfig(level=getattr(logging, level, logging.INFO), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    import zenoh
+
+    zenoh.init_log_from_env_or("error")
+
+
+def die_with_parent() -> None:
+    """If started by ``sensorimotor up``, end when it ends, even if it is killed (Linux)."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent:
+        return
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    if str(os.getppid()) != parent:  # the parent died before we got here
+        os.kill(os.getpid(), signal.SIGTERM)

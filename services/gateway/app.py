@@ -1,0 +1,65 @@
+"""The gateway application: ``create_app(settings, zenoh_settings)``; nothing happens at import."""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import Depends, FastAPI
+
+from sensorimotor import __version__
+from sensorimotor.service.config import ZenohSettings
+from sensorimotor_services.gateway import handlers
+from sensorimotor_services.gateway.deps import require_token
+from sensorimotor_services.gateway.link import ZenohLink
+from sensorimotor_services.gateway.middleware import GatewayMiddleware
+from sensorimotor_services.gateway.routes import completions, health, models
+from sensorimotor_services.gateway.settings import GatewaySettings
+
+log = logging.getLogger("sensorimotor.service.gateway")
+
+DESCRIPTION = """\
+Completion queries on PSOM associative memories (partial vectors and weights), and the
+models they run on. The gateway talks to the PSOM server over Zenoh.
+
+Errors are JSON: `{"error": {"code", "status", "message", "where"}}`.
+"""
+
+
+def create_app(settings: GatewaySettings, zenoh_settings: ZenohSettings, *,
+               announce: bool = True) -> FastAPI:
+    """Build the gateway; its Zenoh session opens in the lifespan (startup) and closes after.
+
+    With ``announce=False`` the liveliness token waits for ``app.state.link.announce()``
+    (called by ``sensorimotor serve gateway`` once uvicorn listens).
+    """
+    link = ZenohLink(zenoh_settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        link.open()
+        if announce:
+            link.announce()
+        log.info("gateway started (pid %d): http://%s:%d, namespace %s, %s mode, connect %s",
+                 os.getpid(), settings.host, settings.port, zenoh_settings.namespace,
+                 zenoh_settings.mode, ",".join(zenoh_settings.connect) or "-")
+        try:
+            yield
+        finally:
+            link.close()
+            log.info("gateway stopped")
+
+    app = FastAPI(title="sensorimotor gateway", version=__version__, description=DESCRIPTION,
+                  lifespan=lifespan)
+    app.state.settings = settings
+    app.state.link = link
+    handlers.install(app)
+    app.include_router(health.router)
+    protected = [Depends(require_token)]
+    app.include_router(models.router, dependencies=protected)
+    app.include_router(completions.router, dependencies=protected)
+    app.add_middleware(GatewayMiddleware, settings=settings,
+                       link_of=lambda scope: link if link.session is not None else None)
+    return app

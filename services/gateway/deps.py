@@ -1,0 +1,76 @@
+"""FastAPI dependencies of the gateway, as ``Annotated`` aliases."""
+
+from __future__ import annotations
+
+import hmac
+from typing import Annotated
+
+from fastapi import Depends, Path, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from sensorimotor.service.errors import NotFoundError, ServiceError
+from sensorimotor.service.keys import NAME_PATTERN, is_valid_name
+from sensorimotor_services.gateway.link import ZenohLink
+from sensorimotor_services.gateway.settings import GatewaySettings
+
+
+class UnauthorizedError(ServiceError):
+    """The bearer token is missing or wrong."""
+
+    code = "unauthorized"
+    status = 401
+
+
+class InvalidNameError(ServiceError):
+    code = "invalid_model"
+    status = 422
+
+
+def get_settings(request: Request) -> GatewaySettings:
+    return request.app.state.settings
+
+
+def get_link(request: Request) -> ZenohLink:
+    return request.app.state.link
+
+
+SettingsDep = Annotated[GatewaySettings, Depends(get_settings)]
+LinkDep = Annotated[ZenohLink, Depends(get_link)]
+
+_bearer = HTTPBearer(auto_error=False, description="the API token (SENSORIMOTOR_API_TOKEN); "
+                     "required when the gateway is bound beyond loopback")
+
+
+def require_token(settings: SettingsDep, credentials: Annotated[
+        HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> None:
+    """Check the bearer token when the gateway has one (always, off loopback)."""
+    if settings.api_token is None:
+        return
+    expected = settings.api_token.get_secret_value().encode()
+    given = credentials.credentials.encode() if credentials is not None else b""
+    if credentials is None or not hmac.compare_digest(given, expected):
+        raise UnauthorizedError("send the API token as 'Authorization: Bearer <token>'",
+                                where="Authorization")
+
+
+_NAME_DOC = "model name: 1-64 letters, digits, '_', '.' or '-'"
+
+
+def existing_model(name: Annotated[str, Path(description=_NAME_DOC,
+                                             examples=["puma-ik"])]) -> str:
+    """The name of a model to read or use; a name no model can have is 404."""
+    if not is_valid_name(name):
+        raise NotFoundError(f"no model can be named {name!r} ({_NAME_DOC})", where="name")
+    return name
+
+
+def new_model(name: Annotated[str, Path(description=_NAME_DOC, examples=["parabola"])]) -> str:
+    """The name of a model to create or replace; an invalid name is 422."""
+    if not is_valid_name(name):
+        raise InvalidNameError(f"{name!r} cannot name a model; pattern {NAME_PATTERN}",
+                               where="name")
+    return name
+
+
+ModelName = Annotated[str, Depends(existing_model)]
+NewModelName = Annotated[str, Depends(new_model)]

@@ -1,0 +1,103 @@
+"""The gateway's side of Zenoh: one session, liveliness of the services, queries, recording.
+
+The gateway never imports the PSOM server: everything goes through these queries.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import zenoh
+
+from sensorimotor.service import messages
+from sensorimotor.service.client import AliveServices, query_async
+from sensorimotor.service.config import ZenohSettings, open_session
+from sensorimotor.service.errors import InvalidMessageError, ServiceUnavailableError
+from sensorimotor.service.keys import Keys
+
+log = logging.getLogger("sensorimotor.service.gateway")
+
+SERVICE_NAME = "gateway"
+PSOM = "psom"
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+class ZenohLink:
+    """Opened in the gateway's lifespan; closed when it ends."""
+
+    def __init__(self, zenoh_settings: ZenohSettings) -> None:
+        self.zenoh_settings = zenoh_settings
+        self.keys: Keys = zenoh_settings.keys
+        self.session: zenoh.Session | None = None
+        self.alive: AliveServices | None = None
+        self._token: Any = None
+        self._http: zenoh.Publisher | None = None
+
+    def open(self) -> None:
+        self.session = open_session(self.zenoh_settings)
+        self.alive = AliveServices(self.session, self.keys)
+        self._http = self.session.declare_publisher(
+            self.keys.http_exchange(), encoding=JSON,
+            congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def announce(self) -> None:
+        """Declare the gateway's liveliness token (once it accepts HTTP connections)."""
+        if self.session is not None and self._token is None:
+            self._token = self.session.liveliness().declare_token(self.keys.alive(SERVICE_NAME))
+
+    def close(self) -> None:
+        for entity in (self._token, self._http, self.alive):
+            if entity is not None:
+                (entity.close if isinstance(entity, AliveServices) else entity.undeclare)()
+        self._token = self._http = self.alive = None
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+    def services(self) -> dict[str, bool]:
+        """Alive services by name (the PSOM server always listed)."""
+        names = self.alive.names() if self.alive else []
+        return {PSOM: False, **{name: True for name in names}}
+
+    async def ask(self, key: str, payload: bytes | None, timeout: float,
+                  service: str = PSOM) -> bytes:
+        """Query ``key`` and return the reply's JSON bytes; typed errors otherwise.
+
+        A service whose liveliness token is absent answers 503 at once.
+        """
+        if self.session is None or self.alive is None:
+            raise ServiceUnavailableError("the gateway is not connected to Zenoh")
+        if not self.alive.is_alive(service):
+            raise ServiceUnavailableError(
+                f"the {service} service is not running (no liveliness token "
+                f"{self.keys.alive(service)}); start it with 'sensorimotor up' or "
+                f"'sensorimotor serve {service}'", where=service)
+        return await query_async(self.session, key, payload=payload, timeout=timeout,
+                                 parse=False)
+
+    def recording(self) -> bool:
+        """Whether anyone subscribes to the gateway's HTTP exchanges."""
+        return self._http is not None and self._http.matching_status.matching
+
+    def record(self, document: dict[str, Any], request_body: bytes, reply_body: bytes) -> None:
+        """Publish one ``http-exchange``; bodies go in as JSON when they are JSON."""
+        if self._http is None:
+            return
+        try:
+            head = messages.dumps(document)
+            payload = (head[:-1] + b',"request_body":' + _json_text(request_body)
+                       + b',"reply_body":' + _json_text(reply_body) + b"}")
+            self._http.put(payload, encoding=JSON)
+        except (zenoh.ZError, ValueError) as exc:
+            log.warning("could not publish an HTTP exchange: %s", exc)
+
+
+def _json_text(body: bytes) -> bytes:
+    if not body:
+        return b"null"
+    try:
+        messages.loads(body)
+    except InvalidMessageError:
+        return messages.dumps(body.decode("utf-8", "replace"))
+    return body

@@ -1,0 +1,64 @@
+"""``sensorimotor serve gateway``: the gateway on uvicorn."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+
+import uvicorn
+from pydantic import ValidationError
+
+from sensorimotor.service.config import ZenohSettings
+from sensorimotor.service.errors import ConfigError
+from sensorimotor_services.gateway.app import create_app
+from sensorimotor_services.gateway.settings import load_settings
+
+DESCRIPTION = "the HTTP gateway (FastAPI): completions and models over HTTP"
+DEFAULT_PORT = 8000
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--host", help="address to bind (default 127.0.0.1; any other needs "
+                        "SENSORIMOTOR_API_TOKEN)")
+    parser.add_argument("--port", type=int, help=f"port (default {DEFAULT_PORT})")
+
+
+def add_up_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--port", type=int, default=DEFAULT_PORT,
+                        help=f"the gateway's HTTP port (default {DEFAULT_PORT})")
+    parser.add_argument("--host", default="127.0.0.1", help="the gateway's address")
+
+
+def up_argv(args: argparse.Namespace) -> list[str]:
+    return ["--port", str(args.port), "--host", args.host]
+
+
+def url(args: argparse.Namespace) -> str:
+    """The gateway's URL for ``up``'s banner."""
+    return f"http://{args.host}:{args.port}"
+
+
+class _Server(uvicorn.Server):
+    """uvicorn that announces the gateway (liveliness token) once it is listening."""
+
+    def __init__(self, config: uvicorn.Config, on_started: Callable[[], None]) -> None:
+        super().__init__(config)
+        self._on_started = on_started
+
+    async def startup(self, sockets=None) -> None:
+        await super().startup(sockets)
+        if self.started:
+            self._on_started()
+
+
+def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    try:
+        settings = load_settings(host=args.host, port=args.port)
+    except ValidationError as exc:
+        raise ConfigError("; ".join(e["msg"] for e in exc.errors())) from None
+    app = create_app(settings, zenoh_settings, announce=False)
+    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning",
+                            access_log=False, lifespan="on", timeout_graceful_shutdown=5)
+    server = _Server(config, app.state.link.announce)
+    server.run()
+    return 0 if server.started else 1

@@ -1,0 +1,124 @@
+"""The gateway's one ASGI middleware: body limits (413) and the record of each HTTP exchange.
+
+uvicorn has no body-size limit of its own, so the body is read here, up to the
+limit of its route (model uploads and batches may be larger than the rest), and
+handed to the application; a larger one gets 413 without being read to the end.
+When someone subscribes to the gateway's exchange key, each request and response
+(method, path, status, bodies, latency) is published once the response is sent.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+from sensorimotor.service import messages
+from sensorimotor.service.errors import PayloadTooLargeError
+from sensorimotor_services.gateway.settings import GatewaySettings
+
+ASGIApp = Callable[[dict, Callable, Callable], Awaitable[None]]
+_MODEL_PATH = re.compile(r"^/v1/models/[^/]+/?$")
+_BATCH_PATH = re.compile(r"^/v1/models/[^/]+/complete-batch/?$")
+
+
+def body_limit(settings: GatewaySettings, method: str, path: str) -> int:
+    """The largest body accepted for ``method`` ``path``."""
+    if method == "PUT" and _MODEL_PATH.match(path):
+        return settings.max_model_body_bytes
+    if method == "POST" and _BATCH_PATH.match(path):
+        return settings.max_batch_body_bytes
+    return settings.max_body_bytes
+
+
+class GatewayMiddleware:
+    """Reads the body within its limit, runs the app, records the exchange."""
+
+    def __init__(self, app: ASGIApp, settings: GatewaySettings,
+                 link_of: Callable[[dict], Any]) -> None:
+        self.app = app
+        self.settings = settings
+        self.link_of = link_of
+
+    async def __call__(self, scope: dict, receive: Callable, send: Callable) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = time.time_ns()
+        limit = body_limit(self.settings, scope["method"], scope["path"])
+        link = self.link_of(scope)
+        recording = link is not None and self.settings.record_http and link.recording()
+        status = 500
+        reply = bytearray()
+
+        async def send_and_keep(message: dict) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = message["status"]
+            elif message["type"] == "http.response.body" and recording:
+                reply.extend(message.get("body", b""))
+            await send(message)
+
+        body = await _read_body(scope, receive, limit)
+        if body is None:
+            await _too_large(send_and_keep, limit)
+            body = b""
+        else:
+            await self.app(scope, _replay(body, receive), send_and_keep)
+        if recording:
+            replied = time.time_ns()
+            link.record({
+                "method": scope["method"], "path": scope["path"],
+                "query": scope.get("query_string", b"").decode("latin-1"), "status": status,
+                "request_time": messages.stamp(started), "reply_time": messages.stamp(replied),
+                "latency_ms": (replied - started) / 1e6,
+            }, body, bytes(reply))
+
+
+async def _read_body(scope: dict, receive: Callable, limit: int) -> bytes | None:
+    """The whole request body, or None as soon as it is known to exceed ``limit``."""
+    for name, value in scope.get("headers", ()):
+        if name == b"content-length":
+            try:
+                if int(value) > limit:
+                    return None
+            except ValueError:
+                pass
+            break
+    chunks, size, more = [], 0, True
+    while more:
+        message = await receive()
+        if message["type"] != "http.request":  # the client went away
+            break
+        chunk = message.get("body", b"")
+        size += len(chunk)
+        if size > limit:
+            return None
+        chunks.append(chunk)
+        more = message.get("more_body", False)
+    return b"".join(chunks)
+
+
+def _replay(body: bytes, receive: Callable) -> Callable:
+    """A ``receive`` that gives the app the body already read, then waits for disconnect."""
+    sent = False
+
+    async def replay() -> dict:
+        nonlocal sent
+        if not sent:
+            sent = True
+            return {"type": "http.request", "body": body, "more_body": False}
+        return await receive()
+
+    return replay
+
+
+async def _too_large(send: Callable, limit: int) -> None:
+    error = PayloadTooLargeError(f"the body is larger than this route's limit of {limit} bytes; "
+                                 "send less (e.g. split a batch) or raise the limit")
+    payload = messages.dumps(error.to_body())
+    await send({"type": "http.response.start", "status": error.status, "headers": [
+        (b"content-type", b"application/json"), (b"content-length", str(len(payload)).encode()),
+        (b"connection", b"close")]})
+    await send({"type": "http.response.body", "body": payload})

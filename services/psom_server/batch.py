@@ -1,0 +1,179 @@
+"""Batches are answered in separate processes, so that they cannot starve single queries.
+
+Threads would share the GIL: a thread crunching a 10,000-query batch makes every
+single query wait for the interpreter lock at each of its hundreds of numpy calls.
+A batch process has its own interpreter; the server's thread that waits for it
+holds no lock. Each process gets the raw request bytes and returns the reply bytes
+(parsing, validation, completion and serialisation all happen there), and caches
+the models it was sent by content hash, so a model crosses the pipe once.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import pickle
+import queue
+import signal
+import threading
+from dataclasses import dataclass
+from typing import Any
+
+from sensorimotor.errors import SensorimotorError
+from sensorimotor.service import messages
+from sensorimotor.service.errors import (
+    InternalServiceError,
+    InvalidMessageError,
+    ServiceError,
+    ServiceUnavailableError,
+    error_from_body,
+)
+from sensorimotor_services.psom_server import queries
+from sensorimotor_services.psom_server.store import ServedModel
+
+log = logging.getLogger("sensorimotor.service.psom.batch")
+_CACHE_SIZE = 4
+
+
+@dataclass
+class BatchOutcome:
+    payload: bytes
+    parsed: bool
+
+
+def _answer_batch(model: ServedModel, body: Any, validate_replies: bool) -> bytes:
+    """Everything a parsed batch needs, in the batch process: returns the reply bytes."""
+    messages.validate("completion-batch-request", body)
+    prepared = queries.prepare(model, body["queries"], where="queries")
+    reply = {"results": queries.replies(model, queries.complete(model, prepared))}
+    if validate_replies:
+        messages.validate("completion-batch-reply", reply)
+    try:
+        return messages.dumps(reply)
+    except ValueError as exc:
+        raise InvalidMessageError("a completion is not finite (NaN or infinity): a query is far "
+                                  "outside the model's range") from exc
+
+
+def _worker_main(conn) -> None:
+    """Loop of a batch process: receive jobs until the pipe closes or ``None`` comes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
+    cache: dict[str, ServedModel] = {}
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        name, content_hash, pickled, raw, validate_replies = job
+        parsed = False
+        try:
+            if pickled is not None:
+                psom = pickle.loads(pickled)
+                dims = tuple(psom.dims_)
+                cache[content_hash] = ServedModel(name, psom, "", dims, content_hash,
+                                                  {n: i for i, n in enumerate(dims)})
+                while len(cache) > _CACHE_SIZE:
+                    cache.pop(next(iter(cache)))
+            body = messages.loads(raw)
+            parsed = True
+            conn.send(("ok", _answer_batch(cache[content_hash], body, validate_replies), True))
+        except ServiceError as exc:
+            conn.send(("err", exc.to_body(), parsed))
+        except SensorimotorError as exc:
+            conn.send(("err", InvalidMessageError(str(exc)).to_body(), parsed))
+        except Exception as exc:  # a bug: log the traceback, answer, keep the process
+            log.exception("a batch on %s failed", name)
+            conn.send(("err", InternalServiceError(
+                f"{type(exc).__name__} in a batch: {exc}").to_body(), parsed))
+
+
+class _Process:
+    """One batch process and its end of the pipe."""
+
+    def __init__(self, ctx) -> None:
+        self.conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_worker_main, args=(child,), daemon=True,
+                                   name="psom-batch")
+        self.process.start()
+        child.close()
+        self.sent: set[str] = set()
+
+    def run(self, model: ServedModel, raw: bytes, validate_replies: bool) -> tuple:
+        pickled = None if model.content_hash in self.sent else model.pickled
+        self.conn.send((model.name, model.content_hash, pickled, raw, validate_replies))
+        self.sent.add(model.content_hash)
+        if len(self.sent) > _CACHE_SIZE:  # the process may have evicted some; resend them
+            self.sent = {model.content_hash}
+        return self.conn.recv()
+
+    def close(self) -> None:
+        if self.process.is_alive():
+            self.process.terminate()
+        self.process.join(2.0)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(2.0)
+        self.conn.close()
+
+
+class BatchProcesses:
+    """A few batch processes; :meth:`run` borrows one for a batch."""
+
+    def __init__(self, count: int, *, validate_replies: bool = True) -> None:
+        self._ctx = multiprocessing.get_context("spawn")
+        self.validate_replies = validate_replies
+        self._idle: queue.Queue[_Process] = queue.Queue()
+        self._all: list[_Process] = []
+        self._closed = threading.Event()
+        self._lock = threading.Lock()
+        for _ in range(count):
+            self._add()
+
+    def _add(self) -> None:
+        process = _Process(self._ctx)
+        with self._lock:
+            self._all.append(process)
+        self._idle.put(process)
+
+    def run(self, model: ServedModel, raw: bytes) -> BatchOutcome:
+        """Answer one batch request (raw JSON) on ``model``; raise its error if it failed."""
+        if self._closed.is_set():
+            raise ServiceUnavailableError("the PSOM server is stopping")
+        process = self._idle.get()
+        try:
+            status, body, parsed = process.run(model, raw, self.validate_replies)
+        except (EOFError, OSError, BrokenPipeError) as exc:
+            self._replace(process)
+            if self._closed.is_set():
+                raise ServiceUnavailableError("the PSOM server is stopping") from exc
+            raise InternalServiceError("the batch process died during the batch (out of memory?);"
+                                       " it was restarted") from exc
+        self._idle.put(process)
+        if status == "ok":
+            return BatchOutcome(body, parsed)
+        error = error_from_body(body)
+        error.parsed = parsed  # type: ignore[attr-defined]
+        raise error
+
+    def _replace(self, dead: _Process) -> None:
+        with self._lock:
+            if dead in self._all:
+                self._all.remove(dead)
+        dead.close()
+        if not self._closed.is_set():
+            self._add()
+
+    def close(self) -> None:
+        """Stop every process now (a batch in flight fails with 'stopping')."""
+        self._closed.set()
+        with self._lock:
+            processes = list(self._all)
+        for process in processes:
+            process.close()
+
+    def stats(self) -> dict[str, Any]:
+        with self._lock:
+            return {"processes": len(self._all), "alive": sum(p.process.is_alive()
+                                                             for p in self._all)}

@@ -1,0 +1,27 @@
+"""Errors of the PSOM server (each maps to an HTTP status through its ``code``)."""
+
+from __future__ import annotations
+
+from sensorimotor.service.errors import InvalidMessageError, NotFoundError
+
+
+class UnknownModelError(NotFoundError):
+    """No model of that name is served."""
+
+    code = "unknown_model"
+
+    def __init__(self, name: str, known: list[str]) -> None:
+        super().__init__(f"no model named {name!r}; served models: {', '.join(known) or 'none'}",
+                         where="model")
+
+
+class ModelRejectedError(InvalidMessageError):
+    """An uploaded model is degenerate, too large, or not a valid PSOM document."""
+
+    code = "invalid_model"
+
+
+class InvalidQueryError(InvalidMessageError):
+    """A completion query does not fit the model: length, names, weights, missing values."""
+
+    code = "invalid_query"

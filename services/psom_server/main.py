@@ -1,0 +1,39 @@
+"""``sensorimotor serve psom``: the PSOM server as a process."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sensorimotor.service.config import ZenohSettings
+from sensorimotor_services.psom_server.server import PsomServer
+from sensorimotor_services.psom_server.settings import load_settings
+
+DESCRIPTION = "the PSOM associative-memory server (completions, model uploads)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--models-dir", type=Path, metavar="DIR",
+                        help="where uploads and deletions are kept (default "
+                        "$SENSORIMOTOR_PSOM_MODELS_DIR or ~/.local/share/sensorimotor/models)")
+    parser.add_argument("--no-builtins", action="store_true",
+                        help="do not serve the built-in models")
+    parser.add_argument("--workers", type=int, help="threads for single queries (default 4)")
+    parser.add_argument("--batch-processes", type=int,
+                        help="processes for batches (default 1)")
+
+
+def add_up_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--models-dir", type=Path, metavar="DIR",
+                        help="the PSOM server's models folder")
+
+
+def up_argv(args: argparse.Namespace) -> list[str]:
+    return ["--models-dir", str(args.models_dir)] if args.models_dir else []
+
+
+def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    settings = load_settings(models_dir=args.models_dir, workers=args.workers,
+                             batch_processes=args.batch_processes,
+                             builtins=False if args.no_builtins else None)
+    return PsomServer(zenoh_settings, settings).run()

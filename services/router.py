@@ -1,0 +1,35 @@
+"""The Zenoh router every service of an installation meets at (``sensorimotor serve router``)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import threading
+
+from sensorimotor.service.config import DEFAULT_ROUTER_ENDPOINT, open_session, router_settings
+
+DESCRIPTION = "the Zenoh router the services meet at (started first by 'sensorimotor up')"
+log = logging.getLogger("sensorimotor.service.router")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--listen", metavar="ENDPOINT", default=None,
+                        help=f"where to listen (default {DEFAULT_ROUTER_ENDPOINT}; "
+                        "tcp/0.0.0.0:7447 to accept other hosts)")
+
+
+def run(args: argparse.Namespace, zenoh_settings) -> int:
+    endpoint = args.listen or DEFAULT_ROUTER_ENDPOINT
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    session = open_session(router_settings(endpoint, zenoh_settings.namespace))
+    log.info("router started (pid %d): listening on %s", os.getpid(), endpoint)
+    try:
+        stop.wait()
+    finally:
+        session.close()
+        log.info("router stopped")
+    return 0

@@ -1,0 +1,447 @@
+"""The small base every sensorimotor service is built on.
+
+A service subclasses :class:`Service`, gives itself a ``name`` and declares what it
+answers in :meth:`Service.setup`::
+
+    class Echo(Service):
+        name = "echo"
+
+        def setup(self) -> None:
+            self.queryable(self.keys.namespace + "/echo", self.echo, operation="echo")
+
+        def echo(self, request: Request) -> dict:
+            return {"echo": request.body}
+
+    Echo(local_settings()).run()         # until SIGINT or SIGTERM
+
+What the base does for every service:
+
+- queries are answered on worker threads (never on Zenoh's dispatcher thread), in
+  *lanes*: a slow lane (batches) cannot starve the fast one, and a lane with too
+  many queries waiting answers ``overloaded`` at once instead of queueing forever;
+- the request is parsed strictly and validated against its schema, the reply too;
+  any exception becomes a structured ``error`` reply and every query is answered
+  and dropped (a Query kept alive would leave the caller waiting for its timeout);
+- every exchange is published on ``<ns>/exchange/<service>/<operation>``
+  (schema ``exchange``) for the recorder, only when someone subscribes;
+- a liveliness token ``<ns>/alive/<service>`` while it runs;
+- clean shutdown on SIGINT/SIGTERM, and one log line at start and one at stop.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import zenoh
+
+from sensorimotor.errors import SensorimotorError
+from sensorimotor.service import messages
+from sensorimotor.service.config import ZenohSettings, open_session
+from sensorimotor.service.errors import (
+    InternalServiceError,
+    InvalidMessageError,
+    OverloadedError,
+    ServiceError,
+    ServiceUnavailableError,
+)
+from sensorimotor.service.keys import Keys
+
+JSON = zenoh.Encoding.APPLICATION_JSON
+FAST, SLOW = "fast", "slow"
+
+
+@dataclass
+class Request:
+    """One query as a handler sees it.
+
+    Attributes
+    ----------
+    key : str
+        The key expression that was queried (concrete: wildcard queries are refused
+        unless the operation serves a concrete key of its own).
+    parameters : str
+        The selector parameters (``a=1;b=2``), usually empty.
+    body : Any
+        The parsed JSON payload (validated against the operation's schema), None if empty
+        or if the operation takes its payload unparsed (``parse=False``).
+    raw : bytes
+        The payload as received.
+    received_ns : int
+        When the query arrived (ns since the epoch).
+    model : str or None
+        Set by the handler to the model the request is about; goes into the exchange.
+    """
+
+    key: str
+    parameters: str
+    body: Any
+    received_ns: int
+    raw: bytes = b""
+    model: str | None = None
+    parsed: bool = False
+    """Whether the payload is known to be JSON (then it goes into the exchange as it came);
+    a handler of an unparsed operation sets it once it has parsed the payload."""
+
+
+Handler = Callable[[Request], Any]
+
+
+@dataclass(frozen=True)
+class Operation:
+    """A queryable of a service: its key, handler, schemas and lane."""
+
+    name: str
+    key: str
+    handler: Handler
+    request_schema: str | None = None
+    reply_schema: str | None = None
+    lane: str = FAST
+    parse: bool = True
+
+
+@dataclass
+class _Lane:
+    executor: ThreadPoolExecutor
+    slots: threading.BoundedSemaphore
+
+
+@dataclass
+class ServiceOptions:
+    """Tuning of the base (the defaults suit a small machine)."""
+
+    lanes: dict[str, int] = field(default_factory=lambda: {FAST: 4, SLOW: 1})
+    """Lanes and their threads: ``fast`` for single queries, ``slow`` for batches; a service
+    may add its own (e.g. one for uploads, so that they never wait behind a batch)."""
+    max_pending: int = 512
+    """Queries waiting per lane before new ones get an ``overloaded`` error."""
+    validate_replies: bool = True
+    """Check each reply against its schema before sending it (cheap: jsonschema-rs)."""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class Service:
+    """Base of every service; see the module documentation."""
+
+    name: ClassVar[str] = ""
+
+    def __init__(self, zenoh_settings: ZenohSettings, options: ServiceOptions | None = None):
+        if not self.name:
+            raise TypeError(f"{type(self).__name__} must set the class attribute 'name'")
+        self.zenoh_settings = zenoh_settings
+        self.keys: Keys = zenoh_settings.keys
+        self.options = options or ServiceOptions()
+        self.log = logging.getLogger(f"sensorimotor.service.{self.name}")
+        self._session: zenoh.Session | None = None
+        self._operations: list[Operation] = []
+        self._declared: list[Any] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._publishers_lock = threading.Lock()
+        self._lanes: dict[str, _Lane] = {}
+        self._token: Any = None
+        self._stopping = threading.Event()
+        self._started_at = 0.0
+        self._count_lock = threading.Lock()
+        self.answered = 0
+        self.failed = 0
+
+    # -- to override ------------------------------------------------------------------------
+    def setup(self) -> None:
+        """Declare queryables and subscribers (called once the session is open)."""
+
+    def teardown(self) -> None:
+        """Release what :meth:`setup` acquired beyond Zenoh declarations."""
+
+    def interrupt(self) -> None:
+        """Called first when stopping: make long handlers give up (e.g. stop worker processes)
+        so that stopping does not wait for them."""
+
+    def describe(self) -> str:
+        """A few words for the start log line."""
+        return ""
+
+    # -- declarations -----------------------------------------------------------------------
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise ServiceUnavailableError(f"service {self.name} is not started")
+        return self._session
+
+    @property
+    def stopping(self) -> bool:
+        """True once the service is shutting down (long handlers should give up)."""
+        return self._stopping.is_set()
+
+    def queryable(self, key: str, handler: Handler, *, operation: str,
+                  request_schema: str | None = None, reply_schema: str | None = None,
+                  lane: str = FAST, parse: bool = True) -> None:
+        """Answer queries on ``key`` with ``handler`` (see :class:`Request`).
+
+        ``handler`` returns the reply document or raises; a :class:`ServiceError` becomes
+        its own error reply, any other library error an ``invalid_request`` one. With
+        ``parse=False`` the handler gets the payload unparsed (``request.raw``) and may
+        return the reply already serialised (``bytes``), e.g. when it hands the work to
+        another process; it then parses and validates by itself.
+        """
+        if lane not in self.options.lanes:
+            raise ValueError(f"no lane {lane!r}; the lanes are {sorted(self.options.lanes)}")
+        op = Operation(operation, key, handler, request_schema, reply_schema, lane, parse)
+        self._operations.append(op)
+        self._declared.append(self.session.declare_queryable(
+            key, lambda query: self._on_query(op, query)))
+
+    def subscribe(self, key: str, callback: Callable[[str, Any], None], *,
+                  schema: str | None = None) -> None:
+        """Call ``callback(key, document)`` for each sample on ``key``, in order, off the
+        dispatcher thread; samples that fail parsing or validation are logged and dropped."""
+        executor = ThreadPoolExecutor(1, thread_name_prefix=f"{self.name}-sub")
+        self._lanes[f"sub:{key}:{len(self._lanes)}"] = _Lane(
+            executor, threading.BoundedSemaphore(self.options.max_pending))
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            key_text, raw = str(sample.key_expr), sample.payload.to_bytes()
+            executor.submit(self._deliver, callback, schema, key_text, raw)
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+
+    def publish(self, key: str, document: Any, *, schema: str | None = None) -> None:
+        """Publish ``document`` as JSON on ``key`` (validated against ``schema`` if given)."""
+        if schema is not None:
+            messages.validate(schema, document)
+        self._publisher(key).put(messages.dumps(document), encoding=JSON)
+
+    # -- life cycle -------------------------------------------------------------------------
+    def start(self) -> None:
+        """Open the session, declare everything, then announce liveliness."""
+        self._started_at = time.monotonic()
+        for lane, workers in self.options.lanes.items():
+            self._lanes[lane] = _Lane(
+                ThreadPoolExecutor(workers, thread_name_prefix=f"{self.name}-{lane}"),
+                threading.BoundedSemaphore(self.options.max_pending))
+        self._session = open_session(self.zenoh_settings)
+        try:
+            self.setup()
+            self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
+        except BaseException:
+            self._close()
+            raise
+        s = self.zenoh_settings
+        self.log.info("%s started (pid %d): namespace %s, %s mode, connect %s, listen %s, "
+                      "%d queryables%s", self.name, os.getpid(), s.namespace, s.mode,
+                      ",".join(s.connect) or "-", ",".join(s.listen_endpoints()) or "-",
+                      len(self._operations), f", {self.describe()}" if self.describe() else "")
+
+    def stop(self) -> None:
+        """Withdraw liveliness, finish or refuse what is queued, close the session."""
+        if self._session is None:
+            return
+        self._stopping.set()
+        if self._token is not None:
+            self._token.undeclare()
+            self._token = None
+        self.interrupt()
+        self._close()
+        self.log.info("%s stopped after %.1f s: %d queries answered, %d with an error",
+                      self.name, time.monotonic() - self._started_at, self.answered, self.failed)
+
+    def _close(self) -> None:
+        for entity in reversed(self._declared):
+            entity.undeclare()
+        self._declared.clear()
+        for lane in self._lanes.values():
+            lane.executor.shutdown(wait=True)
+        self._lanes.clear()
+        try:
+            self.teardown()
+        finally:
+            session, self._session = self._session, None
+            if session is not None:
+                session.close()
+
+    def run(self, stop: threading.Event | None = None) -> int:
+        """Start, serve until SIGINT/SIGTERM (or ``stop`` is set), stop; return 0."""
+        stop = stop or threading.Event()
+        previous = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                previous[sig] = signal.signal(sig, lambda *_: stop.set())
+        try:
+            self.start()
+            try:
+                stop.wait()
+            finally:
+                self.stop()
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        return 0
+
+    def __enter__(self) -> Service:
+        self.start()
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.stop()
+
+    # -- answering --------------------------------------------------------------------------
+    def _on_query(self, op: Operation, query: zenoh.Query) -> None:
+        """On Zenoh's thread: hand the query to its lane, or refuse it at once."""
+        received = time.time_ns()
+        lane = self._lanes.get(op.lane)
+        if lane is None or self.stopping:
+            self._answer_now(op, query, received, ServiceUnavailableError(
+                f"service {self.name} is stopping"))
+        elif not lane.slots.acquire(blocking=False):
+            self._answer_now(op, query, received, OverloadedError(
+                f"service {self.name} has {self.options.max_pending} queries waiting; retry"))
+        else:
+            try:
+                lane.executor.submit(self._answer, op, query, received, lane)
+            except RuntimeError:  # the executor shut down between the check and the submit
+                lane.slots.release()
+                self._answer_now(op, query, received, ServiceUnavailableError(
+                    f"service {self.name} is stopping"))
+
+    def _answer_now(self, op: Operation, query: zenoh.Query, received: int,
+                    error: ServiceError) -> None:
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            request = Request(str(query.key_expr), str(query.parameters), None, received)
+            self._send_error(op, query, request, raw, error)
+        finally:
+            query.drop()
+
+    def _answer(self, op: Operation, query: zenoh.Query, received: int, lane: _Lane) -> None:
+        """On a worker thread: parse, validate, handle, reply; always drop the query."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            request = Request(str(query.key_expr), str(query.parameters), None, received, raw)
+            if self.stopping:
+                self._send_error(op, query, request, raw,
+                                 ServiceUnavailableError(f"service {self.name} is stopping"))
+                return
+            try:
+                if op.parse:
+                    request.body = messages.loads(raw)
+                    request.parsed = bool(raw)
+                reply_key = self._reply_key(op, request.key)
+                if op.parse and op.request_schema is not None:
+                    messages.validate(op.request_schema, request.body)
+                reply = op.handler(request)
+                if isinstance(reply, bytes):
+                    payload = reply
+                else:
+                    if op.reply_schema is not None and self.options.validate_replies:
+                        messages.validate(op.reply_schema, reply)
+                    payload = _dump_reply(reply)
+            except ServiceError as exc:
+                self._send_error(op, query, request, raw, exc)
+            except SensorimotorError as exc:
+                self._send_error(op, query, request, raw, InvalidMessageError(str(exc)))
+            except Exception as exc:  # a bug: answer, log the traceback, keep serving
+                self.log.exception("%s %s failed on %s", self.name, op.name, request.key)
+                self._send_error(op, query, request, raw, InternalServiceError(
+                    f"{type(exc).__name__} in {self.name} {op.name}: {exc}"))
+            else:
+                try:
+                    query.reply(reply_key, payload, encoding=JSON)
+                except zenoh.ZError as exc:  # e.g. the caller gave up and the query expired
+                    self.log.warning("could not reply to %s: %s", request.key, exc)
+                self._count(ok=True)
+                self._publish_exchange(op, request, raw, b'"reply":' + payload)
+        finally:
+            query.drop()
+            lane.slots.release()
+
+    def _reply_key(self, op: Operation, query_key: str) -> str:
+        """Reply on the queryable's key when it is concrete, else on the query's key."""
+        for key in (op.key, query_key):
+            if not _is_pattern(key):
+                return key
+        raise InvalidMessageError(
+            f"the key {query_key!r} is a pattern: name one concrete key for {op.name}",
+            where="key")
+
+    def _send_error(self, op: Operation, query: zenoh.Query, request: Request, raw: bytes,
+                    error: ServiceError) -> None:
+        payload = messages.dumps(error.to_body())
+        try:
+            query.reply_err(payload, encoding=JSON)
+        except zenoh.ZError as exc:
+            self.log.warning("could not send an error reply to %s: %s", request.key, exc)
+        self._count(ok=False)
+        self._publish_exchange(op, request, raw, b'"error":' + payload)
+
+    def _count(self, *, ok: bool) -> None:
+        with self._count_lock:
+            self.answered += 1
+            self.failed += not ok
+
+    def _publish_exchange(self, op: Operation, request: Request, raw: bytes,
+                          outcome: bytes) -> None:
+        """Publish the exchange if anyone listens (schema ``exchange``); never raise."""
+        try:
+            publisher = self._publisher(self.keys.exchange(self.name, op.name))
+            if not publisher.matching_status.matching:
+                return
+            replied = time.time_ns()
+            head = messages.dumps({
+                "service": self.name, "operation": op.name, "key": request.key,
+                "parameters": request.parameters, "model": request.model,
+                "request_time": messages.stamp(request.received_ns),
+                "reply_time": messages.stamp(replied),
+                "latency_ms": (replied - request.received_ns) / 1e6,
+            })
+            body = raw if request.parsed else _as_json_text(raw)
+            publisher.put(head[:-1] + b',"request":' + body + b"," + outcome + b"}",
+                          encoding=JSON)
+        except (zenoh.ZError, ServiceError, ValueError) as exc:
+            self.log.warning("could not publish the %s exchange: %s", op.name, exc)
+
+    def _publisher(self, key: str) -> zenoh.Publisher:
+        with self._publishers_lock:
+            publisher = self._publishers.get(key)
+            if publisher is None:
+                publisher = self.session.declare_publisher(
+                    key, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE)
+                self._publishers[key] = publisher
+                self._declared.append(publisher)
+            return publisher
+
+    def _deliver(self, callback: Callable[[str, Any], None], schema: str | None, key: str,
+                 raw: bytes) -> None:
+        try:
+            document = messages.loads(raw)
+            if schema is not None:
+                messages.validate(schema, document)
+            callback(key, document)
+        except ServiceError as exc:
+            self.log.warning("dropped a sample on %s: %s", key, exc)
+        except Exception:  # a bug in the callback: log it, keep the subscription alive
+            self.log.exception("subscriber callback failed on %s", key)
+
+
+def _is_pattern(key: str) -> bool:
+    return "*" in key or "$" in key
+
+
+def _dump_reply(reply: Any) -> bytes:
+    try:
+        return messages.dumps(reply)
+    except ValueError as exc:
+        raise InvalidMessageError(
+            "the answer is not finite (NaN or infinity): the request is far outside what the "
+            "service can answer") from exc
+
+
+def _as_json_text(raw: bytes) -> bytes:
+    """A payload that was not JSON, for the exchange: null when empty, else a JSON string."""
+    return messages.dumps(raw.decode("utf-8", "replace")) if raw else b"null"

@@ -1,0 +1,130 @@
+"""Every Zenoh key expression of sensorimotor, in one place.
+
+All keys live under a namespace (default ``sensorimotor``) so that several
+installations can share one router. Build them through a :class:`Keys` bound to
+the namespace; never write a key by hand elsewhere::
+
+    keys = Keys("sensorimotor")
+    keys.psom_complete("puma-ik")      # 'sensorimotor/psom/puma-ik/complete'
+    keys.alive("psom")                 # 'sensorimotor/alive/psom'
+
+A new service adds its keys here as methods (and its operation names as
+constants), next to the ones below.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from sensorimotor.service.errors import ConfigError
+
+DEFAULT_NAMESPACE = "sensorimotor"
+
+# Operations of the PSOM server (the last chunk of its keys, and of its exchange keys).
+OP_MODELS = "models"
+OP_COMPLETE = "complete"
+OP_COMPLETE_BATCH = "complete-batch"
+OP_MODEL_GET = "info"
+OP_MODEL_PUT = "put"
+OP_MODEL_DELETE = "delete"
+PSOM_MODEL_OPERATIONS = (OP_COMPLETE, OP_COMPLETE_BATCH, OP_MODEL_GET, OP_MODEL_PUT,
+                         OP_MODEL_DELETE)
+
+_CHUNK = r"[A-Za-z0-9_][A-Za-z0-9_.\-]*"
+_NAMESPACE_RE = re.compile(rf"^{_CHUNK}(/{_CHUNK})*$")
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
+"""What a service or model name may look like: one key chunk, no wildcard, at most 64 characters."""
+_NAME_RE = re.compile(NAME_PATTERN)
+
+
+def check_namespace(namespace: str) -> str:
+    """Return ``namespace`` if it is a valid key prefix (chunks of letters, digits, ``_.-``)."""
+    if not isinstance(namespace, str) or not _NAMESPACE_RE.match(namespace):
+        raise ConfigError(
+            f"namespace {namespace!r} is not a valid key prefix: use letters, digits, '_', '.', "
+            "'-' in one or more '/'-separated chunks, with no wildcard")
+    return namespace
+
+
+def is_valid_name(name: str) -> bool:
+    """Whether ``name`` can be a model or service name (see :data:`NAME_PATTERN`)."""
+    return isinstance(name, str) and bool(_NAME_RE.match(name))
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The key expressions of one namespace."""
+
+    namespace: str = DEFAULT_NAMESPACE
+
+    def __post_init__(self) -> None:
+        check_namespace(self.namespace)
+
+    def _k(self, *chunks: str) -> str:
+        return "/".join((self.namespace, *chunks))
+
+    # -- everything, liveliness, exchanges -------------------------------------------------
+    def everything(self) -> str:
+        """Every key of the namespace (what a recorder subscribes to)."""
+        return self._k("**")
+
+    def alive(self, service: str) -> str:
+        """Liveliness token of ``service``."""
+        return self._k("alive", service)
+
+    def alive_any(self) -> str:
+        """Liveliness tokens of every service."""
+        return self._k("alive", "*")
+
+    def service_of_alive_key(self, key: str) -> str | None:
+        """The service name of a liveliness key, or None if ``key`` is not one."""
+        prefix = self._k("alive", "")
+        rest = key[len(prefix):] if key.startswith(prefix) else ""
+        return rest if rest and "/" not in rest else None
+
+    def exchange(self, service: str, operation: str) -> str:
+        """Where ``service`` publishes each query/reply exchange of ``operation``."""
+        return self._k("exchange", service, operation)
+
+    def exchange_any(self) -> str:
+        """Every query/reply exchange of every service."""
+        return self._k("exchange", "**")
+
+    def http_exchange(self) -> str:
+        """Where the gateway publishes each HTTP request/response it served."""
+        return self._k("gateway", "http")
+
+    # -- PSOM server -------------------------------------------------------------------------
+    def psom_models(self) -> str:
+        """Queryable: list the served models."""
+        return self._k("psom", OP_MODELS)
+
+    def psom_model_op(self, model: str, operation: str) -> str:
+        """Queryable of one model: ``operation`` is one of :data:`PSOM_MODEL_OPERATIONS`."""
+        return self._k("psom", model, operation)
+
+    def psom_complete(self, model: str) -> str:
+        return self.psom_model_op(model, OP_COMPLETE)
+
+    def psom_complete_batch(self, model: str) -> str:
+        return self.psom_model_op(model, OP_COMPLETE_BATCH)
+
+    def psom_model_get(self, model: str) -> str:
+        return self.psom_model_op(model, OP_MODEL_GET)
+
+    def psom_model_put(self, model: str) -> str:
+        return self.psom_model_op(model, OP_MODEL_PUT)
+
+    def psom_model_delete(self, model: str) -> str:
+        return self.psom_model_op(model, OP_MODEL_DELETE)
+
+    def psom_any_model(self, operation: str) -> str:
+        """What the PSOM server declares for ``operation``: every model at once."""
+        return self._k("psom", "*", operation)
+
+    def psom_model_of_key(self, key: str) -> str:
+        """The model chunk of a PSOM model key (it may be a wildcard; the caller checks)."""
+        prefix = self._k("psom", "")
+        rest = key[len(prefix):] if key.startswith(prefix) else ""
+        return rest.split("/", 1)[0]

@@ -1,0 +1,229 @@
+"""JSON messages and their schemas.
+
+Every message type is described by one JSON Schema in the repository's
+``schemas/`` folder (the single source of truth): ``schemas/<name>.json``.
+Adding a message type means adding a file there; :func:`validate` then knows it.
+Messages are parsed strictly (:func:`loads`): NaN, Infinity and numbers too large
+for a float are refused, so a body that validates holds only finite numbers.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import json
+import os
+import re
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import jsonschema_rs
+import pydantic_core
+
+from sensorimotor.service.errors import InvalidMessageError
+
+SCHEMA_DIR_ENV = "SENSORIMOTOR_SCHEMA_DIR"
+SCHEMA_BASE_URI = "https://sensorimotor.example/schemas/"
+_MAX_INT_DIGITS = 308
+
+
+# -- where the schemas are -------------------------------------------------------------------
+def schema_dir() -> Path:
+    """The folder of the JSON Schemas.
+
+    Looked for, in order: ``$SENSORIMOTOR_SCHEMA_DIR``; ``schemas/`` beside the source
+    tree (``shared/`` is the package); ``schemas/`` inside the installed package.
+    """
+    env = os.environ.get(SCHEMA_DIR_ENV)
+    candidates = [Path(env)] if env else []
+    package = Path(__file__).resolve().parent.parent
+    candidates += [package.parent / "schemas", package / "schemas"]
+    for candidate in candidates:
+        if (candidate / "error.json").is_file():
+            return candidate
+    raise FileNotFoundError(
+        "the JSON Schemas of sensorimotor were not found (looked in "
+        + ", ".join(map(str, candidates)) + f"); set {SCHEMA_DIR_ENV} to the schemas/ folder")
+
+
+def schema_names() -> list[str]:
+    """Names of every message type (the schema file names without ``.json``)."""
+    return sorted(p.stem for p in schema_dir().glob("*.json"))
+
+
+@functools.cache
+def load_schema(name: str) -> dict[str, Any]:
+    """The JSON Schema of message type ``name`` (do not modify the returned dict)."""
+    path = schema_dir() / f"{name}.json"
+    if not path.is_file():
+        raise KeyError(f"no schema named {name!r}; known: {', '.join(schema_names())}")
+    return json.loads(path.read_text())
+
+
+@functools.cache
+def _registry() -> jsonschema_rs.Registry:
+    return jsonschema_rs.Registry([(load_schema(n)["$id"], load_schema(n))
+                                   for n in schema_names()])
+
+
+@functools.cache
+def validator(name: str) -> jsonschema_rs.Validator:
+    """A compiled validator for message type ``name`` (jsonschema-rs: about 1 us a message).
+
+    NaN and infinities are not numbers for it, and JSON booleans are not numbers either.
+    """
+    return jsonschema_rs.validator_for(load_schema(name), registry=_registry())
+
+
+# -- validation ------------------------------------------------------------------------------
+def format_path(path: Iterable[Any], prefix: str = "") -> str | None:
+    """Write a JSON path like ``queries[3].x[2]`` (None for the document itself)."""
+    text = prefix
+    for part in path:
+        text += f"[{part}]" if isinstance(part, int) else (f".{part}" if text else str(part))
+    return text or None
+
+
+def validate(name: str, document: Any, *, where: str = "") -> Any:
+    """Check ``document`` against schema ``name``; return it, or raise :class:`InvalidMessageError`.
+
+    The error names the first fault and where it is (``where`` prefixes the path).
+    """
+    check = validator(name)
+    if check.is_valid(document):
+        return document
+    errors = []
+    for error in check.iter_errors(document):
+        errors.append(error)
+        if len(errors) == 10:
+            break
+    details = [{"where": format_path(e.instance_path, where), "message": e.message}
+               for e in errors]
+    first = errors[0]
+    raise InvalidMessageError(f"does not follow schema {name!r}: {first.message}",
+                              where=format_path(first.instance_path, where), details=details)
+
+
+def is_valid(name: str, document: Any) -> bool:
+    """Whether ``document`` follows schema ``name``."""
+    return validator(name).is_valid(document)
+
+
+# -- strict JSON -----------------------------------------------------------------------------
+def _reject_constant(token: str) -> Any:
+    raise InvalidMessageError(f"{token} is not a number: JSON numbers must be finite")
+
+
+def _finite_float(token: str) -> float:
+    value = float(token)
+    if value in (float("inf"), float("-inf")):
+        raise InvalidMessageError(f"{token[:40]} is too large for a 64-bit float")
+    return value
+
+
+def _bounded_int(token: str) -> int:
+    if len(token.lstrip("-")) > _MAX_INT_DIGITS:
+        raise InvalidMessageError(f"the integer {token[:20]}... is too large for a 64-bit float")
+    return int(token)
+
+
+# A number that may overflow a float: a positive exponent of 3+ digits, or 300+ digits
+# (two searches are faster than one with an alternation).
+_BIG_EXPONENT = re.compile(rb"[eE]\+?0*[1-9][0-9]{2}")
+_MANY_DIGITS = re.compile(rb"[0-9]{300}")
+
+
+def loads(raw: bytes | str | None) -> Any:
+    """Parse a JSON message strictly; None or empty input gives None.
+
+    The fast path is pydantic-core's parser (it refuses NaN and Infinity); a body with
+    a number that could overflow a float, or one the fast parser refuses, goes through
+    the standard library's parser with checks, which also says what is wrong.
+
+    Raises
+    ------
+    InvalidMessageError
+        The input is not UTF-8 JSON, or holds NaN/Infinity or a number beyond float range.
+    """
+    if raw is None or len(raw) == 0:
+        return None
+    if isinstance(raw, str):
+        raw = raw.encode("utf-8", "surrogatepass")
+    if not _BIG_EXPONENT.search(raw) and not _MANY_DIGITS.search(raw):
+        try:
+            return pydantic_core.from_json(raw, allow_inf_nan=False)
+        except ValueError:
+            pass  # the strict parser below gives the reason
+    return _loads_checked(raw)
+
+
+def _loads_checked(raw: bytes) -> Any:
+    try:
+        return json.loads(raw, parse_constant=_reject_constant, parse_float=_finite_float,
+                          parse_int=_bounded_int)
+    except InvalidMessageError:
+        raise
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InvalidMessageError(f"the body is not valid JSON: {exc}") from exc
+    except RecursionError as exc:
+        raise InvalidMessageError("the body is nested too deeply") from exc
+
+
+def dumps(document: Any) -> bytes:
+    """Serialise a message compactly; NaN and infinities are refused (ValueError)."""
+    return json.dumps(document, separators=(",", ":"), allow_nan=False).encode()
+
+
+def stamp(time_ns: int) -> dict[str, int]:
+    """A ``time`` message (``{sec, nsec}``) from nanoseconds since the epoch."""
+    return {"sec": time_ns // 1_000_000_000, "nsec": time_ns % 1_000_000_000}
+
+
+# -- one self-contained schema per message type (for recorders, Foxglove) --------------------
+def bundled_schema(name: str) -> dict[str, Any]:
+    """Schema ``name`` with every schema it refers to copied into its ``$defs``.
+
+    The result has no reference outside itself, as a recording's channel schema needs.
+    """
+    root = copy.deepcopy(load_schema(name))
+    defs = root.setdefault("$defs", {})
+    pending = _rewrite_refs(root, "")
+    done: set[str] = set()
+    while pending:
+        other = pending.pop()
+        if other in done or other == name:
+            continue
+        done.add(other)
+        embedded = copy.deepcopy(load_schema(other))
+        for key in ("$schema", "$id"):
+            embedded.pop(key, None)
+        pending |= _rewrite_refs(embedded, f"/$defs/{_def_name(other)}")
+        defs[_def_name(other)] = embedded
+    return root
+
+
+def _def_name(name: str) -> str:
+    return f"sensorimotor.{name}"
+
+
+def _rewrite_refs(node: Any, local_prefix: str) -> set[str]:
+    """Point every ``$ref`` of ``node`` inside the bundle; return the schemas it needs."""
+    needed: set[str] = set()
+    if isinstance(node, dict):
+        ref = node.get("$ref")
+        if isinstance(ref, str):
+            target, _, fragment = ref.partition("#")
+            if target:
+                other = target.removeprefix(SCHEMA_BASE_URI).removesuffix(".json")
+                needed.add(other)
+                node["$ref"] = f"#/$defs/{_def_name(other)}{fragment}"
+            else:
+                node["$ref"] = f"#{local_prefix}{fragment}"
+        for key, value in node.items():
+            if key != "$ref":
+                needed |= _rewrite_refs(value, local_prefix)
+    elif isinstance(node, list):
+        for item in node:
+            needed |= _rewrite_refs(item, local_prefix)
+    return needed
