@@ -10,7 +10,8 @@ The jet is evaluated only where it is needed: image patches around the P points 
 gathered with one fancy-indexing step and contracted with the kernel stack of each
 wavelength, so the cost is O(P F K^2) instead of a full-image convolution.  The per-call
 ``scale`` multiplies every wavelength, sigma and kernel size, so a zoom cascade can shrink
-the wavelets with its window; kernels are cached per scale.
+the wavelets with its window; kernels are cached per scale.  Coarse wavelets are
+evaluated on a reduced image (``pyramid_wavelength``) to keep their kernels small.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
+
 from sensorimotor.vision.errors import GaborConfigError, ImageFormatError, PointsShapeError
 
 JET_MODES = ("magnitude", "complex", "real")
@@ -35,6 +37,10 @@ class GaborBankConfig:
     sigma_per_wavelength : envelope sigma / lambda (0.56 gives about one octave bandwidth).
     gamma : spatial aspect ratio of the envelope.
     support : kernel half-size in units of sigma.
+    pyramid_wavelength : evaluate a wavelet on the image halved L times (cv2.pyrDown),
+        the largest L that keeps its wavelength there >= this value (0 disables).  A
+        coarse wavelet then costs a quarter per octave; responses are rescaled by 2^L so
+        they match full-resolution filtering.
     """
 
     wavelengths: tuple[float, ...] = (4.0, 8.0, 16.0)
@@ -42,6 +48,7 @@ class GaborBankConfig:
     sigma_per_wavelength: float = 0.56
     gamma: float = 1.0
     support: float = 2.5
+    pyramid_wavelength: float = 8.0
 
     def validate(self) -> None:
         if len(self.wavelengths) == 0 or any(not (w > 0) for w in self.wavelengths):
@@ -69,21 +76,34 @@ def gabor_pair(wavelength: float, theta: float, sigma: float, gamma: float, half
     return even, odd
 
 
+def pyramid_level(wavelength: float, min_wavelength: float) -> int:
+    """Octave L at which ``wavelength`` / 2^L stays >= ``min_wavelength`` (0 if disabled)."""
+    if min_wavelength <= 0 or wavelength < 2 * min_wavelength:
+        return 0
+    return int(math.floor(math.log2(wavelength / min_wavelength)))
+
+
 @lru_cache(maxsize=64)
 def _kernel_groups(config: GaborBankConfig, scale: float):
-    """Per wavelength: (half size, real stack (2*n_or, K, K)) at ``scale``; cached."""
+    """Per wavelength: (level, half size, float32 stack (2 n_or, K, K)) at ``scale``; cached.
+
+    The stack holds the even and odd kernels interleaved, built for the image reduced
+    ``level`` octaves.
+    """
     groups = []
     for lam in config.wavelengths:
         lam_s = lam * scale
-        sigma = config.sigma_per_wavelength * lam_s
+        level = pyramid_level(lam_s, config.pyramid_wavelength)
+        lam_l = lam_s / 2**level
+        sigma = config.sigma_per_wavelength * lam_l
         half = max(1, int(math.ceil(config.support * sigma)))
         stack = []
         for k in range(config.n_orientations):
             theta = k * math.pi / config.n_orientations
-            stack.extend(gabor_pair(lam_s, theta, sigma, config.gamma, half))
-        arr = np.stack(stack)  # (2 n_or, K, K), even/odd interleaved
+            stack.extend(gabor_pair(lam_l, theta, sigma, config.gamma, half))
+        arr = (np.stack(stack) * 2.0**level).astype(np.float32)  # (2 n_or, K, K)
         arr.setflags(write=False)
-        groups.append((half, arr))
+        groups.append((level, half, arr))
     return tuple(groups)
 
 
@@ -124,8 +144,10 @@ class GaborBank:
     def kernels(self, scale: float = 1.0) -> list[np.ndarray]:
         """The complex kernels at ``scale``, ordered (wavelength, orientation); list of F arrays."""
         out = []
-        for _, stack in _kernel_groups(self.config, _check_scale(scale)):
-            out.extend(stack[0::2] + 1j * stack[1::2])
+        for level, _, stack in _kernel_groups(self.config, _check_scale(scale)):
+            if level:
+                raise GaborConfigError("kernels() needs pyramid_wavelength=0 (full resolution)")
+            out.extend(stack[0::2].astype(np.float64) + 1j * stack[1::2])
         return out
 
     def jet(self, image, points, scale: float = 1.0, mode: str = "magnitude",
@@ -151,21 +173,28 @@ class GaborBank:
         img = _as_grey(image)
         pts = _as_points(points)
         groups = _kernel_groups(self.config, _check_scale(scale))
-        pad = max(h for h, _ in groups)
         cv_border = cv2.BORDER_CONSTANT if border == "constant" else cv2.BORDER_REFLECT_101
-        padded = cv2.copyMakeBorder(img, pad, pad, pad, pad, cv_border, value=0)
-        h, w = img.shape
-        col = np.clip(np.rint(pts[:, 0]).astype(int), -pad, w - 1 + pad) + pad
-        row = np.clip(np.rint(pts[:, 1]).astype(int), -pad, h - 1 + pad) + pad
+        levels = [img]
+        for _ in range(max(g[0] for g in groups)):
+            levels.append(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_REPLICATE))
+        padded = {}
         parts = []
-        for half, stack in groups:
+        for level, half, stack in groups:
+            lev_img = levels[level]
+            pad = max(h for lv, h, _ in groups if lv == level)
+            if level not in padded:
+                padded[level] = cv2.copyMakeBorder(lev_img, pad, pad, pad, pad, cv_border, value=0)
+            pimg = padded[level]
+            h, w = lev_img.shape
+            lp = pts / 2**level
+            col = np.clip(np.rint(lp[:, 0]).astype(int), -pad, w - 1 + pad) + pad
+            row = np.clip(np.rint(lp[:, 1]).astype(int), -pad, h - 1 + pad) + pad
             off = np.arange(-half, half + 1)
-            rr = np.clip(row[:, None] + off[None, :], 0, padded.shape[0] - 1)
-            cc = np.clip(col[:, None] + off[None, :], 0, padded.shape[1] - 1)
-            patches = padded[rr[:, :, None], cc[:, None, :]]  # (P, K, K)
-            resp = patches.reshape(len(pts), -1).astype(np.float64) @ stack.reshape(
-                stack.shape[0], -1).T  # (P, 2 n_or)
-            parts.append(resp)
+            rr = np.clip(row[:, None] + off[None, :], 0, pimg.shape[0] - 1)
+            cc = np.clip(col[:, None] + off[None, :], 0, pimg.shape[1] - 1)
+            patches = pimg[rr[:, :, None], cc[:, None, :]]  # (P, K, K)
+            resp = patches.reshape(len(pts), -1) @ stack.reshape(stack.shape[0], -1).T
+            parts.append(resp.astype(np.float64))  # (P, 2 n_or)
         real = np.concatenate(parts, axis=1)  # even/odd interleaved
         even, odd = real[:, 0::2], real[:, 1::2]
         if mode == "magnitude":
@@ -212,3 +241,42 @@ def orientation_invariant(jets: np.ndarray, n_orientations: int) -> np.ndarray:
         raise GaborConfigError(f"jet length {f} is not a multiple of {n_orientations}")
     prof = jets.reshape(p, f // n_orientations, n_orientations)
     return np.abs(np.fft.rfft(prof, axis=2)).reshape(p, -1)
+
+
+def ring_points(centre, radius: float, n_points: int) -> np.ndarray:
+    """``n_points`` points on a circle of ``radius`` pixels around ``centre`` (x, y).
+
+    Point k lies at angle 2 pi k / n_points from the +x axis (towards +y, i.e. clockwise on
+    screen).  Returns shape (n_points, 2).
+    """
+    ang = 2.0 * np.pi * np.arange(n_points) / n_points
+    return _as_points(centre)[0] + radius * np.c_[np.cos(ang), np.sin(ang)]
+
+
+def ring_invariant(jets: np.ndarray, n_orientations: int) -> np.ndarray:
+    """Rotation-invariant descriptor of magnitude jets taken on a ring (:func:`ring_points`).
+
+    Turning the image by one ring step (2 pi / n) moves every jet one place along the
+    ring and turns its orientation profile by s = 2 n_orientations / n steps.  Expressing
+    each jet's orientations relative to its radial direction (rolling point k's profile
+    by -s k) leaves a pure cyclic shift along the ring, whose DFT modulus is invariant.
+
+    Parameters
+    ----------
+    jets : shape (n, n_scales * n_orientations), the ring's jets in order.
+
+    Returns
+    -------
+    shape ((n // 2 + 1) * n_scales * n_orientations,)
+    """
+    n, f = jets.shape
+    if f % n_orientations or (2 * n_orientations) % n:
+        raise GaborConfigError(
+            f"ring of {n} points needs 2 * n_orientations ({2 * n_orientations}) divisible by "
+            f"it and a jet length ({f}) divisible by n_orientations")
+    step = 2 * n_orientations // n
+    prof = jets.reshape(n, f // n_orientations, n_orientations)
+    k = np.arange(n)[:, None]
+    idx = (np.arange(n_orientations)[None, :] + step * k) % n_orientations  # (n, n_or)
+    rel = np.take_along_axis(prof, idx[:, None, :], axis=2)
+    return np.abs(np.fft.rfft(rel, axis=0)).ravel()

@@ -1,0 +1,108 @@
+"""Pinhole cameras for pybullet's TinyRenderer: matrices, intrinsics, projection, rendering."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+
+from sensorimotor.scenes.errors import SceneConfigError
+
+
+@dataclass(frozen=True)
+class CameraInfo:
+    """Everything needed to relate pixels of a frame to world points.
+
+    Attributes
+    ----------
+    width, height : image size in pixels.
+    fov_deg : vertical field of view.
+    near, far : clipping planes (m).
+    position, target, up : shape (3,), the camera pose in world coordinates.
+    view_matrix, projection_matrix : shape (4, 4), OpenGL convention (column vectors),
+        as pybullet uses them (pybullet's flat lists are column-major).
+    intrinsics : shape (3, 3), K with focal lengths and principal point in pixels.
+    """
+
+    width: int
+    height: int
+    fov_deg: float
+    near: float
+    far: float
+    position: np.ndarray
+    target: np.ndarray
+    up: np.ndarray
+    view_matrix: np.ndarray = field(repr=False)
+    projection_matrix: np.ndarray = field(repr=False)
+    intrinsics: np.ndarray = field(repr=False)
+
+    @property
+    def world_to_camera(self) -> np.ndarray:
+        """Shape (4, 4): OpenGL eye coordinates (x right, y up, looking down -z)."""
+        return self.view_matrix
+
+    def project(self, points) -> np.ndarray:
+        """Pixel coordinates (x, y) = (column, row) of world points, shape (n, 2).
+
+        Pixel (0, 0) is the centre of the top-left pixel.  The row follows TinyRenderer's
+        rasterisation, which sits one pixel above the textbook formula (checked against
+        rendered markers in the tests).
+        """
+        pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        hom = np.c_[pts, np.ones(len(pts))] @ (self.projection_matrix @ self.view_matrix).T
+        ndc = hom[:, :3] / hom[:, 3:4]
+        col = (ndc[:, 0] + 1.0) * 0.5 * self.width - 0.5
+        row = (1.0 - ndc[:, 1]) * 0.5 * self.height - 0.5 - 1.0
+        return np.c_[col, row]
+
+
+def make_camera(
+    position, target, up=(0.0, 0.0, 1.0), width: int = 160, height: int = 120,
+    fov_deg: float = 45.0, near: float = 0.02, far: float = 3.0,
+) -> CameraInfo:
+    """A camera at ``position`` looking at ``target``."""
+    if width < 1 or height < 1 or not (0.0 < fov_deg < 180.0) or not (0.0 < near < far):
+        raise SceneConfigError("need width, height >= 1, 0 < fov < 180 and 0 < near < far")
+    pos = np.asarray(position, float)
+    tgt = np.asarray(target, float)
+    upv = np.asarray(up, float)
+    view = np.asarray(p.computeViewMatrix(pos.tolist(), tgt.tolist(), upv.tolist())).reshape(4, 4).T
+    proj = np.asarray(
+        p.computeProjectionMatrixFOV(fov_deg, width / height, near, far)
+    ).reshape(4, 4).T
+    fy = 0.5 * height / math.tan(math.radians(fov_deg) / 2.0)
+    K = np.array([[fy, 0.0, (width - 1) / 2.0], [0.0, fy, (height - 1) / 2.0 - 1.0],
+                  [0.0, 0.0, 1.0]])
+    return CameraInfo(width, height, fov_deg, near, far, pos, tgt, upv, view, proj, K)
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """TinyRenderer light: direction (towards the light), colour and Phong coefficients."""
+
+    direction: tuple[float, float, float] = (0.3, -0.4, 1.0)
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    ambient: float = 0.6
+    diffuse: float = 0.5
+    specular: float = 0.1
+
+
+def render(camera: CameraInfo, lighting: Lighting, client: int) -> tuple[np.ndarray, np.ndarray]:
+    """Render with TinyRenderer (no shadows); returns rgb (H, W, 3) uint8 and seg (H, W) int.
+
+    Background pixels have segmentation -1 (and come back white).
+    """
+    _, _, rgba, _, seg = p.getCameraImage(
+        camera.width, camera.height,
+        viewMatrix=camera.view_matrix.T.ravel().tolist(),
+        projectionMatrix=camera.projection_matrix.T.ravel().tolist(),
+        shadow=0, renderer=p.ER_TINY_RENDERER,
+        lightDirection=list(lighting.direction), lightColor=list(lighting.color),
+        lightAmbientCoeff=lighting.ambient, lightDiffuseCoeff=lighting.diffuse,
+        lightSpecularCoeff=lighting.specular, physicsClientId=client,
+    )
+    rgb = np.asarray(rgba, dtype=np.uint8).reshape(camera.height, camera.width, 4)[..., :3]
+    return np.ascontiguousarray(rgb), np.asarray(seg, dtype=np.int64).reshape(
+        camera.height, camera.width)

@@ -1,0 +1,43 @@
+"""Optional intensity preprocessing of paper section 3: log transform and Laplacian."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from sensorimotor.vision.errors import ImageFormatError
+
+
+def to_grey(image) -> np.ndarray:
+    """Luminance of an (H, W, 3) RGB image, or a 2-D image unchanged; float32 (H, W)."""
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] in (3, 4):
+        img = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2GRAY)
+    if img.ndim != 2 or img.size == 0:
+        raise ImageFormatError(f"image must be (H, W) or (H, W, 3), got shape {img.shape}")
+    return img.astype(np.float32, copy=False)
+
+
+def log_intensity(grey: np.ndarray, max_value: float = 255.0) -> np.ndarray:
+    """Logarithmic intensity transform onto [0, max_value]: log(1 + I) / log(1 + max) * max.
+
+    Compresses bright regions and stretches dark ones, roughly equalising the histogram
+    of a scene on a dark background.
+    """
+    g = np.asarray(grey, dtype=np.float32)
+    return np.log1p(np.maximum(g, 0.0)) * (max_value / np.log1p(max_value))
+
+
+def laplacian(grey: np.ndarray, ksize: int = 3) -> np.ndarray:
+    """Laplacian of the image (suppresses its DC component); float32 (H, W)."""
+    return cv2.Laplacian(np.asarray(grey, dtype=np.float32), cv2.CV_32F, ksize=ksize)
+
+
+def preprocess(image, log: bool = False, use_laplacian: bool = False) -> np.ndarray:
+    """Grey image, then optionally the log transform, then optionally the Laplacian."""
+    g = to_grey(image)
+    if log:
+        g = log_intensity(g)
+    if use_laplacian:
+        g = laplacian(g)
+    return g

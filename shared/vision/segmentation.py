@@ -1,0 +1,114 @@
+"""Figure-ground segmentation into blobs, one region of interest and fixation point per blob.
+
+Paper section 3: a colour- or intensity-based figure-ground split; for non-overlapping
+objects the connected components ("blobs") become the regions of interest; the
+fixation point of a blob is the centroid of its intensity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from sensorimotor.vision.errors import ImageFormatError
+from sensorimotor.vision.preprocess import to_grey
+
+SEGMENTATION_METHODS = ("intensity", "colour", "otsu")
+
+
+@dataclass(frozen=True)
+class SegmentationConfig:
+    """How to split figure from a dark ground.
+
+    method : ``"intensity"`` (grey > threshold), ``"colour"`` (chroma max-min of RGB
+        > threshold, or grey > 2 threshold: coloured or bright pixels) or ``"otsu"``
+        (grey threshold chosen per image by Otsu's method).
+    threshold : grey levels.
+    min_area : smallest blob kept (pixels).
+    open_px : radius of a morphological opening that removes speckle (0: none).
+    roi_margin : pixels added around a blob's bounding box for its ROI.
+    """
+
+    method: str = "intensity"
+    threshold: float = 30.0
+    min_area: int = 25
+    open_px: int = 1
+    roi_margin: int = 4
+
+    def validate(self) -> None:
+        if self.method not in SEGMENTATION_METHODS:
+            raise ImageFormatError(f"method must be one of {SEGMENTATION_METHODS}")
+
+
+@dataclass
+class Blob:
+    """One connected foreground component.
+
+    mask : shape (H, W) bool; bbox, roi : (x0, y0, x1, y1) inclusive, roi padded and
+    clipped to the image; centroid : shape (2,) (x, y) of the mask; fixation : shape (2,)
+    intensity-weighted centroid.
+    """
+
+    mask: np.ndarray
+    area: int
+    bbox: tuple[int, int, int, int]
+    roi: tuple[int, int, int, int]
+    centroid: np.ndarray
+    fixation: np.ndarray
+
+
+def foreground_mask(image, config: SegmentationConfig | None = None) -> np.ndarray:
+    """Boolean figure mask, shape (H, W)."""
+    cfg = config or SegmentationConfig()
+    cfg.validate()
+    img = np.asarray(image)
+    grey = to_grey(img)
+    if cfg.method == "colour":
+        if img.ndim != 3:
+            raise ImageFormatError("colour segmentation needs an (H, W, 3) RGB image")
+        rgb = img[..., :3].astype(np.int16)
+        chroma = rgb.max(axis=2) - rgb.min(axis=2)
+        mask = (chroma > cfg.threshold) | (grey > 2 * cfg.threshold)
+    elif cfg.method == "otsu":
+        g8 = np.clip(grey, 0, 255).astype(np.uint8)
+        _, m = cv2.threshold(g8, 0, 1, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        mask = m.astype(bool)
+    else:
+        mask = grey > cfg.threshold
+    if cfg.open_px > 0:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * cfg.open_px + 1,) * 2)
+        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool)
+    return mask
+
+
+def find_blobs(image, config: SegmentationConfig | None = None, mask=None) -> list[Blob]:
+    """Blobs of the figure mask (computed from ``image`` unless given), largest first."""
+    cfg = config or SegmentationConfig()
+    grey = to_grey(image)
+    if mask is None:
+        mask = foreground_mask(image, cfg)
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask.astype(np.uint8), 8)
+    h, w = mask.shape
+    blobs = []
+    for k in range(1, n):
+        area = int(stats[k, cv2.CC_STAT_AREA])
+        if area < cfg.min_area:
+            continue
+        x0, y0 = int(stats[k, cv2.CC_STAT_LEFT]), int(stats[k, cv2.CC_STAT_TOP])
+        x1 = x0 + int(stats[k, cv2.CC_STAT_WIDTH]) - 1
+        y1 = y0 + int(stats[k, cv2.CC_STAT_HEIGHT]) - 1
+        m = cfg.roi_margin
+        roi = (max(x0 - m, 0), max(y0 - m, 0), min(x1 + m, w - 1), min(y1 + m, h - 1))
+        sub = labels[y0:y1 + 1, x0:x1 + 1] == k
+        wts = grey[y0:y1 + 1, x0:x1 + 1] * sub
+        ys, xs = np.mgrid[y0:y1 + 1, x0:x1 + 1]
+        tot = float(wts.sum())
+        fix = (np.array([(wts * xs).sum() / tot, (wts * ys).sum() / tot]) if tot > 0
+               else cents[k].copy())
+        blob_mask = np.zeros((h, w), bool)
+        blob_mask[y0:y1 + 1, x0:x1 + 1] = sub
+        blobs.append(Blob(blob_mask, area, (x0, y0, x1, y1), roi, cents[k].copy(), fix))
+    blobs.sort(key=lambda b: -b.area)
+    return blobs
