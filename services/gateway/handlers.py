@@ -61,6 +61,8 @@ async def on_http_error(request: Request, exc: HTTPException) -> Response:
     if exc.status_code == 404:
         error: ServiceError = NotFoundError(f"no route {request.method} {request.url.path}; "
                                             "see /docs", where="path")
+    elif exc.status_code == 400:  # FastAPI could not parse the body (e.g. nested too deeply)
+        error = InvalidMessageError(f"malformed body: {exc.detail}")
     else:
         code = "method_not_allowed" if exc.status_code == 405 else "http_error"
         error = RemoteError(code, exc.status_code, str(exc.detail), where="path")

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
+import contextlib
+import signal
+import threading
+from collections.abc import Callable, Iterator
 
 import uvicorn
 from pydantic import ValidationError
@@ -39,7 +42,9 @@ def url(args: argparse.Namespace) -> str:
 
 
 class _Server(uvicorn.Server):
-    """uvicorn that announces the gateway (liveliness token) once it is listening."""
+    """uvicorn that announces the gateway (liveliness token) once it is listening, and
+    that exits with 0 after a graceful stop on SIGINT/SIGTERM (uvicorn re-raises the
+    signal, which would end the process as if it had been killed)."""
 
     def __init__(self, config: uvicorn.Config, on_started: Callable[[], None]) -> None:
         super().__init__(config)
@@ -49,6 +54,19 @@ class _Server(uvicorn.Server):
         await super().startup(sockets)
         if self.started:
             self._on_started()
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Iterator[None]:
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        original = {sig: signal.signal(sig, self.handle_exit)
+                    for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, handler in original.items():
+                signal.signal(sig, handler)
 
 
 def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
