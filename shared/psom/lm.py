@@ -26,8 +26,8 @@ class LMOptions:
     """Stopping and damping parameters of :func:`levenberg_marquardt`."""
 
     max_iter: int = 100
-    xtol: float = 1e-10  # relative step size below which a query has converged
-    ftol: float = 1e-14  # relative cost decrease below which a query has converged
+    xtol: float = 1e-8  # relative step size below which a query has converged
+    ftol: float = 1e-10  # relative cost decrease below which a query has converged
     gtol: float = 1e-14  # absolute size of the projected gradient that counts as zero
     tau: float = 1e-3  # initial damping relative to the largest diagonal entry
     mu_max: float = 1e14  # damping (relative) above which no descent is possible any more
