@@ -17,7 +17,8 @@ from scipy.optimize import least_squares
 from tqdm import tqdm
 
 from sensorimotor.kinematics import puma
-from sensorimotor.psom import PSOM, equidistant_nodes, grid_points
+from sensorimotor.models import builtin
+from sensorimotor.psom import PSOM
 
 DESCRIPTION = ("PSOM completion latency and batched throughput beside "
                "scipy.optimize.least_squares(method='lm'), puma6 (729 nodes) and position3 (27)")
@@ -35,12 +36,7 @@ def add_arguments(parser) -> None:
 
 def build_models() -> dict[str, tuple[PSOM, int]]:
     """The two benchmark models and, for each, how many leading (angle) dimensions are asked."""
-    nodes6 = [equidistant_nodes(lo, hi, 3) for lo, hi in puma.RANGES]
-    puma6 = PSOM(nodes6).fit(puma.embed(grid_points(nodes6)), dims=puma.PUMA_DIMS)
-    nodes3 = [equidistant_nodes(lo, hi, 3) for lo, hi in puma.RANGES[:3]]
-    position3 = PSOM(nodes3).fit(puma.embed_position(grid_points(nodes3)),
-                                 dims=puma.POSITION_DIMS)
-    return {"puma6": (puma6, 6), "position3": (position3, 3)}
+    return {"puma6": (builtin.puma_ik(n=3), 6), "position3": (builtin.puma_position(n=3), 3)}
 
 
 def make_queries(psom: PSOM, n_angles: int, n: int, rng: np.random.Generator) -> np.ndarray:
