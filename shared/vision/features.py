@@ -9,6 +9,7 @@ invariant to in-plane rotation (:func:`~sensorimotor.vision.gabor.orientation_in
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -52,18 +53,37 @@ class JetFeatureConfig:
     isolate: bool = True
 
 
-def _isolated_patch(grey: np.ndarray, blob: Blob, centre: np.ndarray, half: int):
-    """Window of ``grey`` (2 half + 1 square) around ``centre`` holding only ``blob``."""
+@lru_cache(maxsize=32)
+def _point_offsets(config: JetFeatureConfig, scale: float) -> np.ndarray:
+    """Jet points relative to the fixation: the lattice, then each ring; shape (Q, 2)."""
+    pts = [lattice_points(np.zeros(2), config.lattice, config.spacing * scale)]
+    pts += [ring_points(np.zeros(2), r * scale, config.ring_size) for r in config.rings]
+    out = np.vstack(pts)
+    out.setflags(write=False)
+    return out
+
+
+def _mosaic(grey: np.ndarray, blobs: list[Blob], reach: int, isolate: bool):
+    """Stack one window per blob (side 2 reach + 2, even for the pyramid) into one image.
+
+    Returns the mosaic (len(blobs) * S, S) and each blob's fixation in mosaic pixels.
+    """
     h, w = grey.shape
-    cx, cy = int(round(centre[0])), int(round(centre[1]))
-    x0, y0 = cx - half, cy - half
-    out = np.zeros((2 * half + 1, 2 * half + 1), np.float32)
-    sx0, sy0 = max(x0, 0), max(y0, 0)
-    sx1, sy1 = min(x0 + 2 * half + 1, w), min(y0 + 2 * half + 1, h)
-    if sx1 > sx0 and sy1 > sy0:
-        win = grey[sy0:sy1, sx0:sx1] * blob.mask[sy0:sy1, sx0:sx1]
-        out[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = win
-    return out, np.array([x0, y0], float)
+    size = 2 * reach + 2
+    mosaic = np.zeros((len(blobs) * size, size), np.float32)
+    centres = np.empty((len(blobs), 2))
+    for i, blob in enumerate(blobs):
+        cx, cy = int(round(blob.fixation[0])), int(round(blob.fixation[1]))
+        x0, y0 = cx - reach, cy - reach
+        sx0, sy0 = max(x0, 0), max(y0, 0)
+        sx1, sy1 = min(x0 + size, w), min(y0 + size, h)
+        if sx1 > sx0 and sy1 > sy0:
+            win = grey[sy0:sy1, sx0:sx1]
+            if isolate:
+                win = win * blob.mask[sy0:sy1, sx0:sx1]
+            mosaic[i * size + sy0 - y0: i * size + sy1 - y0, sx0 - x0:sx1 - x0] = win
+        centres[i] = (reach + blob.fixation[0] - cx, i * size + reach + blob.fixation[1] - cy)
+    return mosaic, centres
 
 
 def blob_features(grey: np.ndarray, blobs: list[Blob], config: JetFeatureConfig,
@@ -71,45 +91,48 @@ def blob_features(grey: np.ndarray, blobs: list[Blob], config: JetFeatureConfig,
                   scale: float = 1.0) -> np.ndarray:
     """Feature vectors of ``blobs`` in the grey image ``grey`` (H, W).
 
+    All blobs' windows go into one mosaic image, so the whole frame costs one jet call.
+
     Returns
     -------
     shape (len(blobs), D) float64; D from :func:`feature_length`.
     """
+    colour = bool(config.colour and rgb is not None)
+    if not blobs:
+        return np.zeros((0, feature_length(config, colour=colour)))
     bank = bank or GaborBank(config.bank)
     n_or = config.bank.n_orientations
-    groups = _kernel_groups(config.bank, round(float(scale), 6))
-    extent = max([config.spacing * max(config.lattice), *config.rings]) * scale
-    reach = max(h * 2**lv for lv, h, _ in groups) + int(np.ceil(extent)) + 2
-    rows = []
-    for blob in blobs:
-        n_lat = config.lattice[0] * config.lattice[1]
-        pts = [lattice_points(blob.fixation, config.lattice, config.spacing * scale)]
-        pts += [ring_points(blob.fixation, r * scale, config.ring_size) for r in config.rings]
-        pts = np.vstack(pts)
-        if config.isolate:
-            patch, origin = _isolated_patch(grey, blob, blob.fixation, reach)
-            jets = bank.jet(patch, pts - origin, scale=scale)
-        else:
-            jets = bank.jet(grey, pts, scale=scale)
-        centre = jets[:n_lat]
-        if config.rotation_invariant:
-            centre = orientation_invariant(centre, n_or)
-        parts = [centre.ravel()]
-        for i in range(len(config.rings)):
-            ring = jets[n_lat + i * config.ring_size: n_lat + (i + 1) * config.ring_size]
-            parts.append(ring_invariant(ring, n_or))
-        vec = np.concatenate(parts)
-        if config.normalize:
-            norm = float(np.linalg.norm(vec))
-            vec = np.r_[vec / norm if norm > 0 else vec, np.log1p(norm)]
-        if config.colour and rgb is not None:
-            pix = rgb[blob.mask].astype(np.float64)
-            mean = pix.mean(axis=0) if len(pix) else np.zeros(3)
-            vec = np.r_[vec, mean / max(mean.sum(), 1e-9)]
-        rows.append(vec)
-    if not rows:
-        return np.zeros((0, feature_length(config, colour=rgb is not None)))
-    return np.asarray(rows)
+    scale = round(float(scale), 6)
+    groups = _kernel_groups(config.bank, scale)
+    offsets = _point_offsets(config, scale)
+    reach = int(np.ceil(max(h * 2**lv for lv, h, _ in groups) + np.abs(offsets).max())) + 2
+    reach += reach % 2  # even, so every window starts on a pyramid pixel
+    mosaic, centres = _mosaic(np.asarray(grey, np.float32), blobs, reach, config.isolate)
+    nb, q = len(blobs), len(offsets)
+    pts = (centres[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+    jets = bank.jet(mosaic, pts).reshape(nb, q, -1)
+    n_lat = config.lattice[0] * config.lattice[1]
+    centre = jets[:, :n_lat].reshape(nb * n_lat, -1)
+    if config.rotation_invariant:
+        centre = orientation_invariant(centre, n_or)
+    parts = [centre.reshape(nb, -1)]
+    for i in range(len(config.rings)):
+        a = n_lat + i * config.ring_size
+        parts.append(ring_invariant(jets[:, a:a + config.ring_size], n_or))
+    vec = np.concatenate(parts, axis=1)
+    if config.normalize:
+        norm = np.linalg.norm(vec, axis=1, keepdims=True)
+        vec = np.hstack([vec / np.where(norm > 0, norm, 1.0), np.log1p(norm)])
+    if colour:
+        means = np.array([_mean_colour(rgb, b) for b in blobs])
+        vec = np.hstack([vec, means / np.maximum(means.sum(axis=1, keepdims=True), 1e-9)])
+    return vec
+
+
+def _mean_colour(rgb: np.ndarray, blob: Blob) -> np.ndarray:
+    x0, y0, x1, y1 = blob.bbox
+    pix = rgb[y0:y1 + 1, x0:x1 + 1][blob.mask[y0:y1 + 1, x0:x1 + 1]]
+    return pix.astype(np.float64).mean(axis=0) if len(pix) else np.zeros(3)
 
 
 def feature_length(config: JetFeatureConfig, colour: bool) -> int:

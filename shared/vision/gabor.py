@@ -263,20 +263,24 @@ def ring_invariant(jets: np.ndarray, n_orientations: int) -> np.ndarray:
 
     Parameters
     ----------
-    jets : shape (n, n_scales * n_orientations), the ring's jets in order.
+    jets : shape (n, n_scales * n_orientations), the ring's jets in order, or
+        (B, n, n_scales * n_orientations) for B rings at once.
 
     Returns
     -------
-    shape ((n // 2 + 1) * n_scales * n_orientations,)
+    shape ((n // 2 + 1) * n_scales * n_orientations,), or (B, that) for batched input.
     """
-    n, f = jets.shape
+    batched = jets.ndim == 3
+    j = jets if batched else jets[None]
+    b, n, f = j.shape
     if f % n_orientations or (2 * n_orientations) % n:
         raise GaborConfigError(
             f"ring of {n} points needs 2 * n_orientations ({2 * n_orientations}) divisible by "
             f"it and a jet length ({f}) divisible by n_orientations")
     step = 2 * n_orientations // n
-    prof = jets.reshape(n, f // n_orientations, n_orientations)
+    prof = j.reshape(b, n, f // n_orientations, n_orientations)
     k = np.arange(n)[:, None]
     idx = (np.arange(n_orientations)[None, :] + step * k) % n_orientations  # (n, n_or)
-    rel = np.take_along_axis(prof, idx[:, None, :], axis=2)
-    return np.abs(np.fft.rfft(rel, axis=0)).ravel()
+    rel = np.take_along_axis(prof, idx[None, :, None, :], axis=3)
+    out = np.abs(np.fft.rfft(rel, axis=1)).reshape(b, -1)
+    return out if batched else out[0]

@@ -83,10 +83,15 @@ def foreground_mask(image, config: SegmentationConfig | None = None) -> np.ndarr
     return mask
 
 
-def find_blobs(image, config: SegmentationConfig | None = None, mask=None) -> list[Blob]:
-    """Blobs of the figure mask (computed from ``image`` unless given), largest first."""
+def find_blobs(image, config: SegmentationConfig | None = None, mask=None,
+               grey=None) -> list[Blob]:
+    """Blobs of the figure mask (computed from ``image`` unless given), largest first.
+
+    ``grey`` (H, W), if given, is the intensity used for the fixation points (default
+    the luminance of ``image``).
+    """
     cfg = config or SegmentationConfig()
-    grey = to_grey(image)
+    grey = to_grey(image) if grey is None else grey
     if mask is None:
         mask = foreground_mask(image, cfg)
     n, labels, stats, cents = cv2.connectedComponentsWithStats(mask.astype(np.uint8), 8)
