@@ -115,8 +115,20 @@ _BY_CODE: dict[str, type[ServiceError]] = {
 }
 
 
+_BY_STATUS: dict[int, type[ServiceError]] = {
+    cls.status: cls for cls in (
+        InvalidMessageError, NotFoundError, ConflictError, PayloadTooLargeError,
+        ServiceUnavailableError, ServiceTimeoutError, InternalServiceError,
+    )
+}
+
+
 def error_from_body(body: Any) -> ServiceError:
-    """Rebuild the exception described by an ``error`` message received from a service."""
+    """Rebuild the exception described by an ``error`` message received from a service.
+
+    A code this process does not know becomes the class of its status (a 404 is a
+    :class:`NotFoundError` whatever its code), keeping the code and status it came with.
+    """
     error = body.get("error") if isinstance(body, dict) else None
     if not isinstance(error, dict):
         return InternalServiceError(f"malformed error reply: {body!r:.200}")
@@ -130,4 +142,9 @@ def error_from_body(body: Any) -> ServiceError:
         return cls(message, where=where, details=details)
     if not isinstance(status, int) or not 400 <= status <= 599:
         status = 502
-    return RemoteError(code, status, message, where=where, details=details)
+    cls = _BY_STATUS.get(status)
+    if cls is None:
+        return RemoteError(code, status, message, where=where, details=details)
+    exc = cls(message, where=where, details=details)
+    exc.code = code
+    return exc
