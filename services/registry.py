@@ -29,6 +29,7 @@ from types import ModuleType
 SERVICES: dict[str, str] = {
     "psom": "sensorimotor_services.psom_server.main",
     "gateway": "sensorimotor_services.gateway.main",
+    "recorder": "sensorimotor_services.recorder.main",
 }
 
 ROUTER = "router"

@@ -21,6 +21,8 @@ COMMAND_MODULES = (
     "sensorimotor_services.cli.reproduce",
     "sensorimotor_services.cli.up",
     "sensorimotor_services.cli.serve",
+    "sensorimotor_services.cli.record",
+    "sensorimotor_services.cli.recordings",
 )
 
 

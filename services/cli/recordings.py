@@ -1,0 +1,46 @@
+"""``sensorimotor recordings info|recover FILE``: look into and repair MCAP recordings."""
+
+from __future__ import annotations
+
+import json
+
+from sensorimotor.recording import recover
+from sensorimotor.recording.info import format_info, summarize
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "recordings", help="summarise or recover MCAP recordings",
+        description="Summarise an MCAP recording (like 'mcap info'), or write a complete copy "
+                    "of every complete chunk of one that lost its footer.")
+    sub = parser.add_subparsers(dest="recordings_command", metavar="ACTION", required=True)
+
+    info = sub.add_parser("info", help="channels, schemas, message counts, time range",
+                          description="Summarise FILE (a rotated recording: its base name).")
+    info.add_argument("file", metavar="FILE")
+    info.add_argument("--json", action="store_true", help="print the summary as JSON")
+    info.set_defaults(func=_info)
+
+    rec = sub.add_parser("recover", help="copy every complete chunk into a finished file",
+                         description="Read FILE front to back (it may have no footer, e.g. "
+                                     "after SIGKILL) and write every complete chunk to OUTPUT.")
+    rec.add_argument("file", metavar="FILE")
+    rec.add_argument("-o", "--output", metavar="OUTPUT",
+                     help="where to write (default: FILE's name with .recovered)")
+    rec.set_defaults(func=_recover)
+
+
+def _info(args) -> int:
+    info = summarize(args.file)
+    print(json.dumps(info.as_dict(), indent=2) if args.json else format_info(info))
+    return 0
+
+
+def _recover(args) -> int:
+    report = recover(args.file, args.output)
+    state = "was complete" if report.was_complete else (
+        f"had no footer ({report.problem}; {report.lost_bytes} bytes after the last "
+        "complete record dropped)")
+    print(f"{report.source} {state}: wrote {report.messages} messages from "
+          f"{report.chunks} chunks to {report.output}")
+    return 0

@@ -1,0 +1,87 @@
+"""``sensorimotor serve recorder FILE`` and ``sensorimotor up --record FILE``: the recorder
+as a process (registry entry; see :mod:`sensorimotor_services.registry`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+from pathlib import Path
+
+from sensorimotor.service.config import ZenohSettings
+from sensorimotor_services.recorder.service import Recorder, RecorderSettings
+
+DESCRIPTION = "the recorder: every message and exchange of the namespace into an MCAP file"
+
+
+def add_recorder_options(parser) -> None:
+    """The recorder's own options (``record``, ``serve recorder`` and ``up --record``)."""
+    parser.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
+                        help="longest time a message stays in memory (default 1 s)")
+    parser.add_argument("--rotate-size", type=float, metavar="MB",
+                        help="start a new part FILE_NNNN.mcap at this size")
+    parser.add_argument("--rotate-duration", type=float, metavar="S",
+                        help="start a new part after this many seconds")
+    parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
+                        help="chunk compression (default zstd)")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", type=Path, help="the MCAP file to write")
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    parser.add_argument("--system-config", metavar="JSON", default="{}",
+                        help="configuration of the whole system, kept in the file's metadata")
+    add_recorder_options(parser)
+
+
+def add_up_arguments(parser) -> None:
+    parser.add_argument("--record", metavar="FILE", type=Path,
+                        help="also start the recorder, writing everything to FILE (MCAP)")
+    parser.add_argument("--record-rotate-size", type=float, metavar="MB", dest="rotate_size",
+                        help="with --record: start a new part FILE_NNNN.mcap at this size")
+    parser.add_argument("--record-rotate-duration", type=float, metavar="S",
+                        dest="rotate_duration",
+                        help="with --record: start a new part after this many seconds")
+
+
+def in_up(args: argparse.Namespace) -> bool:
+    """``up`` starts the recorder only with ``--record``."""
+    return getattr(args, "record", None) is not None
+
+
+def up_argv(args: argparse.Namespace) -> list[str]:
+    system = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()
+              if k != "func" and isinstance(v, str | int | float | bool | Path | type(None))}
+    argv = [str(args.record), "--system-config", json.dumps(system)]
+    if args.rotate_size:
+        argv += ["--rotate-size", str(args.rotate_size)]
+    if args.rotate_duration:
+        argv += ["--rotate-duration", str(args.rotate_duration)]
+    return argv
+
+
+def settings_from(args: argparse.Namespace) -> RecorderSettings:
+    """Recorder settings from the options of :func:`add_arguments`."""
+    return RecorderSettings(
+        path=Path(args.file), flush_interval=args.flush_interval,
+        rotate_bytes=int(args.rotate_size * 1e6) if args.rotate_size else None,
+        rotate_seconds=args.rotate_duration, compression=args.compression,
+        system=json.loads(getattr(args, "system_config", "{}") or "{}"))
+
+
+def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    """Record until SIGINT/SIGTERM or ``--duration``; the file is finished either way."""
+    recorder = Recorder(zenoh_settings, settings_from(args))
+    stop = threading.Event()
+    timer = None
+    if getattr(args, "duration", None):
+        timer = threading.Timer(args.duration, stop.set)
+        timer.daemon = True
+        timer.start()
+    try:
+        recorder.run(stop)
+    finally:
+        if timer is not None:
+            timer.cancel()
+    print(f"recorded to {', '.join(map(str, recorder.paths))}", flush=True)
+    return 0

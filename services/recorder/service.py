@@ -1,0 +1,162 @@
+"""The recorder: every sample published under the namespace, into an MCAP file.
+
+It subscribes to ``<ns>/**``, which takes in every published stream and, because
+each service publishes its query/reply exchanges on ``<ns>/exchange/...`` (and the
+gateway its HTTP exchanges on ``<ns>/gateway/http``), every exchange as well. The
+subscriber callback only queues the sample (:class:`~.sink.RecordingSink`); one
+writer thread writes them, flushing at least every second. SIGINT/SIGTERM stop the
+service through the base: the subscriber is withdrawn, everything queued is
+written and the file is finished (summary and footer).
+
+Metadata records: ``sensorimotor`` (version, start time, host), ``configuration``
+(namespace, Zenoh endpoints, recorder options and, from ``sensorimotor up``, the
+system's settings), and ``models`` (name -> content hash), asked from the PSOM
+server once it is alive (in each part of a rotated recording).
+"""
+
+from __future__ import annotations
+
+import platform
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from sensorimotor import __version__
+from sensorimotor.recording import RecordingWriter, Rotation, WriterOptions
+from sensorimotor.recording.writer import Compression
+from sensorimotor.service.base import Service, ServiceOptions
+from sensorimotor.service.client import AliveServices, query
+from sensorimotor.service.config import ZenohSettings
+from sensorimotor.service.errors import ServiceError
+from sensorimotor_services.recorder.sink import Received, RecordingSink
+from sensorimotor_services.recorder.topics import topic_schemas
+
+PSOM_SERVICE = "psom"
+RECORDER_ORIGIN = "origin=recorder"
+"""Selector parameter of the recorder's own queries (replay leaves those exchanges out)."""
+
+
+@dataclass(frozen=True)
+class RecorderSettings:
+    """What and how to record.
+
+    Attributes
+    ----------
+    path : Path
+        The MCAP file (with rotation: the base name of its parts).
+    flush_interval : float
+        Longest time (s) a received message stays in memory.
+    rotate_bytes, rotate_seconds : int, float or None
+        Start a new part at this size or span.
+    compression : {"zstd", "lz4", "none"}
+    models_wait : float
+        Seconds to wait for the PSOM server to ask its models' hashes (0: do not ask).
+    system : dict
+        Configuration of the whole system, stored in the ``configuration`` record.
+    """
+
+    path: Path
+    flush_interval: float = 1.0
+    rotate_bytes: int | None = None
+    rotate_seconds: float | None = None
+    compression: str = "zstd"
+    models_wait: float = 30.0
+    system: dict[str, Any] = field(default_factory=dict)
+
+    def writer_options(self) -> WriterOptions:
+        rotation = (Rotation(self.rotate_bytes, self.rotate_seconds)
+                    if self.rotate_bytes or self.rotate_seconds else None)
+        return WriterOptions(flush_interval=self.flush_interval, rotation=rotation,
+                             compression=Compression[self.compression.upper()])
+
+
+class Recorder(Service):
+    """Service ``recorder``; see the module documentation."""
+
+    name = "recorder"
+
+    def __init__(self, zenoh_settings: ZenohSettings, settings: RecorderSettings,
+                 options: ServiceOptions | None = None) -> None:
+        super().__init__(zenoh_settings, options)
+        self.settings = settings
+        self.sink: RecordingSink | None = None
+        self._subscriber: Any = None
+        self._models_thread: threading.Thread | None = None
+        self._quit_models = threading.Event()
+        self.paths: list[Path] = []
+
+    def describe(self) -> str:
+        return f"recording {self.keys.everything()} to {self.settings.path}"
+
+    def setup(self) -> None:
+        writer = RecordingWriter(self.settings.path, schemas=topic_schemas(self.keys),
+                                 metadata=self._metadata(),
+                                 options=self.settings.writer_options())
+        self.sink = RecordingSink(writer)
+        self._subscriber = self.session.declare_subscriber(self.keys.everything(),
+                                                           self._on_sample)
+        if self.settings.models_wait > 0:
+            self._models_thread = threading.Thread(target=self._ask_models, daemon=True,
+                                                   name="recorder-models")
+            self._models_thread.start()
+
+    def teardown(self) -> None:
+        self._quit_models.set()
+        if self._subscriber is not None:
+            self._subscriber.undeclare()
+            self._subscriber = None
+        if self._models_thread is not None:
+            self._models_thread.join(5.0)
+        if self.sink is not None:
+            sink, self.sink = self.sink, None
+            sink.close()
+            self.paths = list(sink.writer.paths)
+            self.log.info("recorder wrote %d messages to %s", sink.written,
+                          ", ".join(map(str, self.paths)))
+
+    # -- on Zenoh's thread: copy out and queue, nothing else -------------------------------
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        now = time.time_ns()
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        stamp = sample.timestamp
+        self.sink.put(Received(
+            str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding), now,
+            stamp.get_time_as_ntp64().as_nanos() if stamp is not None else None))
+
+    # -- metadata ---------------------------------------------------------------------------
+    def _metadata(self) -> dict[str, dict[str, Any]]:
+        s = self.zenoh_settings
+        options = asdict(self.settings)
+        options["path"] = str(self.settings.path)
+        system = options.pop("system")
+        return {
+            "sensorimotor": {"version": __version__, "python": platform.python_version(),
+                             "host": platform.node(),
+                             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
+            "configuration": {"namespace": s.namespace, "mode": s.mode,
+                              "connect": list(s.connect), "listen": list(s.listen_endpoints()),
+                              "recorder": options, "system": system},
+        }
+
+    def _ask_models(self) -> None:
+        """Once the PSOM server is alive, record its models' content hashes."""
+        try:
+            deadline = time.monotonic() + self.settings.models_wait
+            with AliveServices(self.session, self.keys) as alive:
+                while not alive.wait_for([PSOM_SERVICE], 0.1):
+                    if self._quit_models.is_set() or time.monotonic() > deadline:
+                        return
+            # The parameter marks the exchange as the recorder's own, which replay skips.
+            reply = query(self.session, f"{self.keys.psom_models()}?{RECORDER_ORIGIN}",
+                          timeout=5.0)
+        except (ServiceError, zenoh.ZError) as exc:
+            self.log.warning("recorder: could not ask the PSOM server for its models: %s", exc)
+            return
+        models = {m["name"]: m["content_hash"] for m in reply.get("models", [])}
+        if self.sink is not None and not self._quit_models.is_set():
+            self.sink.put_metadata("models", models)
