@@ -163,3 +163,22 @@ def system(tmp_path_factory) -> Iterator[System]:
 def http(system: System) -> Iterator[httpx.Client]:
     with httpx.Client(base_url=system.url, timeout=30.0) as client:
         yield client
+
+
+@pytest.fixture(scope="session")
+def new_system():
+    """``new_system(tmp, env)``: a System of its own, for tests that stop its services."""
+    return make_system
+
+
+@dataclass(frozen=True)
+class Tools:
+    free_port = staticmethod(free_port)
+    spawn = staticmethod(spawn)
+    stop = staticmethod(stop)
+
+
+@pytest.fixture(scope="session")
+def tools() -> Tools:
+    """Helpers for tests that run processes of their own: free_port, spawn, stop."""
+    return Tools()

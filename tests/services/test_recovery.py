@@ -1,0 +1,96 @@
+"""The gateway when the PSOM server stops, hangs and comes back; tokens; persistence."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import httpx
+import pytest
+
+TOKEN = "a-test-token-of-32-characters-xx"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+QUERY = {"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}
+LINE = {"nodes": [[0.0, 1.0]], "prototypes": [[0.0, 1.0], [1.0, 3.0]], "dims": ["a", "b"]}
+
+
+@pytest.fixture(scope="module")
+def guarded(tmp_path_factory, new_system):
+    """A system whose gateway wants a token and waits 0.5 s at most for the PSOM server."""
+    system = new_system(tmp_path_factory.mktemp("recovery"), {"gateway": {
+        "SENSORIMOTOR_API_TOKEN": TOKEN, "SENSORIMOTOR_GATEWAY_TIMEOUT_S": "0.5"}})
+    try:
+        system.start_router()
+        system.start_psom()
+        system.start_gateway()
+        with httpx.Client(base_url=system.url, timeout=30.0, headers=AUTH) as http:
+            yield system, http
+    finally:
+        system.close()
+
+
+def wait_health(http: httpx.Client, status: int, timeout: float = 30.0) -> None:
+    """Until /healthz answers ``status`` (the gateway learns of liveliness asynchronously)."""
+    deadline = time.monotonic() + timeout
+    while http.get("/healthz").status_code != status:
+        assert time.monotonic() < deadline, f"/healthz never answered {status}"
+        time.sleep(0.02)
+
+
+def test_token_is_required_on_v1_routes_but_not_healthz(guarded):
+    system, http = guarded
+    with httpx.Client(base_url=system.url) as anonymous:
+        assert anonymous.get("/healthz").status_code == 200
+        for headers in ({}, {"Authorization": "Bearer wrong-token-wrong-token"},
+                        {"Authorization": TOKEN}):
+            response = anonymous.get("/v1/models", headers=headers)
+            assert response.status_code == 401, headers
+            assert response.json()["error"]["code"] == "unauthorized"
+            assert response.headers["www-authenticate"] == "Bearer"
+    assert http.get("/v1/models").status_code == 200
+
+
+def test_503_when_the_psom_server_stops_and_recovery_when_it_returns(guarded):
+    system, http = guarded
+    assert http.put("/v1/models/kept-line", json=LINE).status_code == 201
+    assert http.delete("/v1/models/puma-position").status_code == 204
+    assert system.stop("psom") == 0
+    system.wait_alive("psom", None, alive=False)
+    wait_health(http, 503)
+    assert http.get("/healthz").json()["services"]["psom"] is False
+    for request in (lambda: http.post("/v1/models/puma-ik/complete", json=QUERY),
+                    lambda: http.get("/v1/models"), lambda: http.get("/v1/models/puma-ik")):
+        started = time.monotonic()
+        response = request()
+        assert time.monotonic() - started < 1.0
+        assert response.status_code == 503
+        assert response.json()["error"]["code"] == "service_unavailable"
+    system.start_psom()
+    wait_health(http, 200)
+    assert http.post("/v1/models/puma-ik/complete", json=QUERY).status_code == 200
+    # what was changed at run time survived the restart
+    names = [m["name"] for m in http.get("/v1/models").json()["models"]]
+    assert "kept-line" in names and "puma-position" not in names
+    reply = http.post("/v1/models/kept-line/complete", json={"given": {"a": 0.5}}).json()
+    assert reply["values"]["b"] == pytest.approx(2.0)
+    # uploading a deleted built-in's name brings that name back, as an upload
+    doc = {"nodes": [[0.0, 1.0]], "prototypes": [[0.0, 0.0], [1.0, 1.0]]}
+    assert http.put("/v1/models/puma-position", json=doc).status_code == 201
+
+
+def test_504_when_the_psom_server_is_too_slow(guarded):
+    system, http = guarded
+    process = system.processes["psom"]
+    process.send_signal(signal.SIGSTOP)  # alive (its token stays) but answers nothing
+    try:
+        started = time.monotonic()
+        response = http.post("/v1/models/puma-ik/complete", json=QUERY)
+        elapsed = time.monotonic() - started
+    finally:
+        process.send_signal(signal.SIGCONT)
+    assert response.status_code == 504, response.text
+    assert response.json()["error"]["code"] == "timeout"
+    assert 0.4 < elapsed < 5.0
+    deadline = time.monotonic() + 30
+    while http.post("/v1/models/puma-ik/complete", json=QUERY).status_code != 200:
+        assert time.monotonic() < deadline

@@ -1,0 +1,112 @@
+"""``sensorimotor up``: everything starts, answers, and stops with no process left behind."""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import subprocess
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import httpx
+import zenoh
+
+CURL_BODY = {"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}
+
+
+def descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (from /proc)."""
+    parents: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(text.rsplit(")", 1)[1].split()[1])
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier}
+        found |= frontier
+    return found
+
+
+def running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def read_banner(process: subprocess.Popen, timeout: float = 90.0) -> str:
+    lines: queue.Queue[str | None] = queue.Queue()
+
+    def pump() -> None:
+        for line in process.stdout:
+            lines.put(line)
+        lines.put(None)
+
+    threading.Thread(target=pump, daemon=True).start()
+    text, deadline = "", time.monotonic() + timeout
+    while "Ctrl-C stops everything." not in text:
+        line = lines.get(timeout=max(deadline - time.monotonic(), 0.01))
+        assert line is not None, f"up exited ({process.wait()}) before its banner:\n{text}"
+        text += line
+    return text
+
+
+def start_up(tools, tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, str, int, str]:
+    endpoint, port = f"tcp/127.0.0.1:{tools.free_port()}", tools.free_port()
+    namespace = f"smup-{uuid.uuid4().hex[:8]}"
+    process = tools.spawn("up", "--zenoh-endpoint", endpoint, "--port", str(port), "--namespace",
+                    namespace, "--models-dir", str(tmp_path / "models"), "--log-level",
+                    "WARNING", *extra, stdout=subprocess.PIPE, text=True,
+                    start_new_session=True)
+    return process, endpoint, port, namespace
+
+
+def assert_all_gone(pids: set[int], timeout: float = 15.0) -> None:
+    deadline = time.monotonic() + timeout
+    while any(running(p) for p in pids):
+        assert time.monotonic() < deadline, f"left running: {[p for p in pids if running(p)]}"
+        time.sleep(0.05)
+
+
+def test_up_serves_the_curl_example_and_ctrl_c_stops_everything(tools, tmp_path):
+    process, endpoint, port, _ = start_up(tools, tmp_path)
+    try:
+        banner = read_banner(process)
+        assert f"http://127.0.0.1:{port}" in banner and endpoint in banner
+        reply = httpx.post(f"http://127.0.0.1:{port}/v1/models/puma-ik/complete",
+                           json=CURL_BODY, timeout=30)
+        assert reply.status_code == 200 and len(reply.json()["x"]) == 15
+        pids = descendants(process.pid)
+        assert len(pids) >= 4  # router, psom, its batch process, gateway
+    finally:
+        os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+        code = process.wait(30)
+    assert code == 0
+    assert_all_gone(pids)
+
+
+def test_up_starts_a_subset_and_its_children_die_with_it(tools, tmp_path):
+    process, endpoint, _, namespace = start_up(tools, tmp_path, "--services", "psom")
+    try:
+        banner = read_banner(process)
+        assert "gateway" not in banner.split("processes", 1)[1].splitlines()[0]
+        config = zenoh.Config()
+        config.insert_json5("mode", '"client"')
+        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        with zenoh.open(config) as session:
+            replies = list(session.get(f"{namespace}/psom/models", timeout=10))
+        assert replies and replies[0].ok is not None
+        pids = descendants(process.pid)
+        assert len(pids) >= 3  # router, psom, its batch process
+    finally:
+        process.kill()  # no chance to clean up: the children must notice by themselves
+        process.wait(30)
+    assert_all_gone(pids)
