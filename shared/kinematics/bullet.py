@@ -20,12 +20,19 @@ class IKSettings:
     """Arguments of ``calculateInverseKinematics``.
 
     The defaults (damping 0.01 per joint, 50 iterations, residual 1e-6) reach sub-millimetre
-    accuracy on the PUMA; pybullet's own defaults (damping 0.1, 20 iterations) do not.
+    accuracy on the PUMA. ``joint_damping=None`` passes no damping, so pybullet uses its
+    own; ``IKSettings.pybullet_defaults()`` is pybullet's default call (20 iterations,
+    residual 1e-4, its internal damping), which does not converge on the PUMA (anchors.md).
     """
 
-    joint_damping: float = 0.01
+    joint_damping: float | None = 0.01
     max_iterations: int = 50
     residual_threshold: float = 1e-6
+
+    @classmethod
+    def pybullet_defaults(cls) -> IKSettings:
+        """The arguments pybullet uses when none are given."""
+        return cls(joint_damping=None, max_iterations=20, residual_threshold=1e-4)
 
 
 class BulletArm:
@@ -102,17 +109,17 @@ class BulletArm:
             Mean wall time of one ``calculateInverseKinematics`` call.
         """
         settings = settings or IKSettings()
-        damping = [settings.joint_damping] * self.n_joints
         quats = None if orientations is None else [_quaternion(r) for r in orientations]
         out = np.empty((len(positions), self.n_joints))
         elapsed = 0.0
         for i, target in enumerate(np.asarray(positions, dtype=float)):
             self.set_joints(start)
             kwargs = {} if quats is None else {"targetOrientation": quats[i]}
+            if settings.joint_damping is not None:
+                kwargs["jointDamping"] = [settings.joint_damping] * self.n_joints
             t0 = time.perf_counter()
             sol = pybullet.calculateInverseKinematics(
-                self.body, self.tool_link, target.tolist(), jointDamping=damping,
-                maxNumIterations=settings.max_iterations,
+                self.body, self.tool_link, target.tolist(), maxNumIterations=settings.max_iterations,
                 residualThreshold=settings.residual_threshold, physicsClientId=self.client,
                 **kwargs,
             )

@@ -10,6 +10,7 @@ validation targets (seed 123, not the experiments' seed 0):
   against 0.033 for Chebyshev and 0.072 for equidistant nodes.
 - ``puma-position``: 5^3 nodes over the first three joints' box, inset 4 % per side, 6-D
   (theta1..theta3, x, y, z). Mean error about 0.083 mm (Chebyshev 0.092, equidistant 0.118).
+  With 3^3 nodes the best inset is 12 % (mean 9.1 mm against 11.4 Chebyshev, 18.7 equidistant).
 - ``redundant-arm``: 5^4 nodes over the paper's box [0,180]x[0,120]x[-120,0]x[-120,0] deg,
   inset 8 % for theta0 and 4 % for theta1..theta3, 10-D
   (:data:`~sensorimotor.kinematics.redundant_arm.ARM_DIMS`). theta0 dominates the error: five
@@ -29,6 +30,7 @@ from sensorimotor.psom import PSOM, grid_points
 
 PUMA_IK_INSET = 0.10
 PUMA_POSITION_INSET = 0.04
+PUMA_POSITION_INSETS = {3: 0.12, 5: 0.04}  # per node count, chosen on validation targets
 REDUNDANT_ARM_INSET = (0.08, 0.04, 0.04, 0.04)
 
 
@@ -45,9 +47,14 @@ def puma_ik(n: int = 3, spacing: str = "inset", inset: float = PUMA_IK_INSET,
     return _fit(nodes, puma.embed, puma.PUMA_DIMS, puma.RANGES, n_starts)
 
 
-def puma_position(n: int = 5, spacing: str = "inset", inset: float = PUMA_POSITION_INSET,
+def puma_position(n: int = 5, spacing: str = "inset", inset: float | None = None,
                   n_starts: int = 1) -> PSOM:
-    """The 3-D PUMA positioning PSOM with ``n**3`` nodes (theta1..theta3, x, y, z)."""
+    """The 3-D PUMA positioning PSOM with ``n**3`` nodes (theta1..theta3, x, y, z).
+
+    ``inset`` defaults to :data:`PUMA_POSITION_INSETS` for ``n`` (else 4 %).
+    """
+    if inset is None:
+        inset = PUMA_POSITION_INSETS.get(n, PUMA_POSITION_INSET)
     box = puma.RANGES[:3]
     nodes = axis_nodes(box, n, spacing, inset)
     return _fit(nodes, puma.embed_position, puma.POSITION_DIMS, box, n_starts)
