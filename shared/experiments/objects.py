@@ -1,0 +1,399 @@
+"""Object recognition from toy pieces: Gabor jets + LLM classifier (paper section 3, Fig. 2b).
+
+Training views: ``train_views_per_class`` rendered views of each of the 10 toy classes
+(dealt into scenes of five); test views: every object of ``n_test_scenes`` other scenes
+(3-5 objects, unseen yaw, tilt, scale, position and lighting).  Each object counts once:
+it is recognised when the blob overlapping it most is given its class (an object the
+segmentation misses counts as wrong).  The LLM and every peer see the same features and
+split; hyperparameters of all of them are chosen by the same stratified cross-validation
+on the training views only.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from itertools import product
+
+import cv2
+import numpy as np
+from sklearn.linear_model import LogisticRegression
+from sklearn.model_selection import StratifiedKFold
+from sklearn.neighbors import KNeighborsClassifier
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import StandardScaler
+from sklearn.svm import SVC
+from threadpoolctl import threadpool_limits
+
+from sensorimotor.llm import AdaptiveSchedule, LLMClassifier
+from sensorimotor.scenes import CLASS_NAMES, ToySceneGenerator
+from sensorimotor.vision.pipeline import PipelineConfig, RecognitionPipeline, match_blobs
+
+DESCRIPTION = ("toy-piece recognition in pybullet scenes: Gabor jets + LLM classifier "
+               "beside kNN / logistic regression / SVM (paper sec. 3, Fig. 2b)")
+
+PAPER = {
+    "setup": "wooden toy pieces, multiple views per object, Gabor jets + LLM network",
+    "frames_per_s": 10.0,
+    "note": "the paper gives no accuracy figure; about 10 frames/s with preprocessing "
+            "on special image hardware",
+}
+
+
+@dataclass(frozen=True)
+class ObjectsConfig:
+    """Sizes of the experiment."""
+
+    train_views_per_class: int = 20
+    n_test_scenes: int = 250
+    cv_folds: int = 4
+    raw_window: int = 32  # ROI side (px) for the raw-pixel peers
+    raw_size: int = 16  # ... downsampled to raw_size x raw_size
+    sheet_scenes: int = 12
+    llm_grid: dict = field(default_factory=lambda: {
+        "nodes_per_class": (1, 2, 4), "beta_train": (1.0, 2.0, 4.0), "ridge": (0.1, 1.0, 10.0)})
+
+
+# ----------------------------------------------------------------------------- models
+def _llm(n_classes: int, nodes_per_class: int, beta_train: float, ridge: float,
+         fit_method: str = "lstsq", seed: int = 0) -> LLMClassifier:
+    sched = AdaptiveSchedule(n_epochs=40, batch_size=8, eps_start=(0.02, 0.3, 0.3),
+                             eps_end=(0.0005, 0.003, 0.03))
+    return LLMClassifier(n_nodes=n_classes * nodes_per_class, beta_train=beta_train,
+                         ridge=ridge, fit_method=fit_method, schedule=sched, random_state=seed)
+
+
+def _peer_grids(seed: int) -> dict[str, list[tuple[dict, object]]]:
+    def scaled(model):
+        return make_pipeline(StandardScaler(), model)
+
+    return {
+        "kNN": [({"k": k}, scaled(KNeighborsClassifier(k))) for k in (1, 3, 5)],
+        "logistic regression": [({"C": c}, scaled(LogisticRegression(C=c, max_iter=5000)))
+                                for c in (0.1, 1.0, 10.0, 100.0)],
+        "SVM (RBF)": [({"C": c}, scaled(SVC(C=c, gamma="scale", random_state=seed)))
+                      for c in (1.0, 10.0, 100.0)],
+    }
+
+
+def _cv_score(make, X, y, folds: int, seed: int) -> float:
+    skf = StratifiedKFold(folds, shuffle=True, random_state=seed)
+    scores = []
+    for tr, va in skf.split(X, y):
+        model = make()
+        model.fit(X[tr], y[tr])
+        scores.append(float(np.mean(model.predict(X[va]) == y[va])))
+    return float(np.mean(scores))
+
+
+def _select(candidates, X, y, folds: int, seed: int):
+    """Best (params, factory) by cross-validated accuracy; ties keep the first."""
+    best = None
+    for params, make in candidates:
+        s = _cv_score(make, X, y, folds, seed)
+        if best is None or s > best[0] + 1e-12:
+            best = (s, params, make)
+    return best
+
+
+# ----------------------------------------------------------------------------- data
+@dataclass
+class _Split:
+    """Features of one image kind (colour or grey) for training and test."""
+
+    X_train: np.ndarray
+    y_train: np.ndarray
+    raw_train: np.ndarray
+    test_features: list  # per test frame: (n_blobs, D)
+    test_raw: list
+    test_match: list  # per test frame: blob index of each object (-1: missed)
+
+
+def raw_roi(image: np.ndarray, blobs, window: int, size: int) -> np.ndarray:
+    """Raw pixels of each blob's ROI (isolated, centred on the fixation), shape (n, size^2 c)."""
+    img = np.asarray(image, np.float32)
+    h, w = img.shape[:2]
+    half = window // 2
+    rows = []
+    for b in blobs:
+        cx, cy = int(round(b.fixation[0])), int(round(b.fixation[1]))
+        win = np.zeros((window, window) + img.shape[2:], np.float32)
+        x0, y0 = cx - half, cy - half
+        sx0, sy0, sx1, sy1 = max(x0, 0), max(y0, 0), min(x0 + window, w), min(y0 + window, h)
+        if sx1 > sx0 and sy1 > sy0:
+            m = b.mask[sy0:sy1, sx0:sx1]
+            part = img[sy0:sy1, sx0:sx1] * (m[..., None] if img.ndim == 3 else m)
+            win[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = part
+        rows.append(cv2.resize(win, (size, size), interpolation=cv2.INTER_AREA).ravel() / 255.0)
+    return np.asarray(rows)
+
+
+def _features(pipe: RecognitionPipeline, frames, colour: bool, cfg: ObjectsConfig, train: bool):
+    X, y, raw, per_frame, per_raw, matches = [], [], [], [], [], []
+    for f in frames:
+        img = f.rgb if colour else f.grey
+        blobs = pipe.blobs(img)
+        feats = pipe.features(img, blobs)
+        rawf = raw_roi(img, blobs, cfg.raw_window, cfg.raw_size)
+        if train:
+            idx = match_blobs(blobs, [o.mask for o in f.objects])
+            for i, k in enumerate(idx):
+                if k >= 0:
+                    X.append(feats[i])
+                    raw.append(rawf[i])
+                    y.append(f.objects[k].class_name)
+        else:
+            per_frame.append(feats)
+            per_raw.append(rawf)
+            matches.append(_object_blobs(blobs, f.objects))
+    if train:
+        return np.asarray(X), np.asarray(y), np.asarray(raw)
+    return per_frame, per_raw, matches
+
+
+def _object_blobs(blobs, objects) -> list[int]:
+    """For each object, the blob that overlaps it most (-1 if none)."""
+    out = []
+    for o in objects:
+        ov = [int(np.count_nonzero(b.mask & o.mask)) for b in blobs]
+        k = int(np.argmax(ov)) if ov else -1
+        out.append(k if k >= 0 and ov[k] > 0 else -1)
+    return out
+
+
+def _object_predictions(model, per_frame, matches) -> list[list[str | None]]:
+    preds = []
+    for feats, match in zip(per_frame, matches, strict=True):
+        labels = model.predict(feats) if len(feats) else []
+        preds.append([str(labels[k]) if k >= 0 else None for k in match])
+    return preds
+
+
+def _accuracy(preds, test_frames) -> float:
+    hits = [p == o.class_name for ps, f in zip(preds, test_frames, strict=True)
+            for p, o in zip(ps, f.objects, strict=True)]
+    return float(np.mean(hits))
+
+
+# ----------------------------------------------------------------------------- run
+def _bar(iterable, progress: bool, desc: str, total=None):
+    if not progress:
+        return iterable
+    from tqdm import tqdm
+
+    return tqdm(iterable, desc=desc, total=total, leave=False)
+
+
+def _render(seed: int, cfg: ObjectsConfig, progress: bool):
+    n_classes = len(CLASS_NAMES)
+    n_train_scenes = math.ceil(n_classes * cfg.train_views_per_class / 5)
+    with ToySceneGenerator(seed=seed * 1000 + 1) as gen:
+        train = list(_bar(gen.balanced_scenes(cfg.train_views_per_class), progress,
+                          "train scenes", n_train_scenes))
+    with ToySceneGenerator(seed=seed * 1000 + 2) as gen:
+        test = list(_bar(gen.scenes(cfg.n_test_scenes), progress, "test scenes",
+                         cfg.n_test_scenes))
+    return train, test
+
+
+def _frames_per_s(pipe: RecognitionPipeline, images) -> float:
+    """Whole pipeline (frame -> labels) on one core, after a warm-up."""
+    with threadpool_limits(limits=1):
+        for img in images[:10]:
+            pipe.detect(img)
+        t0 = time.perf_counter()
+        for img in images:
+            pipe.detect(img)
+        return len(images) / (time.perf_counter() - t0)
+
+
+def run(*, seed: int = 0, progress: bool = True, config: ObjectsConfig | None = None) -> dict:
+    """Run the experiment; returns the result document."""
+    cfg = config or ObjectsConfig()
+    with threadpool_limits(limits=1):  # one core, and no BLAS/OpenMP oversubscription
+        return _run(seed, progress, cfg)
+
+
+def _run(seed: int, progress: bool, cfg: ObjectsConfig) -> dict:
+    train, test = _render(seed, cfg, progress)
+    n_classes = len(CLASS_NAMES)
+    grid = list(product(*cfg.llm_grid.values()))
+    out = {"colour": {}, "grey": {}}
+    peers: dict[tuple[str, str], dict] = {}
+    pipes = {}
+    for kind in ("colour", "grey"):
+        colour = kind == "colour"
+        pipe = RecognitionPipeline(PipelineConfig(use_colour=colour))
+        X, y, raw = _features(pipe, train, colour, cfg, train=True)
+        per_frame, per_raw, matches = _features(pipe, test, colour, cfg, train=False)
+        cands = [(dict(zip(cfg.llm_grid, vals, strict=True)),
+                  (lambda v=vals: _llm(n_classes, *v, seed=seed))) for vals in grid]
+        cv, params, _ = _select(_bar(cands, progress, f"LLM CV ({kind})", len(cands)),
+                                X, y, cfg.cv_folds, seed)
+        variants = {}
+        for method in ("lstsq", "adaptive", "both"):
+            t0 = time.perf_counter()
+            model = _llm(n_classes, *params.values(), fit_method=method, seed=seed).fit(X, y)
+            fit_s = time.perf_counter() - t0
+            preds = _object_predictions(model, per_frame, matches)
+            variants[method] = {"accuracy": _accuracy(preds, test), "fit_s": fit_s}
+            if method == "lstsq":
+                best_model, best_preds = model, preds
+        raw_model = _llm(n_classes, *params.values(), seed=seed).fit(raw, y)
+        out[kind] = {"cv": cv, "params": params, "variants": variants, "preds": best_preds,
+                     "accuracy": variants["lstsq"]["accuracy"], "X_shape": list(X.shape),
+                     "llm_raw": _accuracy(_object_predictions(raw_model, per_raw, matches),
+                                          test)}
+        pipe.fit_features(X, y)
+        pipe.classifier = best_model
+        pipes[kind] = pipe
+        for feat_name, Xtr, tests in (("gabor", X, per_frame), ("raw", raw, per_raw)):
+            for name, cands_p in _peer_grids(seed).items():
+                facts = [(p, (lambda m=m: _clone(m))) for p, m in cands_p]
+                pcv, pparams, make = _select(facts, Xtr, y, cfg.cv_folds, seed)
+                model = make().fit(Xtr, y)
+                acc = _accuracy(_object_predictions(model, tests, matches), test)
+                entry = peers.setdefault((name, feat_name), {
+                    "name": name, "features": "gabor jets" if feat_name == "gabor"
+                    else f"raw ROI pixels {cfg.raw_size}x{cfg.raw_size}"})
+                key = "accuracy" if colour else "accuracy_grey"
+                entry[key] = acc
+                entry[f"params{'' if colour else '_grey'}"] = pparams
+                entry[f"cv{'' if colour else '_grey'}"] = pcv
+    return _document(seed, cfg, train, test, out, peers, pipes)
+
+
+def _clone(model):
+    from sklearn.base import clone
+
+    return clone(model)
+
+
+def _per_class(preds, test) -> dict[str, float]:
+    hits: dict[str, list[bool]] = {c: [] for c in CLASS_NAMES}
+    for ps, f in zip(preds, test, strict=True):
+        for p, o in zip(ps, f.objects, strict=True):
+            hits[o.class_name].append(p == o.class_name)
+    return {c: float(np.mean(h)) if h else float("nan") for c, h in hits.items()}
+
+
+def _sheet(preds, test, n: int) -> list[dict]:
+    """Scenes for the Fig. 2b-style sheet: those with errors first, then the first ones."""
+    wrong = [i for i, (ps, f) in enumerate(zip(preds, test, strict=True))
+             if any(p != o.class_name for p, o in zip(ps, f.objects, strict=True))]
+    chosen = wrong[: n // 2]
+    chosen += [i for i in range(len(test)) if i not in chosen][: n - len(chosen)]
+    sheet = []
+    for i in sorted(chosen):
+        f = test[i]
+        sheet.append({"scene": f.index, "objects": [
+            {"true": o.class_name, "pred": p, "x": float(o.centroid[0]),
+             "y": float(o.centroid[1])} for p, o in zip(preds[i], f.objects, strict=True)]})
+    return sheet
+
+
+def _document(seed, cfg, train, test, out, peers, pipes) -> dict:
+    fps = _frames_per_s(pipes["colour"], [f.rgb for f in test])
+    fps_grey = _frames_per_s(pipes["grey"], [f.grey for f in test])
+    n_test = sum(len(f.objects) for f in test)
+    n_blobs = sum(len(p) for p in out["colour"]["preds"])
+    missed = sum(p is None for ps in out["colour"]["preds"] for p in ps)
+    results = {
+        "classes": list(CLASS_NAMES),
+        "train_views_per_class": cfg.train_views_per_class,
+        "test_views": n_test,
+        "accuracy": out["colour"]["accuracy"],
+        "accuracy_grey": out["grey"]["accuracy"],
+        "per_class": _per_class(out["colour"]["preds"], test),
+        "frames_per_s": fps,
+    }
+    llm = {kind: {k: out[kind][k] for k in ("cv", "params", "variants", "llm_raw", "X_shape")}
+           for kind in ("colour", "grey")}
+    return {
+        "experiment": "objects",
+        "seed": seed,
+        "results": results,
+        "peers": list(peers.values()),
+        "paper": PAPER,
+        "details": {
+            "llm": llm,
+            "frames_per_s_grey": fps_grey,
+            "frame_size": [int(test[0].rgb.shape[1]), int(test[0].rgb.shape[0])],
+            "objects_per_frame": [min(len(f.objects) for f in test),
+                                  max(len(f.objects) for f in test)],
+            "test_scenes": len(test),
+            "train_scenes": len(train),
+            "objects_missed_by_segmentation": missed,
+            "test_objects_scored": n_blobs,
+            "per_class_grey": _per_class(out["grey"]["preds"], test),
+            "scene_seeds": {"train": seed * 1000 + 1, "test": seed * 1000 + 2},
+        },
+        "sheet": _sheet(out["colour"]["preds"], test, cfg.sheet_scenes),
+    }
+
+
+# ----------------------------------------------------------------------------- report
+def format_table(result: dict) -> str:
+    """Plain-text table: ours, the peers and the paper."""
+    r = result["results"]
+    lines = [
+        f"objects: {len(r['classes'])} classes, {r['train_views_per_class']} training views "
+        f"per class, {r['test_views']} test views",
+        f"{'method':<34}{'features':<26}{'colour':>8}{'grey':>8}",
+        f"{'LLM (ours)':<34}{'gabor jets':<26}{r['accuracy']:>8.3f}{r['accuracy_grey']:>8.3f}",
+    ]
+    d = result.get("details", {}).get("llm", {})
+    for method in ("adaptive", "both"):
+        if d:
+            c, g = d["colour"]["variants"][method], d["grey"]["variants"][method]
+            lines.append(f"{'LLM, fit ' + method:<34}{'gabor jets':<26}"
+                         f"{c['accuracy']:>8.3f}{g['accuracy']:>8.3f}")
+    if d:
+        lines.append(f"{'LLM':<34}{'raw ROI pixels':<26}{d['colour']['llm_raw']:>8.3f}"
+                     f"{d['grey']['llm_raw']:>8.3f}")
+    for p in result["peers"]:
+        lines.append(f"{p['name']:<34}{p['features'][:25]:<26}{p['accuracy']:>8.3f}"
+                     f"{p['accuracy_grey']:>8.3f}")
+    fps_grey = result.get("details", {}).get("frames_per_s_grey", float("nan"))
+    lines.append(f"frames/s, whole pipeline, one core: {r['frames_per_s']:.0f} (colour), "
+                 f"{fps_grey:.0f} (grey); paper about {result['paper']['frames_per_s']:.0f}")
+    lines.append("per class: " + ", ".join(f"{k} {v:.2f}" for k, v in r["per_class"].items()))
+    return "\n".join(lines)
+
+
+def plot(result: dict, path: str) -> None:
+    """Fig. 2b-style sheet: test scenes with predicted labels, wrong ones marked in red."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sheet = result["sheet"]
+    seed = result["details"]["scene_seeds"]["test"]
+    cols = 4
+    rows = math.ceil(len(sheet) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 3.2 * rows))
+    with ToySceneGenerator(seed=seed) as gen:
+        for ax, entry in zip(np.ravel(axes), sheet, strict=False):
+            frame = gen.scene(entry["scene"])
+            ax.imshow(frame.rgb, interpolation="nearest")
+            for obj in entry["objects"]:
+                ok = obj["pred"] == obj["true"]
+                text = obj["pred"] or "missed"
+                if not ok:
+                    text = f"{text}\n(is {obj['true']})"
+                ax.text(obj["x"], obj["y"], text, color="white" if ok else "red",
+                        fontsize=7, ha="center", va="center", weight="bold",
+                        bbox=None if ok else {"facecolor": "black", "edgecolor": "red",
+                                              "alpha": 0.7, "pad": 1})
+            ax.set_title(f"test scene {entry['scene']}", fontsize=8)
+    for ax in np.ravel(axes):
+        ax.axis("off")
+    r = result["results"]
+    fig.suptitle(f"Gabor jets + LLM: {r['accuracy']:.3f} correct on {r['test_views']} unseen "
+                 f"views (red: wrong), {r['train_views_per_class']} training views per class",
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
