@@ -1,0 +1,203 @@
+"""The neural-zooming cascade (paper section 4, Fig. 5): LLM stages on shrinking windows.
+
+Stage 0 sees the whole image and predicts the centre of the next window; each further
+stage sees a smaller window around its predecessor's estimate, at a finer scale, and
+predicts the centre of the next; the last stage predicts the landmark itself. Each stage
+predicts the *offset* of its target from its own window centre, in units of its window
+size, so it learns one local correction.
+
+Training follows the paper: every stage is trained on windows centred on the nominal
+intermediate points ``c0 + t (landmark - c0)`` (``t`` the previous stage's
+``interpolation``, ``c0`` the image centre), with two additions measured on validation
+data: training windows are jittered around those points (so a stage learns to correct
+its predecessor's errors), and the training images are augmented with random
+placements (see :mod:`sensorimotor.zoom.augment`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from sensorimotor.llm import LLMRegressor
+from sensorimotor.zoom.augment import augment
+from sensorimotor.zoom.config import StageConfig, ZoomConfig
+from sensorimotor.zoom.errors import CascadeNotFittedError, ImageBatchError, LandmarkShapeError
+from sensorimotor.zoom.features import as_image_batch, window_features
+
+RegressorFactory = Callable[[StageConfig, int], Any]
+"""Makes a stage's regressor (``fit(X, Y)``, ``predict(X)``) from its config and a seed."""
+
+
+def llm_regressor(stage: StageConfig, seed: int) -> LLMRegressor:
+    """The default stage regressor: an :class:`~sensorimotor.llm.LLMRegressor`."""
+    return LLMRegressor(n_nodes=stage.n_nodes, beta_train=stage.beta_train,
+                        beta_recall=stage.beta_recall, ridge=stage.ridge, random_state=seed)
+
+
+def _as_landmarks(landmarks: np.ndarray, n: int) -> tuple[np.ndarray, bool]:
+    pts = np.asarray(landmarks, dtype=float)
+    single = pts.ndim == 2
+    if single:
+        pts = pts[:, None, :]
+    if pts.ndim != 3 or pts.shape[0] != n or pts.shape[2] != 2:
+        raise LandmarkShapeError(
+            f"landmarks must be (n, 2) or (n, K, 2) with n = {n} images, got {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise LandmarkShapeError("landmarks must be finite")
+    return pts, single
+
+
+class ZoomCascade:
+    """Locates K landmarks in grey images with a cascade of regressors on shrinking windows.
+
+    Parameters
+    ----------
+    config : :class:`ZoomConfig` (default: three stages 80 / 40 / 20).
+    regressor : a :data:`RegressorFactory` (default :func:`llm_regressor`); e.g. a
+        k-nearest-neighbours factory for a peer on the same features.
+    random_state : seed of the jitter, the augmentation and the regressors.
+    progress : show a progress bar (stderr) while fitting.
+
+    Attributes
+    ----------
+    image_shape_ : (H, W) of the training images.
+    n_landmarks_ : K.
+    regressors_ : list over stages of lists over landmarks (a single shared regressor
+        in stage 0 when ``config.share_first_stage``).
+    """
+
+    def __init__(self, config: ZoomConfig | None = None, regressor: RegressorFactory | None = None,
+                 random_state: int = 0, progress: bool = False) -> None:
+        self.config = config or ZoomConfig()
+        self.regressor = regressor or llm_regressor
+        self.random_state = random_state
+        self.progress = progress
+
+    # ------------------------------------------------------------------ geometry
+    def _centre(self) -> np.ndarray:
+        h, w = self.image_shape_
+        return np.array([w // 2, h // 2], dtype=float)
+
+    def _nominal(self, k: int, landmarks: np.ndarray) -> np.ndarray:
+        """Target of stage ``k`` (its next window centre), shape like ``landmarks``."""
+        c0 = self._centre()
+        return c0 + self.config.stages[k].interpolation * (landmarks - c0)
+
+    def _window_centres(self, k: int, landmarks: np.ndarray, rng: np.random.Generator
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """Training window centres of stage ``k`` (m, 2) and the image index of each (m,)."""
+        n = len(landmarks)
+        stage = self.config.stages[k]
+        nominal = (np.broadcast_to(self._centre(), (n, 2)) if k == 0
+                   else self._nominal(k - 1, landmarks))
+        copies = self.config.jitter_copies if (k > 0 and stage.jitter > 0) else 1
+        centres = np.repeat(nominal[None], copies, axis=0)  # (copies, n, 2)
+        if copies > 1:
+            centres[1:] += rng.uniform(-1, 1, (copies - 1, n, 2)) * stage.jitter * stage.size
+        return np.rint(centres).reshape(-1, 2), np.tile(np.arange(n), copies)
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, images: np.ndarray, landmarks: np.ndarray,
+            mask: np.ndarray | None = None) -> ZoomCascade:
+        """Learn to locate ``landmarks`` in ``images``.
+
+        Parameters
+        ----------
+        images : shape (n, H, W), grey (uint8 0..255 or float).
+        landmarks : shape (n, 2) or (n, K, 2), pixel positions (x, y).
+        mask : optional bool, shape (n,) or (n, K): which landmarks to train on (e.g.
+            only visible fingertips); a shared first stage uses every image.
+        """
+        imgs = as_image_batch(images)
+        pts, single = _as_landmarks(landmarks, len(imgs))
+        n, k_land = pts.shape[:2]
+        mask = np.ones((n, k_land), bool) if mask is None else np.asarray(mask, bool)
+        if mask.ndim == 1:
+            mask = mask[:, None]
+        if mask.shape != (n, k_land):
+            raise LandmarkShapeError(f"mask must be (n, K) = {(n, k_land)}, got {mask.shape}")
+        self.config.validate(imgs.shape[1:])
+        self.image_shape_ = imgs.shape[1:]
+        self.n_landmarks_ = k_land
+        self._single = single
+        rng = np.random.default_rng(self.random_state)
+        imgs, pts, mask = augment(imgs, pts, self.config.augment, rng, mask)
+        stages = self.config.stages
+        jobs = [(k, j) for k in range(len(stages)) for j in range(k_land)
+                if not (k == 0 and self.config.share_first_stage and j > 0)]
+        self.regressors_: list[list[Any]] = [[] for _ in stages]
+        for k, j in tqdm(jobs, disable=not self.progress, desc="zoom stages", leave=False):
+            shared = k == 0 and self.config.share_first_stage
+            rows = np.arange(len(imgs)) if shared else np.flatnonzero(mask[:, j])
+            if rows.size == 0:
+                raise LandmarkShapeError(f"landmark {j} has no training image in the mask")
+            lm = pts[rows] if shared else pts[rows, j:j + 1]
+            self.regressors_[k].append(self._fit_stage(k, imgs[rows], lm, rng))
+        return self
+
+    def _fit_stage(self, k: int, imgs: np.ndarray, landmarks: np.ndarray,
+                   rng: np.random.Generator) -> Any:
+        """Fit stage ``k`` for landmarks (m, K', 2) (K' > 1 only for a shared first stage)."""
+        stage = self.config.stages[k]
+        centres, idx = self._window_centres(k, landmarks[:, 0], rng)
+        X = window_features(imgs[idx], centres, stage.size, self.config.features)
+        targets = self._nominal(k, landmarks[idx])  # (m, K', 2)
+        Y = ((targets - centres[:, None, :]) / stage.size).reshape(len(idx), -1)
+        seed = int(rng.integers(2**31 - 1))
+        stage_cfg = stage if len(X) >= stage.n_nodes else _with_nodes(stage, len(X))
+        return self.regressor(stage_cfg, seed).fit(X, Y)
+
+    # ------------------------------------------------------------------ recall
+    def predict(self, images: np.ndarray, return_path: bool = False):
+        """Locate the landmarks.
+
+        Parameters
+        ----------
+        images : shape (n, H, W) or (H, W), like the training images.
+        return_path : also return the window centres every stage used.
+
+        Returns
+        -------
+        estimates : shape (n, 2) (one landmark) or (n, K, 2), pixel positions (x, y).
+        path : only with ``return_path``, shape (n, K, n_stages, 2), the window centre of
+            each stage (stage 0: the image centre).
+        """
+        if not hasattr(self, "regressors_"):
+            raise CascadeNotFittedError("the cascade is not fitted; call fit() first")
+        imgs = as_image_batch(images)
+        if imgs.shape[1:] != tuple(self.image_shape_):
+            raise ImageBatchError(
+                f"images are {imgs.shape[1:]}, the cascade was trained on {self.image_shape_}")
+        n, k_land = len(imgs), self.n_landmarks_
+        stages = self.config.stages
+        path = np.empty((n, k_land, len(stages), 2))
+        c0 = np.broadcast_to(self._centre(), (n, 2))
+        path[:, :, 0] = c0[:, None]
+        x0 = window_features(imgs, c0, stages[0].size, self.config.features)
+        est = np.empty((n, k_land, 2))
+        for j, reg in enumerate(self.regressors_[0]):
+            out = reg.predict(x0).reshape(n, -1, 2) * stages[0].size + c0[:, None]
+            if len(self.regressors_[0]) == 1:
+                est[:] = out
+            else:
+                est[:, j] = out[:, 0]
+        for k in range(1, len(stages)):
+            for j in range(k_land):
+                centre = np.rint(est[:, j])
+                path[:, j, k] = centre
+                x = window_features(imgs, centre, stages[k].size, self.config.features)
+                est[:, j] = centre + self.regressors_[k][j].predict(x) * stages[k].size
+        result = est[:, 0] if self._single else est
+        if return_path:
+            return result, path
+        return result
+
+
+def _with_nodes(stage: StageConfig, n_nodes: int) -> StageConfig:
+    from dataclasses import replace
+
+    return replace(stage, n_nodes=max(1, n_nodes))

@@ -1,0 +1,151 @@
+"""Configuration of the zoom cascade: stages, features and training augmentation.
+
+Defaults follow section 4 of the paper: three stages, a coarse view of the whole
+80 x 80 image, then 40 x 40 and 20 x 20 windows; per stage 36 Gabor wavelets (a 3 x 3
+lattice over the central half of the window, 4 orientations 45 deg apart) whose
+wavelength shrinks with the window. The LLM sizes, ridge, jitter and augmentation were
+chosen on a validation set of hand images (seeds disjoint from the experiment's).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from sensorimotor.zoom.errors import ZoomConfigError
+
+FEATURE_MODES = ("magnitude", "real")
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Gabor-jet features of one window.
+
+    Attributes
+    ----------
+    wavelength : wavelength (px) of the wavelets in a window of ``reference_size``; a
+        window of size ``s`` uses ``wavelength * s / reference_size``.
+    reference_size : the window size at which ``wavelength`` applies (the image size).
+    n_orientations : orientations ``k * 180 / n`` deg (4: 45 deg apart).
+    lattice : (rows, columns) of jet points.
+    lattice_fraction : spacing of the lattice points as a fraction of the window size
+        (0.25: the 3 x 3 lattice spans the central half of the window).
+    mode : ``"magnitude"`` (one value per wavelet) or ``"real"`` (even and odd parts).
+    sigma_per_wavelength : Gabor envelope sigma / wavelength.
+    """
+
+    wavelength: float = 16.0
+    reference_size: int = 80
+    n_orientations: int = 4
+    lattice: tuple[int, int] = (3, 3)
+    lattice_fraction: float = 0.25
+    mode: str = "magnitude"
+    sigma_per_wavelength: float = 0.56
+
+    @property
+    def n_features(self) -> int:
+        per = self.n_orientations * (2 if self.mode == "real" else 1)
+        return self.lattice[0] * self.lattice[1] * per
+
+    def validate(self) -> None:
+        if not self.wavelength > 0 or self.reference_size < 1:
+            raise ZoomConfigError("features: wavelength and reference_size must be positive")
+        if self.n_orientations < 1 or min(self.lattice) < 1:
+            raise ZoomConfigError("features: n_orientations and lattice sizes must be >= 1")
+        if not self.lattice_fraction >= 0:
+            raise ZoomConfigError("features: lattice_fraction must be >= 0")
+        if self.mode not in FEATURE_MODES:
+            raise ZoomConfigError(f"features: mode must be one of {FEATURE_MODES}")
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """One stage: its window and its LLM.
+
+    Attributes
+    ----------
+    size : window side (px); the first stage's window is the whole image.
+    n_nodes, beta_train, beta_recall, ridge : the stage's
+        :class:`~sensorimotor.llm.LLMRegressor`.
+    jitter : training windows are centred up to ``jitter * size`` px (uniform, per
+        axis) off their nominal centre, so the stage learns to correct its
+        predecessor's errors (ignored for the first stage).
+    interpolation : this stage's training target is ``c0 + interpolation *
+        (landmark - c0)``, ``c0`` the image centre (paper: intermediate targets by
+        interpolation between the final target and the image centre); the last stage
+        must use 1.
+    """
+
+    size: int
+    n_nodes: int = 20
+    beta_train: float = 2.0
+    beta_recall: float | None = None
+    ridge: float = 1.0
+    jitter: float = 0.15
+    interpolation: float = 1.0
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Placement augmentation of the training images.
+
+    The hand data vary in image position and size anyway (the placement parameters),
+    so shifted and scaled copies of a training image (``cv2.warpAffine`` about the image
+    centre, landmarks mapped exactly) are new samples of nearly the same distribution.
+
+    Attributes
+    ----------
+    target_images : augment to about this many images (``ceil(target / n)`` copies per
+        image, the original first); 0 or fewer than ``n`` switches augmentation off.
+    shift : maximal shift (px) per axis, uniform.
+    log_scale : scale factor ``exp(u)``, ``u`` uniform in ``[-log_scale, log_scale]``.
+    rotation_deg : maximal in-plane rotation (deg), uniform.
+    """
+
+    target_images: int = 1000
+    shift: float = 6.0
+    log_scale: float = 0.1
+    rotation_deg: float = 0.0
+
+
+def _default_stages() -> tuple[StageConfig, ...]:
+    return (StageConfig(80, n_nodes=10, jitter=0.0), StageConfig(40), StageConfig(20))
+
+
+@dataclass(frozen=True)
+class ZoomConfig:
+    """The whole cascade.
+
+    Attributes
+    ----------
+    stages : the stages, coarse to fine (at least one).
+    features : :class:`FeatureConfig` shared by all stages (scaled per window).
+    augment : :class:`AugmentConfig`, or ``None`` for none.
+    jitter_copies : windows per training image and stage (the first unjittered).
+    share_first_stage : with several landmarks, one first-stage LLM predicts all of
+        them (its input, the whole image, is the same); otherwise one per landmark.
+    """
+
+    stages: tuple[StageConfig, ...] = field(default_factory=_default_stages)
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    augment: AugmentConfig | None = field(default_factory=AugmentConfig)
+    jitter_copies: int = 3
+    share_first_stage: bool = True
+
+    def validate(self, image_shape: tuple[int, int] | None = None) -> None:
+        """Raise :class:`ZoomConfigError` unless the configuration is usable."""
+        if not self.stages:
+            raise ZoomConfigError("the cascade needs at least one stage")
+        for i, stage in enumerate(self.stages):
+            if stage.size < 2:
+                raise ZoomConfigError(f"stage {i}: window size must be >= 2, got {stage.size}")
+            if stage.n_nodes < 1 or not stage.ridge >= 0 or not stage.jitter >= 0:
+                raise ZoomConfigError(f"stage {i}: need n_nodes >= 1, ridge >= 0, jitter >= 0")
+        if self.stages[-1].interpolation != 1.0:
+            raise ZoomConfigError("the last stage must predict the landmark (interpolation 1)")
+        if self.jitter_copies < 1:
+            raise ZoomConfigError(f"jitter_copies must be >= 1, got {self.jitter_copies}")
+        self.features.validate()
+        if image_shape is not None and self.stages[0].size > max(image_shape):
+            raise ZoomConfigError(
+                f"the first window ({self.stages[0].size} px) is larger than the image "
+                f"{image_shape}")
