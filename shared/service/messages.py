@@ -32,13 +32,14 @@ _MAX_INT_DIGITS = 308
 def schema_dir() -> Path:
     """The folder of the JSON Schemas.
 
-    Looked for, in order: ``$SENSORIMOTOR_SCHEMA_DIR``; ``schemas/`` beside the source
-    tree (``shared/`` is the package); ``schemas/`` inside the installed package.
+    Looked for, in order: ``$SENSORIMOTOR_SCHEMA_DIR``; ``sensorimotor/schemas/`` of an
+    installed package (pyproject maps ``schemas/`` there); ``schemas/`` beside the source
+    tree (where ``shared/`` is the package).
     """
     env = os.environ.get(SCHEMA_DIR_ENV)
     candidates = [Path(env)] if env else []
     package = Path(__file__).resolve().parent.parent
-    candidates += [package.parent / "schemas", package / "schemas"]
+    candidates += [package / "schemas", package.parent / "schemas"]
     for candidate in candidates:
         if (candidate / "error.json").is_file():
             return candidate

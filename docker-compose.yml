@@ -1,0 +1,62 @@
+# sensorimotor in containers: a Zenoh router, one container per service, everything wired
+# through the router (services join it in client mode). The gateway binds all interfaces
+# inside its container, so it needs an API token:
+#
+#   SENSORIMOTOR_API_TOKEN=$(openssl rand -hex 16) docker compose up --build
+#   curl -s http://127.0.0.1:8000/v1/models/puma-ik/complete \
+#        -H "Authorization: Bearer $SENSORIMOTOR_API_TOKEN" -H 'content-type: application/json' \
+#        -d '{"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}'
+#
+# A service added to sensorimotor_services.registry.SERVICES gets a container here too
+# (tests/services/test_docker_compose.py checks that every one has).
+
+x-sensorimotor: &sensorimotor
+  build: .
+  image: sensorimotor:latest
+  restart: unless-stopped
+  environment:
+    SENSORIMOTOR_NAMESPACE: sensorimotor
+
+services:
+  router:
+    <<: *sensorimotor
+    command: ["sensorimotor", "serve", "router", "--listen", "tcp/0.0.0.0:7447"]
+    ports:
+      - "127.0.0.1:7447:7447"
+
+  psom:
+    <<: *sensorimotor
+    command: ["sensorimotor", "serve", "psom", "--connect", "tcp/router:7447", "--mode", "client",
+              "--models-dir", "/data/models"]
+    volumes:
+      - models:/data/models
+    depends_on:
+      - router
+
+  gateway:
+    <<: *sensorimotor
+    command: ["sensorimotor", "serve", "gateway", "--connect", "tcp/router:7447",
+              "--mode", "client", "--host", "0.0.0.0", "--port", "8000"]
+    environment:
+      SENSORIMOTOR_NAMESPACE: sensorimotor
+      SENSORIMOTOR_API_TOKEN: ${SENSORIMOTOR_API_TOKEN:?set SENSORIMOTOR_API_TOKEN to a secret of 16+ characters}
+    ports:
+      - "127.0.0.1:8000:8000"
+    depends_on:
+      - router
+      - psom
+
+  # Only with `docker compose --profile record up`: everything into an MCAP file.
+  recorder:
+    <<: *sensorimotor
+    profiles: ["record"]
+    command: ["sensorimotor", "serve", "recorder", "/data/recordings/sensorimotor.mcap",
+              "--connect", "tcp/router:7447", "--mode", "client"]
+    volumes:
+      - recordings:/data/recordings
+    depends_on:
+      - router
+
+volumes:
+  models:
+  recordings:
