@@ -23,7 +23,9 @@ class CameraInfo:
     position, target, up : shape (3,), the camera pose in world coordinates.
     view_matrix, projection_matrix : shape (4, 4), OpenGL convention (column vectors),
         as pybullet uses them (pybullet's flat lists are column-major).
-    intrinsics : shape (3, 3), K with focal lengths and principal point in pixels.
+    intrinsics : shape (3, 3), K with focal lengths and principal point in pixels, for
+        camera coordinates x right, y down, z forward (OpenCV); it reproduces
+        :meth:`project` (the same pixel convention).
     """
 
     width: int
@@ -43,18 +45,24 @@ class CameraInfo:
         """Shape (4, 4): OpenGL eye coordinates (x right, y up, looking down -z)."""
         return self.view_matrix
 
+    @property
+    def extrinsics(self) -> np.ndarray:
+        """Shape (4, 4): world -> OpenCV camera coordinates (x right, y down, z forward)."""
+        return np.diag([1.0, -1.0, -1.0, 1.0]) @ self.view_matrix
+
     def project(self, points) -> np.ndarray:
         """Pixel coordinates (x, y) = (column, row) of world points, shape (n, 2).
 
-        Pixel (0, 0) is the centre of the top-left pixel.  The row follows TinyRenderer's
-        rasterisation, which sits one pixel above the textbook formula (checked against
-        rendered markers in the tests).
+        Coordinates are in pixel-index units, the frame of mask centroids: a rendered
+        marker's mask centroid lands on its projection.  TinyRenderer's rasterisation gives
+        ``x = (1 + ndc_x) W / 2`` and ``y = (1 - ndc_y) H / 2 - 1`` (the "-1 row offset";
+        measured with rendered spheres in the tests, as in :mod:`sensorimotor.hand.camera`).
         """
         pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
         hom = np.c_[pts, np.ones(len(pts))] @ (self.projection_matrix @ self.view_matrix).T
         ndc = hom[:, :3] / hom[:, 3:4]
-        col = (ndc[:, 0] + 1.0) * 0.5 * self.width - 0.5
-        row = (1.0 - ndc[:, 1]) * 0.5 * self.height - 0.5 - 1.0
+        col = (ndc[:, 0] + 1.0) * 0.5 * self.width
+        row = (1.0 - ndc[:, 1]) * 0.5 * self.height - 1.0
         return np.c_[col, row]
 
 
@@ -73,7 +81,7 @@ def make_camera(
         p.computeProjectionMatrixFOV(fov_deg, width / height, near, far)
     ).reshape(4, 4).T
     fy = 0.5 * height / math.tan(math.radians(fov_deg) / 2.0)
-    K = np.array([[fy, 0.0, (width - 1) / 2.0], [0.0, fy, (height - 1) / 2.0 - 1.0],
+    K = np.array([[fy, 0.0, width / 2.0], [0.0, fy, height / 2.0 - 1.0],
                   [0.0, 0.0, 1.0]])
     return CameraInfo(width, height, fov_deg, near, far, pos, tgt, upv, view, proj, K)
 

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from sensorimotor.llm import LLMClassifier
 from sensorimotor.llm import load as load_llm
@@ -21,6 +22,19 @@ from sensorimotor.vision.features import JetFeatureConfig, blob_features
 from sensorimotor.vision.gabor import GaborBank, GaborBankConfig
 from sensorimotor.vision.preprocess import preprocess, to_grey
 from sensorimotor.vision.segmentation import Blob, SegmentationConfig, find_blobs
+
+_THREADS: list[ThreadpoolController] = []
+
+
+def single_blas_thread():
+    """Context limiting BLAS to one thread (10 us; kept controller).
+
+    A frame's matrix products are small; BLAS threads only add overhead there and
+    oversubscribe a busy machine (measured 3x slower at load 6 on two cores).
+    """
+    if not _THREADS:
+        _THREADS.append(ThreadpoolController())
+    return _THREADS[0].limit(limits=1, user_api="blas")
 
 
 def default_features() -> JetFeatureConfig:
@@ -128,6 +142,10 @@ class RecognitionPipeline:
 
         ``annotations[i]`` is a list of ``(mask (H, W) bool, label)`` for ``images[i]``.
         """
+        with single_blas_thread():
+            return self._training_set(images, annotations)
+
+    def _training_set(self, images, annotations):
         X, y = [], []
         for image, ann in zip(images, annotations, strict=True):
             blobs = self.blobs(image)
@@ -158,11 +176,12 @@ class RecognitionPipeline:
         if not self._fitted:
             raise ClassifierNotTrainedError("train the pipeline (fit) or load one first")
         img = _check_image(image)
-        grey = to_grey(img)
-        blobs = self.blobs(img, grey)
-        if not blobs:
-            return []
-        proba = self.classifier.predict_proba(self.features(img, blobs, grey))
+        with single_blas_thread():
+            grey = to_grey(img)
+            blobs = self.blobs(img, grey)
+            if not blobs:
+                return []
+            proba = self.classifier.predict_proba(self.features(img, blobs, grey))
         classes = self.classifier.classes_
         best = np.argmax(proba, axis=1)
         return [Detection(str(classes[k]), float(proba[i, k]),

@@ -1,0 +1,236 @@
+"""Tests of the Gabor-jet vision pipeline (sensorimotor.vision)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sensorimotor.llm import LLMClassifier
+from sensorimotor.vision import GaborBank, GaborBankConfig, lattice_points, orientation_invariant
+from sensorimotor.vision.errors import (
+    ClassifierNotTrainedError,
+    GaborConfigError,
+    ImageFormatError,
+    PointsShapeError,
+)
+from sensorimotor.vision.features import JetFeatureConfig, blob_features, feature_length
+from sensorimotor.vision.gabor import ring_invariant, ring_points
+from sensorimotor.vision.pipeline import PipelineConfig, RecognitionPipeline
+from sensorimotor.vision.preprocess import laplacian, log_intensity, preprocess
+from sensorimotor.vision.segmentation import SegmentationConfig, find_blobs, foreground_mask
+
+FULL_RES = GaborBankConfig(wavelengths=(4.0, 8.0), n_orientations=4, pyramid_wavelength=0)
+
+
+def textured(seed: int = 0, shape=(64, 80)) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return cv2.GaussianBlur(rng.uniform(0, 255, shape).astype(np.float32), (0, 0), 2.0)
+
+
+# ---------------------------------------------------------------- Gabor jets
+def test_jet_equals_opencv_filtering_at_the_points():
+    img = textured()
+    bank = GaborBank(FULL_RES)
+    pts = np.array([[40, 30], [3, 2], [79, 63], [20.4, 50.6]])
+    jets = bank.jet(img, pts, mode="complex")
+    for f, k in enumerate(bank.kernels()):
+        even = cv2.filter2D(img, cv2.CV_64F, k.real, borderType=cv2.BORDER_CONSTANT)
+        odd = cv2.filter2D(img, cv2.CV_64F, k.imag, borderType=cv2.BORDER_CONSTANT)
+        for i, (x, y) in enumerate(np.rint(pts).astype(int)):
+            assert jets[i, f] == pytest.approx(even[y, x] + 1j * odd[y, x], rel=1e-4, abs=1e-2)
+
+
+def test_jet_is_vectorised_over_points_and_modes_agree():
+    img = textured(1)
+    bank = GaborBank()
+    pts = np.random.default_rng(0).uniform(0, 60, (25, 2))
+    batch = bank.jet(img, pts)
+    single = np.vstack([bank.jet(img, pt) for pt in pts])
+    assert batch.shape == (25, bank.n_filters)
+    tol = 1e-6 * np.abs(batch).max()  # float32 arithmetic
+    assert np.allclose(batch, single, rtol=1e-5, atol=tol)
+    cplx = bank.jet(img, pts, mode="complex")
+    real = bank.jet(img, pts, mode="real")
+    assert np.allclose(np.abs(cplx), batch, rtol=1e-5, atol=tol)
+    assert np.allclose(real[:, : bank.n_filters], cplx.real, rtol=1e-5, atol=tol)
+
+
+def test_flat_image_gives_zero_jets():
+    bank = GaborBank()
+    jets = bank.jet(np.full((80, 80), 120.0), [[40, 40]], border="reflect")
+    assert np.abs(jets).max() < 1e-3 * 120
+
+
+def test_per_call_scale_matches_a_magnified_image():
+    img = textured(2, (60, 60))
+    big = cv2.resize(img, (120, 120), interpolation=cv2.INTER_CUBIC)
+    bank = GaborBank(GaborBankConfig(wavelengths=(6.0, 10.0), n_orientations=4,
+                                     pyramid_wavelength=0))
+    small_jet = bank.jet(img, [[30, 30]], border="reflect")
+    big_jet = bank.jet(big, [[60.5, 60.5]], scale=2.0, border="reflect")
+    # a kernel twice as large on an image twice as large: same response up to 2x (L2 norm)
+    assert np.allclose(big_jet / 2.0, small_jet, rtol=0.15, atol=0.05 * small_jet.max())
+
+
+def test_pyramid_evaluation_stays_close_to_full_resolution():
+    img = textured(3, (96, 96))
+    coarse = GaborBankConfig(wavelengths=(16.0, 24.0), n_orientations=4)
+    full = GaborBankConfig(wavelengths=(16.0, 24.0), n_orientations=4, pyramid_wavelength=0)
+    pts = [[48, 48], [40, 52]]
+    a = GaborBank(coarse).jet(img, pts, border="reflect")
+    b = GaborBank(full).jet(img, pts, border="reflect")
+    assert np.linalg.norm(a - b) < 0.15 * np.linalg.norm(b)
+
+
+def test_rotation_invariant_descriptors_for_quarter_turns():
+    img = np.zeros((81, 81), np.float32)
+    cv2.rectangle(img, (30, 36), (58, 44), 200, -1)
+    cv2.circle(img, (34, 40), 7, 255, -1)
+    turned = np.ascontiguousarray(np.rot90(img))
+    bank = GaborBank(GaborBankConfig(wavelengths=(6.0,), n_orientations=8, pyramid_wavelength=0))
+    centre = np.array([40.0, 40.0])
+    a = orientation_invariant(bank.jet(img, centre), 8)
+    b = orientation_invariant(bank.jet(turned, centre), 8)
+    assert np.allclose(a, b, rtol=1e-3, atol=1e-3)
+    ra = ring_invariant(bank.jet(img, ring_points(centre, 8.0, 16)), 8)
+    rb = ring_invariant(bank.jet(turned, ring_points(centre, 8.0, 16)), 8)
+    assert np.linalg.norm(ra - rb) < 0.02 * np.linalg.norm(ra)
+    # and the descriptor is not trivially constant
+    other = ring_invariant(bank.jet(textured(4, (81, 81)), ring_points(centre, 8.0, 16)), 8)
+    assert np.linalg.norm(ra - other) > 0.2 * np.linalg.norm(ra)
+
+
+@settings(max_examples=20, deadline=None)
+@given(x=st.floats(0, 79), y=st.floats(0, 59), k=st.integers(1, 4))
+def test_lattice_points_are_centred(x, y, k):
+    pts = lattice_points([x, y], (k, k + 1), 5.0)
+    assert pts.shape == (k * (k + 1), 2)
+    assert np.allclose(pts.mean(axis=0), [x, y])
+
+
+def test_gabor_errors():
+    bank = GaborBank()
+    with pytest.raises(PointsShapeError):
+        bank.jet(np.zeros((10, 10)), np.zeros((3, 3)))
+    with pytest.raises(PointsShapeError):
+        bank.jet(np.zeros((10, 10)), [[np.nan, 1.0]])
+    with pytest.raises(ImageFormatError):
+        bank.jet(np.zeros((2, 3, 4, 5)), [[1, 1]])
+    with pytest.raises(GaborConfigError):
+        bank.jet(np.zeros((10, 10)), [[1, 1]], scale=0.0)
+    with pytest.raises(GaborConfigError):
+        GaborBank(GaborBankConfig(wavelengths=()))
+    with pytest.raises(GaborConfigError):
+        bank.jet(np.zeros((10, 10)), [[1, 1]], mode="phase")
+
+
+# ---------------------------------------------------------------- segmentation, preprocessing
+def shapes_image(specs, shape=(120, 160), rgb=False):
+    img = np.full(shape + ((3,) if rgb else ()), 8, np.uint8)
+    for kind, (x, y), size, angle, colour in specs:
+        draw_shape(img, kind, (x, y), size, angle, colour)
+    return img
+
+
+def draw_shape(img, kind, centre, size, angle, colour):
+    x, y = centre
+    if kind == "disc":
+        cv2.circle(img, (int(x), int(y)), int(size), colour, -1)
+    else:
+        w, h = (2 * size, 2 * size) if kind == "square" else (3 * size, size)
+        box = cv2.boxPoints(((x, y), (w, h), angle)).astype(np.int32)
+        cv2.fillPoly(img, [box], colour)
+
+
+def test_segmentation_finds_blobs_rois_and_intensity_centroids():
+    img = shapes_image([("disc", (30, 30), 10, 0, 200), ("square", (100, 40), 8, 0, 150),
+                        ("bar", (80, 95), 6, 30, 250)])
+    # a dim left half of the disc pulls its intensity centroid to the right
+    img[18:43, 18:30] = np.where(img[18:43, 18:30] > 100, 60, img[18:43, 18:30])
+    img[0:2, 0:2] = 255  # speckle below min_area
+    blobs = find_blobs(img, SegmentationConfig(min_area=10))
+    assert len(blobs) == 3
+    assert [b.area for b in blobs] == sorted((b.area for b in blobs), reverse=True)
+    disc = min(blobs, key=lambda b: np.hypot(*(b.centroid - [30, 30])))
+    assert abs(disc.centroid[0] - 30) < 0.5
+    assert disc.fixation[0] > disc.centroid[0] + 1.5  # intensity-weighted
+    x0, y0, x1, y1 = disc.bbox
+    assert disc.roi == (x0 - 4, y0 - 4, x1 + 4, y1 + 4)
+    for b in blobs:
+        assert b.mask.sum() == b.area
+
+
+def test_colour_segmentation_sees_dim_coloured_objects():
+    img = shapes_image([("disc", (40, 40), 10, 0, (0, 0, 60))], rgb=True)
+    assert not foreground_mask(img, SegmentationConfig(method="intensity")).any()
+    assert foreground_mask(img, SegmentationConfig(method="colour")).sum() > 250
+    with pytest.raises(ImageFormatError):
+        foreground_mask(img[..., 0], SegmentationConfig(method="colour"))
+
+
+def test_preprocessing():
+    ramp = np.linspace(0, 255, 256, dtype=np.float32)[None, :]
+    out = log_intensity(ramp)
+    assert out[0, 0] == pytest.approx(0) and out[0, -1] == pytest.approx(255)
+    assert np.all(np.diff(out[0]) > 0) and out[0, 20] > ramp[0, 20]  # stretches dark values
+    assert np.abs(laplacian(np.full((20, 20), 77.0))).max() == 0
+    assert preprocess(np.zeros((5, 5, 3), np.uint8), log=True, use_laplacian=True).shape == (5, 5)
+
+
+def test_features_have_the_documented_length_and_isolate_blobs():
+    img = shapes_image([("disc", (30, 60), 9, 0, 200), ("bar", (52, 60), 6, 90, 220)])
+    blobs = find_blobs(img)
+    cfg = JetFeatureConfig(rings=(5.0,))
+    feats = blob_features(img.astype(np.float32), blobs, cfg)
+    assert feats.shape == (2, feature_length(cfg, colour=False))
+    alone = shapes_image([("disc", (30, 60), 9, 0, 200)])
+    alone_feats = blob_features(alone.astype(np.float32), find_blobs(alone), cfg)
+    disc = int(np.argmin([abs(b.centroid[0] - 30) for b in blobs]))
+    assert np.allclose(feats[disc], alone_feats[0], atol=1e-6)  # the neighbour is masked out
+    assert blob_features(img.astype(np.float32), [], cfg).shape == (0, feats.shape[1])
+
+
+# ---------------------------------------------------------------- the pipeline
+def random_scene(rng, kinds=("disc", "square", "bar")):
+    """Up to three non-overlapping shapes at random angles, sizes and intensities."""
+    centres = [(30, 35), (80, 80), (130, 35)]
+    labels = rng.choice(kinds, 3)
+    specs = [(k, c, rng.uniform(7, 10), rng.uniform(0, 180), int(rng.integers(120, 255)))
+             for k, c in zip(labels, centres, strict=True)]
+    img = shapes_image(specs)
+    masks = []
+    for spec in specs:
+        m = np.zeros(img.shape, np.uint8)
+        draw_shape(m, spec[0], spec[1], spec[2], spec[3], 1)
+        masks.append(m.astype(bool))
+    return img, list(zip(masks, labels, strict=True))
+
+
+def test_pipeline_learns_shapes_and_detects_them(tmp_path):
+    rng = np.random.default_rng(0)
+    train = [random_scene(rng) for _ in range(12)]
+    test = [random_scene(rng) for _ in range(8)]
+    clf = LLMClassifier(n_nodes=6, beta_train=2.0, ridge=1.0)
+    pipe = RecognitionPipeline(PipelineConfig(use_colour=False), clf)
+    with pytest.raises(ClassifierNotTrainedError):
+        pipe.detect(test[0][0])
+    pipe.fit([im for im, _ in train], [ann for _, ann in train])
+    hits = []
+    for img, ann in test:
+        dets = pipe.detect(img)
+        assert len(dets) == 3
+        for det in dets:
+            x, y = det.fixation
+            truth = [lab for m, lab in ann if m[int(round(y)), int(round(x))]]
+            hits.append(truth == [det.class_name])
+            assert 0.0 <= det.confidence <= 1.0
+    assert np.mean(hits) >= 0.9
+    pipe.save(tmp_path / "pipe")
+    back = RecognitionPipeline.load(tmp_path / "pipe")
+    assert back.detect(test[0][0]) == pipe.detect(test[0][0])
+    assert pipe.detect(np.zeros((50, 50), np.uint8)) == []
+    with pytest.raises(ImageFormatError):
+        pipe.detect(np.zeros((4, 4, 2)))
