@@ -52,7 +52,8 @@ class ObjectsConfig:
     raw_size: int = 16  # ... downsampled to raw_size x raw_size
     sheet_scenes: int = 12
     llm_grid: dict = field(default_factory=lambda: {
-        "nodes_per_class": (1, 2, 4), "beta_train": (1.0, 2.0, 4.0), "ridge": (0.1, 1.0, 10.0)})
+        "nodes_per_class": (1, 2, 4), "beta_train": (0.5, 1.0, 2.0, 4.0),
+        "ridge": (0.03, 0.1, 0.3, 1.0, 3.0, 10.0)})
 
 
 # ----------------------------------------------------------------------------- models
@@ -69,11 +70,11 @@ def _peer_grids(seed: int) -> dict[str, list[tuple[dict, object]]]:
         return make_pipeline(StandardScaler(), model)
 
     return {
-        "kNN": [({"k": k}, scaled(KNeighborsClassifier(k))) for k in (1, 3, 5)],
+        "kNN": [({"k": k}, scaled(KNeighborsClassifier(k))) for k in (1, 3, 5, 7)],
         "logistic regression": [({"C": c}, scaled(LogisticRegression(C=c, max_iter=5000)))
-                                for c in (0.1, 1.0, 10.0, 100.0)],
+                                for c in (0.01, 0.03, 0.1, 0.3, 1.0, 10.0, 100.0)],
         "SVM (RBF)": [({"C": c}, scaled(SVC(C=c, gamma="scale", random_state=seed)))
-                      for c in (1.0, 10.0, 100.0)],
+                      for c in (0.3, 1.0, 3.0, 10.0, 30.0, 100.0)],
     }
 
 

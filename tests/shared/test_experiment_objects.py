@@ -1,0 +1,80 @@
+"""A small, fast run of ``sensorimotor reproduce objects``."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sensorimotor import experiments
+from sensorimotor.experiments import objects
+
+RESULT_KEYS = {"classes", "train_views_per_class", "test_views", "accuracy", "accuracy_grey",
+               "per_class", "frames_per_s"}
+
+
+@pytest.fixture(scope="module")
+def result():
+    cfg = objects.ObjectsConfig(
+        train_views_per_class=4, n_test_scenes=6, cv_folds=2, sheet_scenes=4,
+        llm_grid={"nodes_per_class": (1,), "beta_train": (1.0, 2.0), "ridge": (1.0,)})
+    return objects.run(seed=0, progress=False, config=cfg)
+
+
+def test_result_document_has_the_issue_keys(result):
+    assert experiments.EXPERIMENTS["objects"] == "sensorimotor.experiments.objects"
+    assert result["experiment"] == "objects"
+    r = result["results"]
+    assert set(r) == RESULT_KEYS
+    assert r["train_views_per_class"] == 4
+    assert len(r["classes"]) >= 8 and set(r["per_class"]) == set(r["classes"])
+    assert r["test_views"] >= 6 * 3
+    for key in ("accuracy", "accuracy_grey"):
+        assert 0.0 <= r[key] <= 1.0
+    assert r["accuracy"] > 1.5 / len(r["classes"])  # far above chance even with 4 views
+    assert r["frames_per_s"] > 0
+    json.dumps(result)  # serialisable
+
+
+def test_peers_cover_three_methods_on_two_feature_sets(result):
+    peers = result["peers"]
+    assert {(p["name"], p["features"].split()[0]) for p in peers} == {
+        (n, f) for n in ("kNN", "logistic regression", "SVM (RBF)") for f in ("gabor", "raw")}
+    for p in peers:
+        assert 0.0 <= p["accuracy"] <= 1.0 and 0.0 <= p["accuracy_grey"] <= 1.0
+
+
+def test_sheet_entries_point_at_test_objects(result):
+    sheet = result["sheet"]
+    assert 1 <= len(sheet) <= 4
+    for entry in sheet:
+        for obj in entry["objects"]:
+            assert obj["true"] in result["results"]["classes"]
+            assert obj["pred"] is None or obj["pred"] in result["results"]["classes"]
+            assert 0 <= obj["x"] < 160 and 0 <= obj["y"] < 120
+
+
+def test_table_and_plot(result, tmp_path):
+    table = objects.format_table(result)
+    assert "LLM (ours)" in table and "raw ROI" in table
+    path = tmp_path / "objects.png"
+    objects.plot(result, str(path))
+    assert path.stat().st_size > 10_000
+    assert path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_raw_roi_features_are_isolated_and_sized():
+    img = np.zeros((40, 40), np.uint8)
+    img[10:20, 10:20] = 200
+    img[10:20, 24:30] = 100
+
+    class B:
+        fixation = np.array([14.5, 14.5])
+        mask = np.zeros((40, 40), bool)
+
+    B.mask[10:20, 10:20] = True
+    raw = objects.raw_roi(img, [B], window=16, size=8)
+    assert raw.shape == (1, 64)
+    assert raw.max() == pytest.approx(200 / 255)  # the neighbour (100) is masked out
+    assert np.all((raw == 0) | (raw > 0.5))
