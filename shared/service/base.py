@@ -107,10 +107,25 @@ class Operation:
     parse: bool = True
 
 
-@dataclass
 class _Lane:
-    executor: ThreadPoolExecutor
-    slots: threading.BoundedSemaphore
+    """Worker threads and a bound on the queries running or waiting in them."""
+
+    def __init__(self, executor: ThreadPoolExecutor, capacity: int) -> None:
+        self.executor = executor
+        self.capacity = capacity
+        self.pending = 0
+        self._lock = threading.Lock()
+
+    def try_acquire(self) -> bool:
+        with self._lock:
+            if self.pending >= self.capacity:
+                return False
+            self.pending += 1
+            return True
+
+    def release(self) -> None:
+        with self._lock:
+            self.pending -= 1
 
 
 @dataclass
@@ -174,6 +189,11 @@ class Service:
             raise ServiceUnavailableError(f"service {self.name} is not started")
         return self._session
 
+    def pending(self, lane: str) -> int:
+        """Queries of ``lane`` running or waiting now."""
+        state = self._lanes.get(lane)
+        return 0 if state is None else state.pending
+
     @property
     def stopping(self) -> bool:
         """True once the service is shutting down (long handlers should give up)."""
@@ -202,8 +222,7 @@ class Service:
         """Call ``callback(key, document)`` for each sample on ``key``, in order, off the
         dispatcher thread; samples that fail parsing or validation are logged and dropped."""
         executor = ThreadPoolExecutor(1, thread_name_prefix=f"{self.name}-sub")
-        self._lanes[f"sub:{key}:{len(self._lanes)}"] = _Lane(
-            executor, threading.BoundedSemaphore(self.options.max_pending))
+        self._lanes[f"sub:{key}:{len(self._lanes)}"] = _Lane(executor, self.options.max_pending)
 
         def on_sample(sample: zenoh.Sample) -> None:
             key_text, raw = str(sample.key_expr), sample.payload.to_bytes()
@@ -224,7 +243,7 @@ class Service:
         for lane, workers in self.options.lanes.items():
             self._lanes[lane] = _Lane(
                 ThreadPoolExecutor(workers, thread_name_prefix=f"{self.name}-{lane}"),
-                threading.BoundedSemaphore(self.options.max_pending))
+                self.options.max_pending)
         self._session = open_session(self.zenoh_settings)
         try:
             self.setup()
@@ -298,14 +317,14 @@ class Service:
         if lane is None or self.stopping:
             self._answer_now(op, query, received, ServiceUnavailableError(
                 f"service {self.name} is stopping"))
-        elif not lane.slots.acquire(blocking=False):
+        elif not lane.try_acquire():
             self._answer_now(op, query, received, OverloadedError(
                 f"service {self.name} has {self.options.max_pending} queries waiting; retry"))
         else:
             try:
                 lane.executor.submit(self._answer, op, query, received, lane)
             except RuntimeError:  # the executor shut down between the check and the submit
-                lane.slots.release()
+                lane.release()
                 self._answer_now(op, query, received, ServiceUnavailableError(
                     f"service {self.name} is stopping"))
 
@@ -339,7 +358,7 @@ class Service:
                     payload = reply
                 else:
                     if op.reply_schema is not None and self.options.validate_replies:
-                        messages.validate(op.reply_schema, reply)
+                        _check_reply(op, reply)
                     payload = _dump_reply(reply)
             except ServiceError as exc:
                 self._send_error(op, query, request, raw, exc)
@@ -358,7 +377,7 @@ class Service:
                 self._publish_exchange(op, request, raw, b'"reply":' + payload)
         finally:
             query.drop()
-            lane.slots.release()
+            lane.release()
 
     def _reply_key(self, op: Operation, query_key: str) -> str:
         """Reply on the queryable's key when it is concrete, else on the query's key."""
@@ -431,6 +450,14 @@ class Service:
 
 def _is_pattern(key: str) -> bool:
     return "*" in key or "$" in key
+
+
+def _check_reply(op: Operation, reply: Any) -> None:
+    """A reply that breaks its schema is the service's bug, not the caller's."""
+    try:
+        messages.validate(op.reply_schema, reply)
+    except InvalidMessageError as exc:
+        raise InternalServiceError(f"the {op.name} reply breaks its schema: {exc}") from None
 
 
 def _dump_reply(reply: Any) -> bytes:

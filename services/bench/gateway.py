@@ -1,0 +1,351 @@
+"""``sensorimotor bench gateway``: what each layer costs, from a numpy call to an HTTP request.
+
+In one run, on the same queries of the built-in ``puma-ik`` model (poses from random
+joint angles in the training box):
+
+- in process: ``PSOM.complete`` in this process;
+- Zenoh: the PSOM server's ``complete`` queryable, one query at a time (latency), then
+  ``--concurrency`` queries in flight for ``--duration`` seconds (sustained rate);
+- HTTP: the gateway's ``POST /v1/models/puma-ik/complete``, the same two ways, over
+  keep-alive connections from a minimal asyncio HTTP/1.1 client (so that the client's
+  own cost stays small beside the server's on a 2-core machine).
+
+Two query kinds: ``ik`` (the 9 pose components given, the 6 angles completed: the
+paper's use) and ``fk`` (the 6 angles given, the pose completed). The system under
+test is started here (router, PSOM server, gateway, each its own process, on free
+loopback ports) unless ``--url`` and ``--connect`` name a running one. With
+``--record`` the sustained HTTP phase runs again with the recorder subscribed, to
+show what recording costs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sensorimotor.service import client
+from sensorimotor.service.client import AliveServices
+from sensorimotor.service.config import ZenohSettings, open_session
+from sensorimotor.service.keys import Keys
+
+DESCRIPTION = ("HTTP, Zenoh and in-process completion latency and sustained rate (puma-ik), "
+               "so that each layer's overhead shows")
+MODEL = "puma-ik"
+TARGETS = {"http_p50_ms": 3.0, "http_req_per_s": 500.0, "zenoh_p50_ms": 1.0}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--queries", type=int, default=200, help="distinct queries (200)")
+    parser.add_argument("--requests", type=int, default=400,
+                        help="sequential requests per layer for latency (400)")
+    parser.add_argument("--duration", type=float, default=5.0,
+                        help="seconds of sustained load per layer (5)")
+    parser.add_argument("--concurrency", type=int, default=8, help="requests in flight (8)")
+    parser.add_argument("--kinds", default="ik,fk", help="query kinds: ik, fk (both)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--url", help="a running gateway (else one is started)")
+    parser.add_argument("--connect", metavar="ENDPOINT", help="its Zenoh router")
+    parser.add_argument("--namespace", default="sensorimotor", help="with --url/--connect")
+    parser.add_argument("--record", action="store_true",
+                        help="repeat the sustained HTTP load with the recorder running")
+
+
+# -- queries ---------------------------------------------------------------------------------
+def make_queries(kind: str, n: int, seed: int) -> list[dict[str, Any]]:
+    from sensorimotor.kinematics import puma
+
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(puma.RANGES[:, 0], puma.RANGES[:, 1], size=(n, 6))
+    e = puma.embed(q)
+    if kind == "ik":
+        return [{"x": [None] * 6 + row[6:].tolist()} for row in e]
+    return [{"x": row[:6].tolist() + [None] * 9} for row in e]
+
+
+def stats(seconds: list[float]) -> dict[str, float]:
+    ms = np.asarray(seconds) * 1e3
+    return {"p50_ms": round(float(np.percentile(ms, 50)), 3),
+            "p99_ms": round(float(np.percentile(ms, 99)), 3),
+            "mean_ms": round(float(ms.mean()), 3), "n": int(ms.size)}
+
+
+def in_process(queries: list[dict], requests: int) -> dict[str, float]:
+    from sensorimotor.models.builtin import BUILTIN_MODELS
+
+    psom = BUILTIN_MODELS[MODEL]()
+    X = [np.array([np.nan if v is None else v for v in q["x"]]) for q in queries]
+    times = []
+    for i in range(requests):
+        started = time.perf_counter()
+        psom.complete(X[i % len(X)])
+        times.append(time.perf_counter() - started)
+    return stats(times)
+
+
+# -- Zenoh -----------------------------------------------------------------------------------
+def zenoh_latency(session, keys: Keys, payloads: list[bytes], requests: int) -> dict:
+    key = keys.psom_complete(MODEL)
+    times = []
+    for i in range(requests):
+        started = time.perf_counter()
+        client.query(session, key, payload=payloads[i % len(payloads)])
+        times.append(time.perf_counter() - started)
+    return stats(times)
+
+
+async def _zenoh_load(session, keys: Keys, payloads: list[bytes], duration: float,
+                      concurrency: int) -> dict:
+    key = keys.psom_complete(MODEL)
+    end = time.perf_counter() + duration
+    times: list[float] = []
+    errors = 0
+
+    async def worker(offset: int) -> None:
+        nonlocal errors
+        i = offset
+        while time.perf_counter() < end:
+            started = time.perf_counter()
+            try:
+                await client.query_async(session, key, payload=payloads[i % len(payloads)],
+                                         parse=False)
+                times.append(time.perf_counter() - started)
+            except client.ServiceError:
+                errors += 1
+            i += concurrency
+
+    started = time.perf_counter()
+    await asyncio.gather(*(worker(k) for k in range(concurrency)))
+    return _sustained(times, errors, time.perf_counter() - started, concurrency)
+
+
+def _sustained(times: list[float], errors: int, elapsed: float, concurrency: int) -> dict:
+    out = {"concurrency": concurrency, "seconds": round(elapsed, 2), "requests": len(times),
+           "errors": errors, "req_per_s": round(len(times) / elapsed, 1)}
+    if times:
+        out.update({k: v for k, v in stats(times).items() if k != "n"})
+    return out
+
+
+# -- HTTP (a minimal keep-alive client) -------------------------------------------------------
+class _Connection:
+    def __init__(self, host: str, port: int, path: str) -> None:
+        self.host, self.port, self.path = host, port, path
+        self.reader: asyncio.StreamReader | None = None
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def post(self, body: bytes) -> int:
+        if self.writer is None:
+            self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        head = (f"POST {self.path} HTTP/1.1\r\nHost: {self.host}\r\n"
+                f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n")
+        self.writer.write(head.encode() + body)
+        status_line = await self.reader.readline()
+        length = 0
+        while True:
+            line = await self.reader.readline()
+            if line in (b"\r\n", b""):
+                break
+            name, _, value = line.partition(b":")
+            if name.strip().lower() == b"content-length":
+                length = int(value)
+        await self.reader.readexactly(length)
+        return int(status_line.split()[1])
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+async def _http_latency(url: str, payloads: list[bytes], requests: int) -> dict:
+    conn = _connection(url)
+    times, errors = [], 0
+    try:
+        for i in range(requests):
+            started = time.perf_counter()
+            status = await conn.post(payloads[i % len(payloads)])
+            times.append(time.perf_counter() - started)
+            errors += status != 200
+    finally:
+        conn.close()
+    return {**stats(times), "errors": errors}
+
+
+async def _http_load(url: str, payloads: list[bytes], duration: float,
+                     concurrency: int) -> dict:
+    end = time.perf_counter() + duration
+    times: list[float] = []
+    errors = 0
+
+    async def worker(offset: int) -> None:
+        nonlocal errors
+        conn = _connection(url)
+        i = offset
+        try:
+            while time.perf_counter() < end:
+                started = time.perf_counter()
+                try:
+                    status = await conn.post(payloads[i % len(payloads)])
+                except (OSError, asyncio.IncompleteReadError, ValueError):
+                    errors += 1
+                    conn.close()
+                    conn = _connection(url)
+                    continue
+                if status == 200:
+                    times.append(time.perf_counter() - started)
+                else:
+                    errors += 1
+                i += concurrency
+        finally:
+            conn.close()
+
+    started = time.perf_counter()
+    await asyncio.gather(*(worker(k) for k in range(concurrency)))
+    return _sustained(times, errors, time.perf_counter() - started, concurrency)
+
+
+def _connection(url: str) -> _Connection:
+    host, port = url.split("//", 1)[1].rstrip("/").rsplit(":", 1)
+    return _Connection(host, int(port), f"/v1/models/{MODEL}/complete")
+
+
+# -- the system under test ---------------------------------------------------------------------
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _System:
+    """Router, PSOM server and gateway as processes, like ``sensorimotor up``."""
+
+    def __init__(self, record: bool) -> None:
+        self.namespace = f"bench-{uuid.uuid4().hex[:8]}"
+        self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        self.url = f"http://127.0.0.1:{_free_port()}"
+        self.tmp = tempfile.TemporaryDirectory(prefix="sensorimotor-bench-")
+        self.processes: dict[str, subprocess.Popen] = {}
+        self.record = record
+
+    def _spawn(self, name: str, *argv: str) -> None:
+        self.processes[name] = subprocess.Popen(
+            [sys.executable, "-m", "sensorimotor_services.cli.main", "serve", name, *argv,
+             "--namespace", self.namespace, "--log-level", "WARNING"])
+
+    def start(self, session_settings: ZenohSettings) -> None:
+        self._spawn("router", "--listen", self.endpoint)
+        port = int(self.endpoint.rsplit(":", 1)[1])
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.02)
+        common = ["--connect", self.endpoint]
+        self._spawn("psom", "--models-dir", str(Path(self.tmp.name) / "models"), *common)
+        self._spawn("gateway", "--port", self.url.rsplit(":", 1)[1], *common)
+
+    def start_recorder(self) -> None:
+        self._spawn("recorder", str(Path(self.tmp.name) / "bench.mcap"), "--connect",
+                    self.endpoint)
+
+    def stop(self, name: str) -> None:
+        process = self.processes.pop(name)
+        process.terminate()
+        process.wait(30)
+
+    def close(self) -> None:
+        for name in [n for n in ("recorder", "gateway", "psom", "router")
+                     if n in self.processes]:
+            self.stop(name)
+        self.tmp.cleanup()
+
+
+def _log(text: str) -> None:
+    print(f"bench gateway: {text}", file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace) -> dict:
+    system = None if args.url else _System(args.record)
+    namespace = system.namespace if system else args.namespace
+    endpoint = system.endpoint if system else (args.connect or "tcp/127.0.0.1:7447")
+    url = system.url if system else args.url
+    settings = ZenohSettings(mode="client", connect=(endpoint,), namespace=namespace)
+    result: dict[str, Any] = {
+        "benchmark": "gateway", "model": MODEL,
+        "machine": {"cpus": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2)},
+        "config": {k: getattr(args, k) for k in ("queries", "requests", "duration",
+                                                  "concurrency", "seed")},
+        "kinds": {}, "targets": TARGETS,
+    }
+    try:
+        if system:
+            _log("starting router, PSOM server and gateway")
+            system.start(settings)
+        with open_session(settings) as session, AliveServices(session, Keys(namespace)) as alive:
+            if not alive.wait_for(["psom", "gateway"], 60):
+                raise RuntimeError(f"psom/gateway not alive in namespace {namespace}")
+            for kind in [k.strip() for k in args.kinds.split(",") if k.strip()]:
+                result["kinds"][kind] = _measure(kind, args, session, Keys(namespace), url)
+            if args.record and system:
+                result["recording"] = _recording(args, system, alive, url)
+    finally:
+        if system:
+            system.close()
+    return result
+
+
+def _measure(kind: str, args, session, keys: Keys, url: str) -> dict:
+    queries = make_queries(kind, args.queries, args.seed)
+    payloads = [json.dumps(q).encode() for q in queries]
+    for payload in payloads[:20]:  # warm both paths up
+        client.query(session, keys.psom_complete(MODEL), payload=payload)
+    _log(f"{kind}: in process")
+    out: dict[str, Any] = {"in_process": in_process(queries, args.requests)}
+    _log(f"{kind}: Zenoh")
+    out["zenoh"] = zenoh_latency(session, keys, payloads, args.requests)
+    out["zenoh"]["sustained"] = asyncio.run(_zenoh_load(session, keys, payloads,
+                                                        args.duration, args.concurrency))
+    _log(f"{kind}: HTTP")
+    asyncio.run(_http_latency(url, payloads, 20))
+    out["http"] = asyncio.run(_http_latency(url, payloads, args.requests))
+    out["http"]["sustained"] = asyncio.run(_http_load(url, payloads, args.duration,
+                                                      args.concurrency))
+    inp, zen, web = out["in_process"], out["zenoh"], out["http"]
+    out["overhead_ms"] = {"zenoh_over_in_process_p50": round(zen["p50_ms"] - inp["p50_ms"], 3),
+                          "http_over_zenoh_p50": round(web["p50_ms"] - zen["p50_ms"], 3)}
+    sustained = web["sustained"]
+    out["targets_met"] = {
+        "http_p50_le_3ms": web["p50_ms"] <= TARGETS["http_p50_ms"],
+        "http_ge_500_req_per_s_zero_errors": (sustained["req_per_s"] >= TARGETS["http_req_per_s"]
+                                              and sustained["errors"] == 0),
+        "zenoh_p50_le_1ms": zen["p50_ms"] <= TARGETS["zenoh_p50_ms"],
+    }
+    return out
+
+
+def _recording(args, system: _System, alive: AliveServices, url: str) -> dict:
+    payloads = [json.dumps(q).encode() for q in make_queries("ik", args.queries, args.seed)]
+    _log("sustained HTTP load without, then with, the recorder")
+    without = asyncio.run(_http_load(url, payloads, args.duration, args.concurrency))
+    system.start_recorder()
+    if not alive.wait_for(["recorder"], 60):
+        return {"error": "the recorder did not start"}
+    time.sleep(0.5)  # let the publishers learn of the recorder's subscription
+    with_rec = asyncio.run(_http_load(url, payloads, args.duration, args.concurrency))
+    return {"without": without, "with": with_rec,
+            "slowdown": round(1 - with_rec["req_per_s"] / without["req_per_s"], 3)}

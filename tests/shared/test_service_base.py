@@ -1,0 +1,173 @@
+"""The Service base: structured errors, lanes, overload, exchanges, liveliness, shutdown."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+
+from sensorimotor.errors import InvalidInputError
+from sensorimotor.service import client, messages
+from sensorimotor.service.base import FAST, SLOW, Request, Service, ServiceOptions
+from sensorimotor.service.config import local_settings, open_session, router_settings
+from sensorimotor.service.errors import (
+    InternalServiceError,
+    InvalidMessageError,
+    NotFoundError,
+    OverloadedError,
+    ServiceUnavailableError,
+)
+
+
+class Echo(Service):
+    name = "echo"
+
+    def __init__(self, settings, options=None):
+        super().__init__(settings, options)
+        self.release = threading.Event()
+        self.entered = threading.Semaphore(0)
+
+    def setup(self) -> None:
+        ns = self.keys.namespace
+        self.queryable(f"{ns}/echo/*", self.echo, operation="echo",
+                       request_schema="completion-request")
+        self.queryable(f"{ns}/fail/bug", self.bug, operation="bug")
+        self.queryable(f"{ns}/fail/library", self.library, operation="library")
+        self.queryable(f"{ns}/fail/missing", self.missing, operation="missing")
+        self.queryable(f"{ns}/fail/reply", self.bad_reply, operation="bad-reply",
+                       reply_schema="completion-reply")
+        self.queryable(f"{ns}/block", self.block, operation="block", lane=SLOW)
+
+    def echo(self, request: Request) -> dict:
+        request.model = request.key.rsplit("/", 1)[1]
+        return {"echo": request.body}
+
+    def bug(self, request: Request):
+        return {}["missing-key"]
+
+    def library(self, request: Request):
+        raise InvalidInputError("x must be positive")
+
+    def missing(self, request: Request):
+        raise NotFoundError("nothing here", where="model")
+
+    def bad_reply(self, request: Request) -> dict:
+        return {"x": "not a completion"}
+
+    def block(self, request: Request) -> dict:
+        self.entered.release()
+        self.release.wait(10)
+        return {"done": True}
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+@pytest.fixture()
+def bus():
+    endpoint, namespace = free_endpoint(), f"base-{uuid.uuid4().hex[:8]}"
+    router = open_session(router_settings(endpoint))
+    session = open_session(local_settings(endpoint, namespace))
+    service = Echo(local_settings(endpoint, namespace),
+                   ServiceOptions(lanes={FAST: 2, SLOW: 1}, max_pending=2))
+    alive = client.AliveServices(session, service.keys)
+    service.start()
+    assert alive.wait_for(["echo"], 10)
+    try:
+        yield service, session, alive
+    finally:
+        service.release.set()
+        service.stop()
+        alive.close()
+        session.close()
+        router.close()
+
+
+def test_replies_and_structured_errors(bus):
+    service, session, _ = bus
+    ns = service.keys.namespace
+    assert client.query(session, f"{ns}/echo/m1", {"x": [1.0]}) == {"echo": {"x": [1.0]}}
+    cases = [(f"{ns}/echo/m1", {"x": [True]}, InvalidMessageError, "x[0]"),
+             (f"{ns}/echo/*", {"x": [1.0]}, InvalidMessageError, "key"),
+             (f"{ns}/fail/bug", None, InternalServiceError, None),
+             (f"{ns}/fail/library", None, InvalidMessageError, None),
+             (f"{ns}/fail/missing", None, NotFoundError, "model"),
+             (f"{ns}/fail/reply", None, InternalServiceError, None)]
+    for key, body, error, where in cases:
+        started = time.monotonic()
+        with pytest.raises(error) as info:
+            client.query(session, key, body, timeout=10)
+        assert time.monotonic() - started < 2, "the query was not answered promptly"
+        assert info.value.where == where, key
+    # a malformed payload, then the service still answers
+    with pytest.raises(InvalidMessageError, match="not valid JSON"):
+        client.query(session, f"{ns}/echo/m1", payload=b"{")
+    assert client.query(session, f"{ns}/echo/m2", {"x": [2.0]})["echo"] == {"x": [2.0]}
+    assert service.answered >= 9 and service.failed >= 7
+
+
+def test_a_full_lane_answers_overloaded_and_the_other_lane_keeps_going(bus):
+    service, session, _ = bus
+    key = f"{service.keys.namespace}/block"
+    with ThreadPoolExecutor(4) as pool:
+        # one query runs, two wait (max_pending=2 counts both), the fourth is refused
+        futures = [pool.submit(client.query, session, key, None, timeout=20) for _ in range(2)]
+        assert service.entered.acquire(timeout=10)
+        deadline = time.monotonic() + 10
+        while service.pending(SLOW) < 2:  # the second query reaches the lane
+            assert time.monotonic() < deadline
+            time.sleep(0.005)
+        with pytest.raises(OverloadedError):
+            client.query(session, key, timeout=10)
+        # the fast lane is unaffected
+        assert client.query(session, f"{service.keys.namespace}/echo/a", {"x": [1.0]})
+        service.release.set()
+        assert [f.result()["done"] for f in futures] == [True, True]
+
+
+def test_every_exchange_is_published_with_request_and_reply(bus):
+    service, session, _ = bus
+    got, seen = threading.Event(), []
+
+    def keep(sample):
+        seen.append(messages.loads(sample.payload.to_bytes()))
+        got.set()
+
+    subscriber = session.declare_subscriber(service.keys.exchange_any(), keep)
+    try:
+        deadline = time.monotonic() + 10
+        while not got.is_set() and time.monotonic() < deadline:
+            client.query(session, f"{service.keys.namespace}/echo/model-a", {"x": [3.0]})
+        assert got.wait(5)
+    finally:
+        subscriber.undeclare()
+    exchange = messages.validate("exchange", seen[0])
+    assert exchange["service"] == "echo" and exchange["operation"] == "echo"
+    assert exchange["model"] == "model-a" and exchange["request"] == {"x": [3.0]}
+    assert exchange["reply"] == {"echo": {"x": [3.0]}}
+    t0, t1 = exchange["request_time"], exchange["reply_time"]
+    assert (t1["sec"], t1["nsec"]) >= (t0["sec"], t0["nsec"])
+
+
+def test_stop_withdraws_liveliness_and_answers_what_is_in_flight(bus):
+    service, session, alive = bus
+    key = f"{service.keys.namespace}/block"
+    with ThreadPoolExecutor(1) as pool:
+        future = pool.submit(client.query, session, key, None, timeout=20)
+        assert service.entered.acquire(timeout=10)
+        stopper = threading.Thread(target=service.stop)
+        stopper.start()
+        assert alive.wait_for(["echo"], 10, alive=False)
+        service.release.set()
+        stopper.join(10)
+        assert not stopper.is_alive()
+        assert future.result(timeout=10) == {"done": True}
+    with pytest.raises(ServiceUnavailableError):
+        client.query(session, f"{service.keys.namespace}/echo/x", {"x": [1.0]}, timeout=2)

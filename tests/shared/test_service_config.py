@@ -1,0 +1,73 @@
+"""Zenoh configurations and key expressions: one place each."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from sensorimotor.service.config import (
+    DEFAULT_ROUTER_ENDPOINT,
+    ZenohSettings,
+    check_endpoint,
+    local_settings,
+    remote_settings,
+    router_settings,
+    zenoh_config,
+)
+from sensorimotor.service.errors import ConfigError
+from sensorimotor.service.keys import Keys, is_valid_name
+
+
+def config_value(settings: ZenohSettings, key: str):
+    return json.loads(zenoh_config(settings).get_json(key))
+
+
+def test_defaults_stay_on_loopback_without_multicast():
+    settings = ZenohSettings()
+    assert config_value(settings, "mode") == "peer"
+    assert config_value(settings, "connect/endpoints") == [DEFAULT_ROUTER_ENDPOINT]
+    assert config_value(settings, "listen/endpoints") == ["tcp/127.0.0.1:0"]
+    assert config_value(settings, "scouting/multicast/enabled") is False
+    assert DEFAULT_ROUTER_ENDPOINT == "tcp/127.0.0.1:7447"
+
+
+def test_router_client_and_peer_factories():
+    router = router_settings("tcp/127.0.0.1:9999", "ns")
+    assert config_value(router, "mode") == "router"
+    assert config_value(router, "listen/endpoints") == ["tcp/127.0.0.1:9999"]
+    client = remote_settings("tcp/10.1.2.3:7447")
+    assert config_value(client, "mode") == "client"
+    assert config_value(client, "listen/endpoints") == []
+    assert local_settings().mode == "peer" and local_settings().keys.namespace == "sensorimotor"
+
+
+@pytest.mark.parametrize("bad", ["127.0.0.1:7447", "tcp:127.0.0.1", "", "http://x"])
+def test_bad_endpoints_are_refused(bad):
+    with pytest.raises(ConfigError, match="PROTOCOL/HOST:PORT"):
+        check_endpoint(bad)
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ConfigError):
+        ZenohSettings(mode="router2")
+    with pytest.raises(ConfigError):
+        ZenohSettings(mode="client", connect=())
+    with pytest.raises(ConfigError, match="namespace"):
+        ZenohSettings(namespace="a/*/b")
+
+
+def test_keys_are_namespaced():
+    keys = Keys("lab/one")
+    assert keys.psom_complete("puma-ik") == "lab/one/psom/puma-ik/complete"
+    assert keys.psom_any_model("complete-batch") == "lab/one/psom/*/complete-batch"
+    assert keys.alive("psom") == "lab/one/alive/psom"
+    assert keys.exchange("psom", "complete") == "lab/one/exchange/psom/complete"
+    assert keys.http_exchange() == "lab/one/gateway/http"
+    assert keys.everything() == "lab/one/**"
+    assert keys.psom_model_of_key("lab/one/psom/puma-ik/info") == "puma-ik"
+    assert keys.service_of_alive_key("lab/one/alive/gateway") == "gateway"
+    assert keys.service_of_alive_key("lab/two/alive/gateway") is None
+    for bad in ("", "*", "a/b", "a$b", "-x", "x" * 65):
+        assert not is_valid_name(bad), bad
+    assert is_valid_name("puma-ik") and is_valid_name("a.b_c-1")
