@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "sensorimotor_services.cli.serve",
     "sensorimotor_services.cli.record",
     "sensorimotor_services.cli.recordings",
+    "sensorimotor_services.cli.replay",
 )
 
 

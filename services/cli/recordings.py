@@ -6,6 +6,7 @@ import json
 
 from sensorimotor.recording import recover
 from sensorimotor.recording.info import format_info, summarize
+from sensorimotor_services.recorder.golden import SETS, make_golden
 
 
 def register(subparsers) -> None:
@@ -29,6 +30,18 @@ def register(subparsers) -> None:
                      help="where to write (default: FILE's name with .recovered)")
     rec.set_defaults(func=_recover)
 
+    gold = sub.add_parser(
+        "golden", help="make the golden recordings the test suite replays",
+        description="For each fixed set of requests (PSOM completions, errors and model "
+                    "changes, over HTTP and Zenoh), start a fresh system with the recorder, "
+                    "send the set, and write OUT/NAME.mcap and OUT/NAME.json (its records). "
+                    "Run it deliberately when an answer is meant to change.")
+    gold.add_argument("--out", default="recordings", metavar="DIR",
+                      help="where to write (default recordings/)")
+    gold.add_argument("--set", action="append", dest="sets", metavar="NAME",
+                      help=f"only this set (repeatable; default all: {', '.join(SETS)})")
+    gold.set_defaults(func=_golden)
+
 
 def _info(args) -> int:
     info = summarize(args.file)
@@ -43,4 +56,14 @@ def _recover(args) -> int:
         "complete record dropped)")
     print(f"{report.source} {state}: wrote {report.messages} messages from "
           f"{report.chunks} chunks to {report.output}")
+    return 0
+
+
+def _golden(args) -> int:
+    for name in args.sets or list(SETS):
+        if name not in SETS:
+            print(f"unknown set {name!r}; known: {', '.join(SETS)}")
+            return 2
+        path = make_golden(name, args.out)
+        print(f"wrote {path} and {path.with_suffix('.json')}")
     return 0

@@ -29,3 +29,8 @@ def topic_schemas(keys: Keys) -> TopicSchemas:
     """The resolver the recorder's writer uses for the namespace of ``keys``."""
     return TopicSchemas((f"{keys.namespace}/{pattern}", channel_schema(name))
                         for pattern, name in TOPIC_RULES)
+
+INPUT_TOPICS: tuple[str, ...] = ()
+"""Key expressions (under the namespace) of streams that are inputs of the services, e.g.
+camera images: ``sensorimotor replay`` publishes them again and compares what the services
+publish in answer. A service that consumes a stream adds its key here."""

@@ -1,0 +1,97 @@
+"""``sensorimotor replay FILE``: re-send every recorded request, compare every reply.
+
+Exit status 0 when every replayed exchange (and every answered stream) matches the
+recording, 1 when any differs or could not be replayed; the differing exchanges are
+printed with the place and size of each difference. The comparison rules are those
+of :mod:`sensorimotor.recording.compare`; what is re-sent, those of
+:mod:`sensorimotor_services.recorder.plan`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from contextlib import ExitStack
+from pathlib import Path
+
+from sensorimotor.recording import open_recording
+from sensorimotor.recording.compare import DEFAULT_ATOL, DEFAULT_RTOL, VARYING_FIELDS, Tolerance
+from sensorimotor.service.config import open_session
+from sensorimotor_services.common import add_zenoh_arguments, setup_logging, zenoh_settings_from
+from sensorimotor_services.recorder.plan import make_plan
+from sensorimotor_services.recorder.replay import ReplayOptions, replay
+from sensorimotor_services.recorder.system import LocalSystem
+from sensorimotor_services.recorder.topics import INPUT_TOPICS
+
+TOKEN_ENV = "SENSORIMOTOR_API_TOKEN"
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "replay", help="replay a recording as a regression test (exit 1 if any answer differs)",
+        description="Re-send every request recorded in FILE (Zenoh queries, gateway HTTP "
+                    "requests, stream inputs) to the running services, or with --start to a "
+                    "system started for the purpose, and compare each answer with the "
+                    "recorded one: numbers within --rtol/--atol, everything else exactly, "
+                    "time stamps and latencies for presence only. Exit 0 if all match.")
+    parser.add_argument("file", metavar="FILE")
+    parser.add_argument("--rtol", type=float, default=DEFAULT_RTOL,
+                        help=f"relative tolerance for numbers (default {DEFAULT_RTOL:g})")
+    parser.add_argument("--atol", type=float, default=DEFAULT_ATOL,
+                        help=f"absolute tolerance for numbers (default {DEFAULT_ATOL:g})")
+    parser.add_argument("--ignore", action="append", default=[], metavar="KEY",
+                        help="also skip the values of object keys matching KEY (shell "
+                        f"pattern; repeatable; always skipped: {', '.join(VARYING_FIELDS)})")
+    parser.add_argument("--json", metavar="REPORT", help="write the full report as JSON")
+    parser.add_argument("--start", action="store_true",
+                        help="start a system of its own (sensorimotor up on free ports, fresh "
+                        "models folder) instead of using the running one")
+    parser.add_argument("--services", metavar="LIST", help="with --start: services to start")
+    parser.add_argument("--models-dir", metavar="DIR",
+                        help="with --start: the PSOM server's models folder (default: a new one)")
+    parser.add_argument("--gateway", default="http://127.0.0.1:8000", metavar="URL",
+                        help="the running gateway (default http://127.0.0.1:8000)")
+    parser.add_argument("--via", choices=("auto", "zenoh", "http"), default="auto",
+                        help="which exchanges to re-send (default auto: HTTP ones, and Zenoh "
+                        "ones the gateway did not make)")
+    parser.add_argument("--input", action="append", default=[], metavar="KEYEXPR",
+                        help="a stream (key expression under the namespace) to publish again "
+                        "and compare the services' answers to (repeatable)")
+    parser.add_argument("--speed", type=float, default=1.0,
+                        help="pace of replayed inputs relative to the recording (0: no pacing)")
+    parser.add_argument("--settle", type=float, default=5.0, metavar="S",
+                        help="wait this long after the last input for answers (default 5)")
+    parser.add_argument("--timeout", type=float, default=30.0, metavar="S",
+                        help="wait this long for each answer (default 30)")
+    parser.add_argument("-v", "--verbose", action="store_true",
+                        help="also list matching and left-out exchanges")
+    add_zenoh_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    setup_logging("WARNING" if args.log_level == "INFO" else args.log_level)
+    recording = open_recording(args.file)
+    options = ReplayOptions(
+        tolerance=Tolerance(args.rtol, args.atol, VARYING_FIELDS + tuple(args.ignore)),
+        via=args.via, gateway_url=args.gateway, api_token=os.environ.get(TOKEN_ENV),
+        timeout=args.timeout, inputs=INPUT_TOPICS + tuple(args.input), speed=args.speed,
+        settle=args.settle)
+    if not recording.complete:
+        print(f"warning: {args.file} has no footer; replaying its complete chunks")
+    with ExitStack() as stack:
+        namespace = args.namespace or make_plan(recording).namespace
+        if args.start:
+            system = stack.enter_context(LocalSystem(
+                namespace, services=args.services, models_dir=args.models_dir))
+            args.connect, args.mode = system.endpoint, "client"
+            options = ReplayOptions(**{**options.__dict__, "gateway_url": system.gateway_url})
+        args.namespace = namespace
+        session = stack.enter_context(open_session(zenoh_settings_from(args)))
+        report = replay(recording, session, namespace=namespace, options=options,
+                        source=str(args.file))
+    print(report.format(verbose=args.verbose))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(report.as_dict(), indent=2) + "\n")
+    return report.exit_code()

@@ -1,0 +1,179 @@
+"""What a replay re-sends, in which order, and what it leaves out (and why).
+
+A recording holds three kinds of things a replay can act on:
+
+- Zenoh exchanges (``<ns>/exchange/<service>/<operation>``): the request is queried
+  again on the recorded key and the reply compared with the recorded one;
+- gateway HTTP exchanges (``<ns>/gateway/http``): the request is sent again to the
+  gateway and status and body compared;
+- inputs of published streams (topics named by ``--input``, or
+  :data:`~sensorimotor_services.recorder.topics.INPUT_TOPICS`): published again, and
+  what the services publish in answer (every other stream topic) compared.
+
+Rules for what is left out, each reported:
+
+1. The recorder's own queries (selector parameter ``origin=recorder``).
+2. A Zenoh exchange the gateway made while serving a recorded HTTP exchange (its
+   request and reply lie inside the HTTP exchange's time window, its request body is
+   the HTTP body, and the model is the one in the path): replaying the HTTP exchange
+   sends it again. One HTTP exchange claims at most one Zenoh exchange. With
+   ``via="zenoh"`` every Zenoh exchange is replayed and no HTTP one; with ``via="http"``
+   only HTTP exchanges.
+3. HTTP paths whose answer is not a computation (:data:`DEFAULT_SKIPPED_PATHS`:
+   health, docs, the OpenAPI document).
+
+Steps run in the order of their request times (input samples: their log times).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import zenoh
+
+from sensorimotor.recording import RecordedMessage, Recording
+from sensorimotor.service.keys import Keys
+
+Kind = Literal["zenoh", "http", "input"]
+Via = Literal["auto", "zenoh", "http"]
+
+DEFAULT_SKIPPED_PATHS: tuple[str, ...] = ("/healthz", "/docs*", "/redoc*", "/openapi.json")
+RECORDER_PARAMETER = "origin=recorder"
+
+
+@dataclass
+class Step:
+    """One recorded event to re-send.
+
+    ``number`` is its position among the recording's exchanges and inputs (1-based, in
+    request order): the number reports use to name it.
+    """
+
+    number: int
+    kind: Kind
+    topic: str
+    document: Any
+    start_ns: int
+    message: RecordedMessage
+
+    @property
+    def label(self) -> str:
+        d = self.document
+        if self.kind == "http":
+            query = f"?{d['query']}" if d.get("query") else ""
+            return f"exchange #{self.number} HTTP {d['method']} {d['path']}{query}"
+        if self.kind == "zenoh":
+            params = f"?{d['parameters']}" if d.get("parameters") else ""
+            return f"exchange #{self.number} Zenoh {d['key']}{params}"
+        return f"input #{self.number} {self.topic}"
+
+
+@dataclass
+class Plan:
+    """The steps of a replay, what was left out, and the stream topics to compare."""
+
+    steps: list[Step]
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+    outputs: dict[str, list[RecordedMessage]] = field(default_factory=dict)
+    namespace: str = ""
+
+
+def recorded_namespace(recording: Recording) -> str:
+    """The namespace the recording was made in (metadata, else the topics' first chunk)."""
+    config = recording.metadata.get("configuration", {})
+    if config.get("namespace"):
+        return config["namespace"]
+    topics = recording.topics()
+    return topics[0].split("/", 1)[0] if topics else "sensorimotor"
+
+
+def make_plan(recording: Recording, *, via: Via = "auto", inputs: tuple[str, ...] = (),
+              skip_paths: tuple[str, ...] = DEFAULT_SKIPPED_PATHS) -> Plan:
+    """Choose and order the steps of a replay (see the module documentation)."""
+    namespace = recorded_namespace(recording)
+    keys = Keys(namespace)
+    http_topic = keys.http_exchange()
+    exchange_prefix = keys.exchange_any()[:-2]
+    candidates: list[Step] = []
+    outputs: dict[str, list[RecordedMessage]] = {}
+    for message in recording.messages:
+        if message.topic == http_topic:
+            doc = message.decoded()
+            candidates.append(Step(0, "http", message.topic, doc,
+                                   _ns(doc["request_time"]), message))
+        elif message.topic.startswith(exchange_prefix):
+            doc = message.decoded()
+            candidates.append(Step(0, "zenoh", message.topic, doc,
+                                   _ns(doc["request_time"]), message))
+        elif _matches(message.topic, namespace, inputs):
+            candidates.append(Step(0, "input", message.topic, message.data,
+                                   message.log_time, message))
+        else:
+            outputs.setdefault(message.topic, []).append(message)
+    candidates.sort(key=lambda s: (s.start_ns, s.message.log_time))
+    for number, step in enumerate(candidates, start=1):
+        step.number = number
+    plan = Plan([], namespace=namespace, outputs=outputs if _has_inputs(candidates) else {})
+    inner = _inner_zenoh_exchanges(candidates, keys) if via == "auto" else {}
+    for step in candidates:
+        reason = _skip_reason(step, via, inner, skip_paths)
+        if reason:
+            plan.skipped.append((step.label, reason))
+        else:
+            plan.steps.append(step)
+    return plan
+
+
+def _skip_reason(step: Step, via: Via, inner: dict[int, Step],
+                 skip_paths: tuple[str, ...]) -> str:
+    if step.kind == "zenoh":
+        if RECORDER_PARAMETER in (step.document.get("parameters") or "").split(";"):
+            return "the recorder's own query"
+        if via == "http":
+            return "Zenoh exchange (replaying HTTP only)"
+        if step.number in inner:
+            return f"made by the gateway for {inner[step.number].label}, which is replayed"
+    elif step.kind == "http":
+        if via == "zenoh":
+            return "HTTP exchange (replaying Zenoh only)"
+        if any(fnmatch.fnmatchcase(step.document["path"], p) for p in skip_paths):
+            return "not a computation (health, docs)"
+    return ""
+
+
+def _inner_zenoh_exchanges(steps: list[Step], keys: Keys) -> dict[int, Step]:
+    """Zenoh exchange number -> the HTTP exchange during which the gateway made it."""
+    claimed: dict[int, Step] = {}
+    zenoh_steps = [s for s in steps if s.kind == "zenoh"]
+    for http in (s for s in steps if s.kind == "http"):
+        start, end = _ns(http.document["request_time"]), _ns(http.document["reply_time"])
+        model = _model_of_path(http.document["path"])
+        for z in zenoh_steps:
+            d = z.document
+            if (z.number not in claimed and start <= _ns(d["request_time"])
+                    and _ns(d["reply_time"]) <= end
+                    and d.get("request") == http.document.get("request_body")
+                    and (model is None or d.get("model") in (model, None))):
+                claimed[z.number] = http
+                break
+    return claimed
+
+
+def _model_of_path(path: str) -> str | None:
+    parts = path.strip("/").split("/")
+    return parts[2] if len(parts) >= 3 and parts[:2] == ["v1", "models"] else None
+
+
+def _matches(topic: str, namespace: str, patterns: tuple[str, ...]) -> bool:
+    key = zenoh.KeyExpr(topic)
+    return any(zenoh.KeyExpr(f"{namespace}/{p}").includes(key) for p in patterns)
+
+
+def _has_inputs(steps: list[Step]) -> bool:
+    return any(s.kind == "input" for s in steps)
+
+
+def _ns(stamp: dict[str, int]) -> int:
+    return int(stamp["sec"]) * 1_000_000_000 + int(stamp["nsec"])
