@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import threading
+import time
 
 import httpx
 import numpy as np
@@ -253,3 +255,31 @@ def test_openapi_examples_work_when_pasted(http):
                 sent += 1
     assert sent >= 6
     assert http.delete("/v1/models/parabola").status_code == 204
+
+
+def test_http_exchanges_are_published(system, http):
+    seen: list[dict] = []
+    got = threading.Event()
+
+    def keep(sample) -> None:
+        seen.append(messages.loads(sample.payload.to_bytes()))
+        if any(d["status"] == 422 for d in seen):
+            got.set()
+
+    subscriber = system.session.declare_subscriber(system.keys.http_exchange(), keep)
+    try:
+        deadline = time.monotonic() + 10
+        while not seen and time.monotonic() < deadline:  # until the gateway sees us
+            post(http, "/v1/models/puma-ik/complete", POSITIONAL)
+        post(http, "/v1/models/puma-ik/complete", {"x": [True]})
+        assert got.wait(10)
+    finally:
+        subscriber.undeclare()
+    for doc in seen:
+        messages.validate("http-exchange", doc)
+    ok = next(d for d in seen if d["status"] == 200)
+    assert ok["method"] == "POST" and ok["path"] == "/v1/models/puma-ik/complete"
+    assert ok["request_body"] == POSITIONAL and len(ok["reply_body"]["x"]) == 15
+    assert ok["latency_ms"] > 0
+    bad = next(d for d in seen if d["status"] == 422)
+    assert bad["reply_body"]["error"]["where"] == "x[0]"

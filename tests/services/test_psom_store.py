@@ -1,0 +1,114 @@
+"""The PSOM server's model store: uploads, limits, persistence, concurrent replace."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from sensorimotor.psom import PSOM, equidistant_nodes, grid_points
+from sensorimotor_services.psom_server.errors import ModelRejectedError, UnknownModelError
+from sensorimotor_services.psom_server.settings import ModelLimits
+from sensorimotor_services.psom_server.store import ModelStore
+
+
+def line(k: float = 1.0) -> dict:
+    return {"nodes": [[0.0, 0.5, 1.0]],
+            "prototypes": [[0.0, 0.0], [0.5, 0.25 * k], [1.0, k]], "dims": ["u", "v"]}
+
+
+def builtin() -> PSOM:
+    nodes = [equidistant_nodes(0, 1, 3), equidistant_nodes(0, 1, 3)]
+    G = grid_points(nodes)
+    return PSOM(nodes).fit(np.c_[G, G.sum(axis=1)], dims=["a", "b", "sum"])
+
+
+def test_put_replace_delete_and_their_persistence(tmp_path):
+    store = ModelStore(tmp_path, {"plane": builtin})
+    store.load()
+    assert store.names() == ["plane"] and store.get("plane").source == "builtin"
+    model, created = store.put("line", line())
+    assert created and model.info()["grid_shape"] == [3] and model.dims == ("u", "v")
+    _, created = store.put("line", line(2.0))
+    assert not created
+    store.delete("plane")
+    with pytest.raises(UnknownModelError, match="line"):
+        store.get("plane")
+    again = ModelStore(tmp_path, {"plane": builtin})
+    again.load()
+    assert again.names() == ["line"]
+    assert again.get("line").content_hash == store.get("line").content_hash
+    assert again.get("line").psom.prototypes_[2, 1] == 2.0
+    again.put("plane", line())  # a deleted built-in's name can be uploaded again
+    third = ModelStore(tmp_path, {"plane": builtin})
+    third.load()
+    assert third.get("plane").source == "uploaded"
+    third.delete("plane")
+    fourth = ModelStore(tmp_path, {"plane": builtin})
+    fourth.load()
+    assert fourth.names() == ["line"]
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_broken_file_or_builtin_is_skipped(tmp_path):
+    (tmp_path / "broken.psom.json").write_text("{not json")
+
+    def failing() -> PSOM:
+        raise ValueError("cannot build")
+
+    store = ModelStore(tmp_path, {"bad": failing, "plane": builtin})
+    store.load()
+    assert store.names() == ["plane"]
+
+
+@pytest.mark.parametrize("doc, fault", [
+    ({"nodes": [[0.0, 1.0]], "prototypes": [[3.0, 3.0], [3.0, 3.0]]}, "degenerate"),
+    ({"nodes": [list(range(40))] * 2, "prototypes": [[0.0, 1.0]] * 1600}, "1600 grid nodes"),
+    ({"nodes": [[0.0, 1.0]], "prototypes": [[0.0] * 70, [1.0] * 70]}, "embedding dimension"),
+    ({"nodes": [[0.0, 1.0]] * 9, "prototypes": [[0.0], [1.0]]}, "grid axes"),
+    ({"nodes": [[0.0, 1.0]], "prototypes": [[0.0, 1.0], [1.0, 2.0]],
+      "options": {"n_starts": 100}}, "n_starts"),
+    ({"nodes": [[0.0, 1.0]], "prototypes": [[0.0, 1.0], [1.0, 2.0]],
+      "options": {"surprise": 1}}, "options"),
+    ({"nodes": [[1.0, 1.0]], "prototypes": [[0.0], [1.0]]}, "(?i)duplicate|distinct"),
+    ({"nodes": [[0.0, 1.0]], "prototypes": [[0.0, 1.0], [1.0, 2.0]], "dims": ["a", "a"]},
+     "unique"),
+])
+def test_degenerate_or_huge_uploads_are_refused(tmp_path, doc, fault):
+    store = ModelStore(tmp_path, {}, ModelLimits(max_nodes=1000, max_embedding_dim=64,
+                                                 max_values=10_000))
+    with pytest.raises(ModelRejectedError, match=fault):
+        store.put("m", doc)
+    assert store.names() == [] and not list(tmp_path.iterdir())
+
+
+def test_bad_names_are_refused(tmp_path):
+    store = ModelStore(tmp_path, {})
+    for name in ("a/b", "*", "", "x" * 65, "../up"):
+        with pytest.raises(ModelRejectedError, match="cannot name"):
+            store.put(name, line())
+
+
+def test_readers_never_see_a_half_replaced_model(tmp_path):
+    store = ModelStore(None, {})
+    store.put("line", line(1.0))
+    stop = threading.Event()
+    seen: set[float] = set()
+
+    def writer() -> None:
+        k = 0
+        while not stop.is_set():
+            store.put("line", line(2.0 if k % 2 else 1.0))
+            k += 1
+
+    thread = threading.Thread(target=writer)
+    thread.start()
+    try:
+        for _ in range(300):
+            model = store.get("line")
+            seen.add(float(model.psom.complete([1.0, None]).x[1]))
+    finally:
+        stop.set()
+        thread.join()
+    assert all(abs(v - 1.0) < 1e-9 or abs(v - 2.0) < 1e-9 for v in seen), seen
