@@ -28,6 +28,9 @@ from threadpoolctl import threadpool_limits
 
 from sensorimotor.llm import AdaptiveSchedule, LLMClassifier
 from sensorimotor.scenes import CLASS_NAMES, ToySceneGenerator
+from sensorimotor.vision.features import JetFeatureConfig, blob_features
+from sensorimotor.vision.gabor import GaborBank, GaborBankConfig, gabor_pair
+from sensorimotor.vision.optimize import fisher_criterion, optimise_bank
 from sensorimotor.vision.pipeline import PipelineConfig, RecognitionPipeline, match_blobs
 
 DESCRIPTION = ("toy-piece recognition in pybullet scenes: Gabor jets + LLM classifier "
@@ -51,6 +54,11 @@ class ObjectsConfig:
     raw_window: int = 32  # ROI side (px) for the raw-pixel peers
     raw_size: int = 16  # ... downsampled to raw_size x raw_size
     sheet_scenes: int = 12
+    optimise_gabor: bool = True  # section 5 of the issue: Fisher-optimised masks
+    optimise_starts: int = 3
+    optimise_evals: int = 30
+    optimise_grid: dict = field(default_factory=lambda: {
+        "nodes_per_class": (1, 2, 4), "beta_train": (1.0, 2.0), "ridge": (0.1, 1.0)})
     llm_grid: dict = field(default_factory=lambda: {
         "nodes_per_class": (1, 2, 4), "beta_train": (0.5, 1.0, 2.0, 4.0),
         "ridge": (0.03, 0.1, 0.3, 1.0, 3.0, 10.0)})
@@ -262,7 +270,81 @@ def _run(seed: int, progress: bool, cfg: ObjectsConfig) -> dict:
                 entry[key] = acc
                 entry[f"params{'' if colour else '_grey'}"] = pparams
                 entry[f"cv{'' if colour else '_grey'}"] = pcv
-    return _document(seed, cfg, train, test, out, peers, pipes)
+    doc = _document(seed, cfg, train, test, out, peers, pipes)
+    if cfg.optimise_gabor:
+        doc["gabor_optimisation"] = _gabor_optimisation(train, test, seed, cfg, progress)
+    return doc
+
+
+# ----------------------------------------------------------------------------- section 5
+def _annotated_blobs(pipe: RecognitionPipeline, frames):
+    """Per frame: (grey float32, blobs matched to objects, their labels); and the labels."""
+    data, labels = [], []
+    for f in frames:
+        grey = f.grey
+        blobs = pipe.blobs(grey)
+        idx = match_blobs(blobs, [o.mask for o in f.objects])
+        keep = [(b, f.objects[k].class_name) for b, k in zip(blobs, idx, strict=True) if k >= 0]
+        data.append((grey.astype(np.float32), [b for b, _ in keep]))
+        labels.extend(lab for _, lab in keep)
+    return data, np.asarray(labels)
+
+
+def _bank_features(data, feat: JetFeatureConfig, bank_cfg: GaborBankConfig) -> np.ndarray:
+    fc = JetFeatureConfig(**{**feat.__dict__, "bank": bank_cfg, "colour": False})
+    bank = GaborBank(bank_cfg)
+    return np.vstack([blob_features(g, b, fc, bank) for g, b in data if b])
+
+
+def _bank_dict(b: GaborBankConfig) -> dict:
+    return {"wavelengths": [round(w, 3) for w in b.wavelengths],
+            "n_orientations": b.n_orientations,
+            "sigma_per_wavelength": round(b.sigma_per_wavelength, 4), "gamma": round(b.gamma, 4)}
+
+
+def _gabor_optimisation(train, test, seed: int, cfg: ObjectsConfig, progress: bool) -> dict:
+    """Fisher-optimised Gabor banks on grey images, for the fixation jet alone and for the
+    full descriptor (fixation + rings); accuracies of a CV-chosen LLM before and after.
+
+    Objects missed by the segmentation are left out here (same for both banks).
+    """
+    pipe = RecognitionPipeline(PipelineConfig(use_colour=False))
+    tr_data, y_tr = _annotated_blobs(pipe, train)
+    te_data, y_te = _annotated_blobs(pipe, test)
+    n_classes = len(CLASS_NAMES)
+    grid = list(product(*cfg.optimise_grid.values()))
+    full = pipe.config.features
+    settings = {"fixation jet": JetFeatureConfig(bank=full.bank, rings=()),
+                "fixation + rings": full}
+    out = {"criterion": "trace((S_w + I)^-1 S_b) / (C - 1) on standardised training features",
+           "images": "grey", "settings": {}}
+
+    def accuracy(feat, bank_cfg):
+        X = _bank_features(tr_data, feat, bank_cfg)
+        cands = [(dict(zip(cfg.optimise_grid, v, strict=True)),
+                  (lambda v=v: _llm(n_classes, *v, seed=seed))) for v in grid]
+        _, params, make = _select(cands, X, y_tr, cfg.cv_folds, seed)
+        model = make().fit(X, y_tr)
+        acc = float(np.mean(model.predict(_bank_features(te_data, feat, bank_cfg)) == y_te))
+        return acc, params, fisher_criterion(X, y_tr)
+
+    for name, feat in _bar(settings.items(), progress, "Gabor optimisation", len(settings)):
+        res = optimise_bank(lambda b, feat=feat: _bank_features(tr_data, feat, b), y_tr,
+                            feat.bank, n_starts=cfg.optimise_starts,
+                            max_evals=cfg.optimise_evals, random_state=seed)
+        acc0, params0, j0 = accuracy(feat, feat.bank)
+        acc1, params1, j1 = accuracy(feat, res.config)
+        out["settings"][name] = {
+            "features": int(_bank_features(tr_data[:1], feat, feat.bank).shape[1]),
+            "default": {"bank": _bank_dict(feat.bank), "fisher": j0,
+                        "accuracy_grey": acc0, "llm_params": params0},
+            "optimised": {"bank": _bank_dict(res.config), "fisher": j1,
+                          "accuracy_grey": acc1, "llm_params": params1},
+            "evaluations": res.evaluations,
+            "accuracy_gain": acc1 - acc0,
+        }
+    out["test_objects"] = int(len(y_te))
+    return out
 
 
 def _clone(model):
@@ -360,6 +442,10 @@ def format_table(result: dict) -> str:
     lines.append(f"frames/s, whole pipeline, one core: {r['frames_per_s']:.0f} (colour), "
                  f"{fps_grey:.0f} (grey); paper about {result['paper']['frames_per_s']:.0f}")
     lines.append("per class: " + ", ".join(f"{k} {v:.2f}" for k, v in r["per_class"].items()))
+    for name, s in result.get("gabor_optimisation", {}).get("settings", {}).items():
+        lines.append(f"Fisher-optimised Gabor masks ({name}, grey): accuracy "
+                     f"{s['default']['accuracy_grey']:.3f} -> {s['optimised']['accuracy_grey']:.3f}"
+                     f", criterion {s['default']['fisher']:.2f} -> {s['optimised']['fisher']:.2f}")
     return "\n".join(lines)
 
 
@@ -395,6 +481,45 @@ def plot(result: dict, path: str) -> None:
     fig.suptitle(f"Gabor jets + LLM: {r['accuracy']:.3f} correct on {r['test_views']} unseen "
                  f"views (red: wrong), {r['train_views_per_class']} training views per class",
                  fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    if "gabor_optimisation" in result:
+        _plot_masks(result["gabor_optimisation"], _masks_path(path))
+
+
+def _masks_path(path: str) -> str:
+    from pathlib import Path
+
+    p = Path(path)
+    return str(p.with_name(p.stem + "_masks" + (p.suffix or ".png")))
+
+
+def _plot_masks(opt: dict, path: str) -> None:
+    """Even (cosine) masks per scale at orientations 0 and 45 degrees: default vs optimised."""
+    import matplotlib.pyplot as plt
+
+    banks = [("default", opt["settings"]["fixation jet"]["default"]["bank"])]
+    banks += [(f"optimised, {name}", s["optimised"]["bank"]) for name, s in opt["settings"].items()]
+    n_sc = len(banks[0][1]["wavelengths"])
+    fig, axes = plt.subplots(len(banks), 2 * n_sc, figsize=(1.6 * 2 * n_sc, 1.9 * len(banks)))
+    for row, (label, b) in enumerate(banks):
+        for i, lam in enumerate(b["wavelengths"]):
+            sigma = b["sigma_per_wavelength"] * lam
+            half = int(np.ceil(2.5 * sigma))
+            for j, theta in enumerate((0.0, np.pi / 4)):
+                even, _ = gabor_pair(lam, theta, sigma, b["gamma"], half)
+                ax = axes[row, 2 * i + j]
+                ax.imshow(even, cmap="RdBu_r", interpolation="nearest")
+                ax.set_xticks([])
+                ax.set_yticks([])
+                ax.set_title(f"lambda {lam:.1f}", fontsize=7)
+        axes[row, 0].set_ylabel(label, fontsize=7)
+    gains = ", ".join(f"{n}: {s['default']['accuracy_grey']:.3f} -> "
+                      f"{s['optimised']['accuracy_grey']:.3f}"
+                      for n, s in opt["settings"].items())
+    fig.suptitle(f"Gabor masks optimised for class separation (Fisher); grey accuracy {gains}",
+                 fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -18,6 +18,8 @@ RESULT_KEYS = {"classes", "train_views_per_class", "test_views", "accuracy", "ac
 def result():
     cfg = objects.ObjectsConfig(
         train_views_per_class=4, n_test_scenes=6, cv_folds=2, sheet_scenes=4,
+        optimise_starts=1, optimise_evals=4,
+        optimise_grid={"nodes_per_class": (1,), "beta_train": (1.0,), "ridge": (1.0,)},
         llm_grid={"nodes_per_class": (1,), "beta_train": (1.0, 2.0), "ridge": (1.0,)})
     return objects.run(seed=0, progress=False, config=cfg)
 
@@ -60,8 +62,18 @@ def test_table_and_plot(result, tmp_path):
     assert "LLM (ours)" in table and "raw ROI" in table
     path = tmp_path / "objects.png"
     objects.plot(result, str(path))
-    assert path.stat().st_size > 10_000
-    assert path.read_bytes()[:4] == b"\x89PNG"
+    for p in (path, tmp_path / "objects_masks.png"):
+        assert p.stat().st_size > 10_000
+        assert p.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_gabor_optimisation_raises_the_criterion(result):
+    opt = result["gabor_optimisation"]
+    assert set(opt["settings"]) == {"fixation jet", "fixation + rings"}
+    for s in opt["settings"].values():
+        assert s["optimised"]["fisher"] >= s["default"]["fisher"] - 1e-9
+        assert 0.0 <= s["optimised"]["accuracy_grey"] <= 1.0
+        assert s["evaluations"] >= 4
 
 
 def test_raw_roi_features_are_isolated_and_sized():
