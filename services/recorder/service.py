@@ -55,6 +55,9 @@ class RecorderSettings:
     compression : {"zstd", "lz4", "none"}
     models_wait : float
         Seconds to wait for the PSOM server to ask its models' hashes (0: do not ask).
+    drain_quiet, drain_limit : float
+        On stop, keep receiving until no sample arrived for ``drain_quiet`` s (at most
+        ``drain_limit`` s), so that samples already on their way are not lost.
     system : dict
         Configuration of the whole system, stored in the ``configuration`` record.
     """
@@ -65,6 +68,8 @@ class RecorderSettings:
     rotate_seconds: float | None = None
     compression: str = "zstd"
     models_wait: float = 30.0
+    drain_quiet: float = 0.5
+    drain_limit: float = 5.0
     system: dict[str, Any] = field(default_factory=dict)
 
     def writer_options(self) -> WriterOptions:
@@ -87,6 +92,7 @@ class Recorder(Service):
         self._subscriber: Any = None
         self._models_thread: threading.Thread | None = None
         self._quit_models = threading.Event()
+        self._last_sample = time.monotonic()
         self.paths: list[Path] = []
 
     def describe(self) -> str:
@@ -106,6 +112,7 @@ class Recorder(Service):
 
     def teardown(self) -> None:
         self._quit_models.set()
+        self._drain()
         if self._subscriber is not None:
             self._subscriber.undeclare()
             self._subscriber = None
@@ -118,9 +125,20 @@ class Recorder(Service):
             self.log.info("recorder wrote %d messages to %s", sink.written,
                           ", ".join(map(str, self.paths)))
 
+    def _drain(self) -> None:
+        """Keep the subscriber until the samples already sent have arrived (quiet period)."""
+        started = time.monotonic()
+        quiet, limit = self.settings.drain_quiet, self.settings.drain_limit
+        while self._subscriber is not None and time.monotonic() - started < limit:
+            idle = time.monotonic() - self._last_sample
+            if idle >= quiet:
+                return
+            time.sleep(quiet - idle)  # re-check: a sample may have come in meanwhile
+
     # -- on Zenoh's thread: copy out and queue, nothing else -------------------------------
     def _on_sample(self, sample: zenoh.Sample) -> None:
         now = time.time_ns()
+        self._last_sample = time.monotonic()
         if sample.kind != zenoh.SampleKind.PUT:
             return
         stamp = sample.timestamp

@@ -1,0 +1,157 @@
+"""The recorder as a process: nothing lost at a high rate, every message valid against its
+channel's schema (read back with the mcap library's own reader), SIGTERM finishes the file,
+SIGKILL loses at most the last second, rotation leaves no gap."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jsonschema
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from sensorimotor.recording import McapScan, resolve_parts
+from sensorimotor.service import messages
+
+N_FAST = 20_000
+
+
+@pytest.fixture(scope="module")
+def router(new_system, tmp_path_factory):
+    system = new_system(tmp_path_factory.mktemp("recorder"))
+    system.start_router()
+    yield system
+    system.close()
+
+
+def start_recorder(system, tools, path: Path, *extra: str) -> subprocess.Popen:
+    system.wait_alive("recorder", None, alive=False)  # the previous test's one is gone
+    process = tools.spawn("record", str(path), *system.common(), *extra)
+    system.wait_alive("recorder", process)
+    return process
+
+
+def publisher(system, key: str) -> zenoh.Publisher:
+    return system.session.declare_publisher(
+        key, congestion_control=zenoh.CongestionControl.BLOCK,
+        reliability=zenoh.Reliability.RELIABLE)
+
+
+def mcap_triples(path: Path) -> list[tuple]:
+    with open(path, "rb") as stream:
+        return list(make_reader(stream).iter_messages(log_time_order=False))
+
+
+def exchange(i: int) -> dict:
+    return {"service": "test", "operation": "echo", "key": "k", "parameters": "", "model": None,
+            "request_time": messages.stamp(i), "reply_time": messages.stamp(i + 5),
+            "latency_ms": 0.0, "request": {"i": i}, "reply": {"i": i}}
+
+
+def test_high_rate_nothing_lost_and_every_message_validates(router, tools, tmp_path):
+    path = tmp_path / "fast.mcap"
+    process = start_recorder(router, tools, path)
+    ns = router.namespace
+    stream = publisher(router, f"{ns}/test/stream")
+    for i in range(N_FAST):
+        stream.put(messages.dumps({"i": i, "pad": "x" * (i % 50)}))
+    exchanges = publisher(router, f"{ns}/exchange/test/echo")
+    for i in range(20):
+        exchanges.put(messages.dumps(exchange(i)))
+    publisher(router, f"{ns}/test/blob").put(b"\x00\x01\xfe binary")
+    assert tools.stop(process, signal.SIGTERM) == 0
+    with open(path, "rb") as f:  # a finished file: footer and statistics
+        stats = make_reader(f).get_summary().statistics
+    assert stats.message_count == N_FAST + 21
+    triples = mcap_triples(path)
+    validators = {}
+    for schema, channel, message in triples:
+        assert (schema.encoding, channel.message_encoding) == ("jsonschema", "json")
+        if schema.id not in validators:
+            doc = json.loads(schema.data)
+            validators[schema.id] = jsonschema.validators.validator_for(doc)(doc)
+        validators[schema.id].validate(json.loads(message.data))
+    topics = {c.topic: s.name for s, c, _ in triples}
+    assert topics == {f"{ns}/test/stream": "sensorimotor.AnyObject",
+                      f"{ns}/exchange/test/echo": "sensorimotor.exchange",
+                      f"{ns}/test/blob": "sensorimotor.RawPayload"}
+    got = [json.loads(m.data)["i"] for _, c, m in triples if c.topic.endswith("/test/stream")]
+    assert got == list(range(N_FAST))
+    with open(path, "rb") as f:
+        metadata = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    assert metadata["sensorimotor"]["version"]
+    assert json.loads(metadata["configuration"]["connect"]) == [router.endpoint]
+
+
+def test_sigkill_loses_at_most_the_last_second(router, tools, tmp_path):
+    path = tmp_path / "killed.mcap"
+    process = start_recorder(router, tools, path)
+    stream = publisher(router, f"{router.namespace}/test/ticks")
+    start = time.monotonic()
+    sent: list[float] = []
+    while time.monotonic() - start < 2.5:  # 400 messages/s for 2.5 s
+        sent.append(time.monotonic())
+        stream.put(messages.dumps({"i": len(sent) - 1}))
+        time.sleep(0.0025)  # pacing the publisher, not waiting for anything
+    killed = time.monotonic()
+    process.send_signal(signal.SIGKILL)
+    process.wait(10)
+    scan = McapScan(path)
+    kept = [m.decoded()["i"] for m in scan]
+    assert not scan.complete
+    assert kept == list(range(len(kept)))  # a prefix: whole chunks, no holes
+    lost_window = killed - sent[len(kept)] if len(kept) < len(sent) else 0.0
+    # At most the last flush interval (1 s), plus delivery and scheduling on a busy machine.
+    assert lost_window <= 1.5, f"lost the last {lost_window:.2f} s"
+    assert len(kept) > 0.3 * len(sent)
+    out = tmp_path / "fixed.mcap"
+    run = subprocess.run([sys.executable, "-m", "sensorimotor_services.cli.main", "recordings",
+                          "recover", str(path), "-o", str(out)], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert f"wrote {len(kept)} messages" in run.stdout
+    assert [json.loads(m.data)["i"] for _, _, m in mcap_triples(out)] == kept
+
+
+def test_rotation_by_size_and_duration_flag(router, tools, tmp_path):
+    path = tmp_path / "rot.mcap"
+    process = start_recorder(router, tools, path, "--rotate-size", "0.02", "--duration", "4")
+    stream = publisher(router, f"{router.namespace}/test/rot")
+    n = 4000
+    for i in range(n):
+        stream.put(messages.dumps({"i": i, "text": f"message number {i}"}))
+    assert process.wait(60) == 0  # --duration ends it by itself, finishing the last part
+    parts = resolve_parts(path)
+    assert len(parts) >= 3
+    got, log_times = [], []
+    for part in parts:
+        triples = mcap_triples(part)  # each part is a finished file of its own
+        got += [json.loads(m.data)["i"] for _, _, m in triples]
+        log_times.append((triples[0][2].log_time, triples[-1][2].log_time))
+        assert [m.sequence for _, _, m in triples] == [json.loads(m.data)["i"]
+                                                       for _, _, m in triples]
+    assert got == list(range(n))
+    assert all(a[1] <= b[0] for a, b in zip(log_times, log_times[1:], strict=False))
+
+
+def test_info_command_on_a_recording(tmp_path):
+    source = Path(__file__).resolve().parents[2] / "recordings" / "psom-zenoh.mcap"
+    copy = tmp_path / "copy.mcap"
+    shutil.copy(source, copy)
+    run = subprocess.run([sys.executable, "-m", "sensorimotor_services.cli.main", "recordings",
+                          "info", str(copy), "--json"], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 0, run.stderr
+    info = json.loads(run.stdout)
+    with open(copy, "rb") as f:
+        stats = make_reader(f).get_summary().statistics
+    assert info["messages"] == stats.message_count and info["complete"]
+    assert sum(c["messages"] for c in info["channels"]) == stats.message_count
+    assert "models" in info["metadata"]
