@@ -234,3 +234,47 @@ def test_pipeline_learns_shapes_and_detects_them(tmp_path):
     assert pipe.detect(np.zeros((50, 50), np.uint8)) == []
     with pytest.raises(ImageFormatError):
         pipe.detect(np.zeros((4, 4, 2)))
+
+
+# ---------------------------------------------------------------- Fisher-optimised masks
+def test_fisher_criterion_matches_the_direct_formula_and_rewards_separation():
+    from sensorimotor.vision.optimize import fisher_criterion
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(120, 30))
+    y = np.repeat(np.arange(6), 20)
+    Z = (X - X.mean(0)) / X.std(0)
+    means = np.stack([Z[y == c].mean(0) for c in range(6)])
+    W = Z - means[y]
+    Sw = W.T @ W / len(Z)
+    Sb = sum((y == c).mean() * np.outer(means[c], means[c]) for c in range(6))
+    direct = np.trace(np.linalg.solve(Sw + 0.5 * np.eye(30), Sb)) / 5
+    assert fisher_criterion(X, y, 0.5) == pytest.approx(direct, rel=1e-9)
+    X2 = X.copy()
+    X2[:, 0] += 2.0 * y
+    assert fisher_criterion(X2, y) > 2 * fisher_criterion(X, y)
+
+
+def test_optimise_bank_finds_the_discriminating_wavelength():
+    from sensorimotor.vision.optimize import optimise_bank
+
+    # two classes of gratings that differ only at a 12-pixel wavelength
+    rng = np.random.default_rng(1)
+    yy, xx = np.mgrid[0:41, 0:41]
+    images, labels = [], []
+    for label in (0, 1):
+        for _ in range(10):
+            phase = rng.uniform(0, 2 * np.pi)
+            amp = 40.0 if label else 0.0
+            img = 100 + amp * np.sin(2 * np.pi * xx / 12 + phase) + rng.normal(0, 5, xx.shape)
+            images.append(img.astype(np.float32))
+            labels.append(label)
+    base = GaborBankConfig(wavelengths=(4.0,), n_orientations=2, pyramid_wavelength=0)
+
+    def features(cfg):
+        bank = GaborBank(cfg)
+        return np.vstack([bank.jet(im, [[20, 20]], border="reflect") for im in images])
+
+    res = optimise_bank(features, np.array(labels), base, n_starts=1, max_evals=25)
+    assert res.criterion > 2 * res.start_criterion
+    assert 5.0 < res.config.wavelengths[0] < 25.0  # the criterion plateaus from 6 to 18
