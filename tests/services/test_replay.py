@@ -1,0 +1,235 @@
+"""Replay regression: the golden recordings replay clean against a fresh system; an edited
+reply makes replay exit 1 and name that exchange; streams are replayed and their answers
+compared; ``up --record`` writes what replay needs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import httpx
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from sensorimotor.recording import RecordingWriter, open_recording, time_msg
+from sensorimotor.recording.compare import Tolerance
+from sensorimotor.service.base import Service
+from sensorimotor.service.client import query
+from sensorimotor.service.config import ZenohSettings, open_session, remote_settings
+from sensorimotor_services.recorder.golden import expected_records, golden_files
+from sensorimotor_services.recorder.plan import make_plan
+from sensorimotor_services.recorder.replay import ReplayOptions, replay
+from sensorimotor_services.recorder.system import LocalSystem
+
+ROOT = Path(__file__).resolve().parents[2]
+GOLDEN = sorted(golden_files(ROOT / "recordings"))
+
+
+@pytest.fixture(scope="module")
+def fresh(new_system, tmp_path_factory):
+    """A system with built-in models only (the goldens were made against one)."""
+    system = new_system(tmp_path_factory.mktemp("replay"))
+    try:
+        system.start_router()
+        system.start_psom()
+        system.start_gateway()
+        yield system
+    finally:
+        system.close()
+
+
+def run_replay(system, path: Path, **options):
+    return replay(open_recording(path), system.session, namespace=system.namespace,
+                  options=ReplayOptions(gateway_url=system.url, **options), source=str(path))
+
+
+def cli(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sensorimotor_services.cli.main", *argv],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_there_are_golden_recordings_with_their_records():
+    assert {p.stem for p in GOLDEN} >= {"psom-http", "psom-zenoh", "psom-models-http"}
+    for path in GOLDEN:
+        listed = json.loads(path.with_suffix(".json").read_text())["messages"]
+        with open(path, "rb") as stream:  # the mcap library's reader, not ours
+            read = [{"topic": c.topic, "schema": s.name, "sequence": m.sequence,
+                     "log_time": m.log_time, "publish_time": m.publish_time,
+                     "message": json.loads(m.data)}
+                    for s, c, m in make_reader(stream).iter_messages(log_time_order=False)]
+        assert read == listed, f"{path.name} and its .json disagree: regenerate both"
+        assert expected_records(path)["messages"] == listed
+
+
+@pytest.mark.parametrize("path", GOLDEN, ids=lambda p: p.stem)
+def test_golden_recording_replays_clean(fresh, path):
+    report = run_replay(fresh, path)
+    assert report.exit_code() == 0, report.format()
+    plan = make_plan(open_recording(path))
+    assert len(report.outcomes) == len(plan.steps) >= 6
+    assert not report.warnings, report.warnings  # the built-in models are the recorded ones
+
+
+def edit_one_reply(source: Path, target: Path) -> str:
+    """Copy ``source`` with x[3] of the second HTTP completion reply changed; its path."""
+    with open(source, "rb") as stream:
+        reader = make_reader(stream)
+        triples = list(reader.iter_messages(log_time_order=False))
+        metadata = list(reader.iter_metadata())
+    edited_path, seen = None, 0
+    with open(target, "wb") as out:
+        writer = Writer(out)
+        writer.start()
+        for record in metadata:
+            writer.add_metadata(record.name, record.metadata)
+        schemas, channels = {}, {}
+        for schema, channel, message in triples:
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                            schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id])
+            data = message.data
+            doc = json.loads(data)
+            if channel.topic.endswith("/gateway/http") and doc["path"].endswith("/complete") \
+                    and doc["status"] == 200:
+                seen += 1
+                if seen == 2:
+                    doc["reply_body"]["x"][3] += 0.01
+                    edited_path = doc["path"]
+                    data = json.dumps(doc).encode()
+            writer.add_message(channels[channel.id], log_time=message.log_time, data=data,
+                               publish_time=message.publish_time, sequence=message.sequence)
+        writer.finish()
+    assert edited_path is not None
+    return edited_path
+
+
+def test_an_edited_reply_fails_replay_and_is_named(fresh, tmp_path):
+    copy = tmp_path / "edited.mcap"
+    path = edit_one_reply(ROOT / "recordings" / "psom-http.mcap", copy)
+    report_path = tmp_path / "report.json"
+    run = cli("replay", str(copy), "--gateway", fresh.url, "--connect", fresh.endpoint,
+              "--namespace", fresh.namespace, "--json", str(report_path))
+    assert run.returncode == 1, run.stdout + run.stderr
+    report = json.loads(report_path.read_text())
+    differing = [o for o in report["outcomes"] if o["status"] != "match"]
+    assert len(differing) == 1 and report["matched"] == report["replayed"] - 1
+    label = differing[0]["label"]
+    assert label.endswith(f"HTTP POST {path}") and label in run.stdout
+    assert [d["path"] for d in differing[0]["differences"]] == ["$.body.x[3]"]
+    assert "$.body.x[3]" in run.stdout
+    # the same file is clean with a tolerance that covers the edit
+    loose = run_replay(fresh, copy, tolerance=Tolerance(atol=0.02))
+    assert loose.exit_code() == 0
+
+
+def test_replay_start_runs_its_own_system():
+    run = cli("replay", str(ROOT / "recordings" / "psom-zenoh.mcap"), "--start")
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "0 differ" in run.stdout
+
+
+class Doubler(Service):
+    """A toy stream service: ``<ns>/test/in`` {"v"} -> ``<ns>/test/out`` {"double"}."""
+
+    name = "doubler"
+
+    def setup(self) -> None:
+        self.subscribe(f"{self.keys.namespace}/test/in", self.on_input)
+
+    def on_input(self, _key: str, doc: dict) -> None:
+        self.publish(f"{self.keys.namespace}/test/out",
+                     {"double": 2 * doc["v"], "stamp": time_msg(doc["t"])})
+
+
+def stream_recording(path: Path, values: list[float], *, wrong_at: int | None = None) -> None:
+    t0 = 1_800_000_000_000_000_000
+    with RecordingWriter(path, metadata={"configuration": {"namespace": "recorded"}}) as w:
+        for i, v in enumerate(values):
+            t = t0 + i * 1_000_000
+            w.write_json("recorded/test/in", {"v": v, "t": t}, log_time=t)
+            double = 2 * v + (1.0 if i == wrong_at else 0.0)
+            w.write_json("recorded/test/out", {"double": double, "stamp": time_msg(t + 9)},
+                         log_time=t + 500_000)
+
+
+def test_streams_are_replayed_and_their_answers_compared(fresh, tmp_path):
+    doubler = Doubler(ZenohSettings(mode="client", connect=(fresh.endpoint,),
+                                    namespace=fresh.namespace))
+    values = [0.5 * i for i in range(12)]
+    good, bad = tmp_path / "good.mcap", tmp_path / "bad.mcap"
+    stream_recording(good, values)
+    stream_recording(bad, values, wrong_at=4)
+    with doubler:
+        fresh.wait_alive("doubler", None)
+        options = {"inputs": ("test/in",), "speed": 0, "settle": 10.0}
+        clean = run_replay(fresh, good, **options)
+        assert clean.exit_code() == 0, clean.format()
+        assert [o.kind for o in clean.outcomes] == ["stream"]
+        failed = run_replay(fresh, bad, **options)
+    assert failed.exit_code() == 1
+    (outcome,) = failed.outcomes
+    assert "stream recorded/test/out" in outcome.label
+    assert [d.path for d in outcome.differences] == ["$[4].double"]
+
+
+def test_up_record_writes_what_replay_needs(fresh, tmp_path):
+    path = tmp_path / "session.mcap"
+    with LocalSystem("sensorimotor", record=path) as system:
+        httpx.post(f"{system.gateway_url}/v1/models/puma-position/complete",
+                   json={"x": [None, None, None, 0.5, 0.1, 0.2]}, timeout=60)
+        with open_session(remote_settings(system.endpoint, "sensorimotor")) as session:
+            reply = query(session, "sensorimotor/psom/puma-ik/complete",
+                          {"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}, timeout=60)
+        assert len(reply["x"]) == 15
+    recording = open_recording(path, require_complete=True)
+    topics = [m.topic for m in recording.messages]
+    assert topics.count("sensorimotor/gateway/http") == 1
+    assert topics.count("sensorimotor/exchange/psom/complete") == 2
+    assert set(recording.metadata["models"]) >= {"puma-ik", "puma-position", "redundant-arm"}
+    assert json.loads(recording.metadata["configuration"]["system"])["record"] == str(path)
+    report = run_replay(fresh, path)
+    assert report.exit_code() == 0 and len(report.outcomes) == 2, report.format(verbose=True)
+
+
+def test_plan_leaves_out_the_recorders_gateways_and_health_exchanges(tmp_path):
+    def exchange(key, start, end, request, parameters="", model=None):
+        return {"service": "psom", "operation": "complete", "key": key,
+                "parameters": parameters, "model": model, "request": request, "reply": {},
+                "request_time": time_msg(start), "reply_time": time_msg(end),
+                "latency_ms": (end - start) / 1e6}
+
+    def http(method, path, start, end, body=None):
+        return {"method": method, "path": path, "query": "", "status": 200,
+                "request_body": body, "reply_body": {}, "request_time": time_msg(start),
+                "reply_time": time_msg(end), "latency_ms": (end - start) / 1e6}
+
+    path = tmp_path / "plan.mcap"
+    body = {"x": [1, None]}
+    with RecordingWriter(path, metadata={"configuration": {"namespace": "ns"}}) as w:
+        w.write_json("ns/exchange/psom/models", exchange("ns/psom/models", 1, 2, None,
+                                                         "origin=recorder"), log_time=2)
+        w.write_json("ns/exchange/psom/complete",
+                     exchange("ns/psom/m/complete", 20, 30, body, model="m"), log_time=30)
+        w.write_json("ns/gateway/http", http("POST", "/v1/models/m/complete", 10, 40, body),
+                     log_time=40)
+        w.write_json("ns/exchange/psom/complete",  # concurrent, but a different request
+                     exchange("ns/psom/m/complete", 21, 31, {"x": [2, None]}, model="m"),
+                     log_time=31)
+        w.write_json("ns/gateway/http", http("GET", "/healthz", 50, 60), log_time=60)
+    recording = open_recording(path)
+    auto = make_plan(recording)
+    assert [s.label for s in auto.steps] == [
+        "exchange #2 HTTP POST /v1/models/m/complete", "exchange #4 Zenoh ns/psom/m/complete"]
+    reasons = dict(auto.skipped)
+    assert reasons["exchange #1 Zenoh ns/psom/models?origin=recorder"] == \
+        "the recorder's own query"
+    assert "made by the gateway for exchange #2" in reasons["exchange #3 Zenoh ns/psom/m/complete"]
+    assert "not a computation" in reasons["exchange #5 HTTP GET /healthz"]
+    assert [s.number for s in make_plan(recording, via="zenoh").steps] == [3, 4]
+    assert [s.number for s in make_plan(recording, via="http").steps] == [2]
