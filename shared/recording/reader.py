@@ -26,6 +26,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import MAGIC_SIZE, CRCValidationError, breakup_chunk
 from mcap.writer import CompressionType, Writer
+
 from sensorimotor.recording.errors import (
     NotARecordingError,
     RecordingNotFoundError,

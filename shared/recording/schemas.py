@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
+
 from sensorimotor.recording.errors import RecordingError
 
 

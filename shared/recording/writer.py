@@ -31,6 +31,7 @@ from typing import IO, Any
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
 from sensorimotor import __version__
 from sensorimotor.recording.errors import InvalidRecordingOptionError, WriterClosedError
 from sensorimotor.recording.schemas import ANY_OBJECT, RAW_PAYLOAD, MessageSchema, SchemaResolver

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
+
 from sensorimotor.recording import (
     McapScan,
     MessageSchema,
