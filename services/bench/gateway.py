@@ -39,6 +39,7 @@ from sensorimotor.service import client
 from sensorimotor.service.client import AliveServices
 from sensorimotor.service.config import ZenohSettings, open_session
 from sensorimotor.service.keys import Keys
+from sensorimotor_services.common import PARENT_ENV
 
 DESCRIPTION = ("HTTP, Zenoh and in-process completion latency and sustained rate (puma-ik), "
                "so that each layer's overhead shows")
@@ -60,6 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--namespace", default="sensorimotor", help="with --url/--connect")
     parser.add_argument("--record", action="store_true",
                         help="repeat the sustained HTTP load with the recorder running")
+    parser.add_argument("--record-rounds", type=int, default=3,
+                        help="with --record: alternating rounds without/with it (3)")
 
 
 # -- queries ---------------------------------------------------------------------------------
@@ -241,7 +244,8 @@ class _System:
     def _spawn(self, name: str, *argv: str) -> None:
         self.processes[name] = subprocess.Popen(
             [sys.executable, "-m", "sensorimotor_services.cli.main", "serve", name, *argv,
-             "--namespace", self.namespace, "--log-level", "WARNING"])
+             "--namespace", self.namespace, "--log-level", "WARNING"],
+            env={**os.environ, PARENT_ENV: str(os.getpid())})  # they end if the bench dies
 
     def start(self, session_settings: ZenohSettings) -> None:
         self._spawn("router", "--listen", self.endpoint)
@@ -259,9 +263,10 @@ class _System:
         self._spawn("psom", "--models-dir", str(Path(self.tmp.name) / "models"), *common)
         self._spawn("gateway", "--port", self.url.rsplit(":", 1)[1], *common)
 
-    def start_recorder(self) -> None:
-        self._spawn("recorder", str(Path(self.tmp.name) / "bench.mcap"), "--connect",
-                    self.endpoint)
+    def start_recorder(self, index: int = 0) -> Path:
+        path = Path(self.tmp.name) / f"bench-{index}.mcap"
+        self._spawn("recorder", str(path), "--connect", self.endpoint)
+        return path
 
     def stop(self, name: str) -> None:
         process = self.processes.pop(name)
@@ -339,13 +344,37 @@ def _measure(kind: str, args, session, keys: Keys, url: str) -> dict:
 
 
 def _recording(args, system: _System, alive: AliveServices, url: str) -> dict:
+    """Sustained HTTP load without and with the recorder, in alternating rounds (the
+    machine's load drifts; alternating keeps the comparison fair), and a check that each
+    recording holds every HTTP exchange and every PSOM exchange of its round."""
+    from sensorimotor.recording import open_recording
+
     payloads = [json.dumps(q).encode() for q in make_queries("ik", args.queries, args.seed)]
-    _log("sustained HTTP load without, then with, the recorder")
-    without = asyncio.run(_http_load(url, payloads, args.duration, args.concurrency))
-    system.start_recorder()
-    if not alive.wait_for(["recorder"], 60):
-        return {"error": "the recorder did not start"}
-    time.sleep(0.5)  # let the publishers learn of the recorder's subscription
-    with_rec = asyncio.run(_http_load(url, payloads, args.duration, args.concurrency))
-    return {"without": without, "with": with_rec,
-            "slowdown": round(1 - with_rec["req_per_s"] / without["req_per_s"], 3)}
+    rounds: dict[str, list[dict]] = {"without": [], "with": []}
+    kept: list[dict] = []
+    for r in range(args.record_rounds):
+        _log(f"recording round {r + 1}/{args.record_rounds}: sustained HTTP load without, "
+             "then with, the recorder")
+        rounds["without"].append(asyncio.run(_http_load(url, payloads, args.duration,
+                                                        args.concurrency)))
+        path = system.start_recorder(r)
+        if not alive.wait_for(["recorder"], 60):
+            return {"error": "the recorder did not start"}
+        time.sleep(0.5)  # let the publishers learn of the recorder's subscription
+        loaded = asyncio.run(_http_load(url, payloads, args.duration, args.concurrency))
+        rounds["with"].append(loaded)
+        system.stop("recorder")
+        alive.wait_for(["recorder"], 10, alive=False)
+        topics = [m.topic for m in open_recording(path, require_complete=True).messages]
+        kept.append({"requests": loaded["requests"] + loaded["errors"],
+                     "http_exchanges": sum(t.endswith("/gateway/http") for t in topics),
+                     "psom_exchanges": sum("/exchange/psom/complete" in t for t in topics)})
+    rate = {k: float(np.median([x["req_per_s"] for x in v])) for k, v in rounds.items()}
+    p50 = {k: float(np.median([x["p50_ms"] for x in v])) for k, v in rounds.items()}
+    return {"rounds": rounds, "recorded": kept,
+            "median_req_per_s": rate, "median_p50_ms": p50,
+            "slowdown": round(1 - rate["with"] / rate["without"], 3),
+            "p50_ratio": round(p50["with"] / p50["without"], 3),
+            "nothing_lost": all(k["http_exchanges"] == k["psom_exchanges"] == k["requests"]
+                                for k in kept),
+            "target_slowdown_le": 0.10}

@@ -9,12 +9,9 @@ import threading
 from collections.abc import Callable, Iterator
 
 import uvicorn
-from pydantic import ValidationError
 
 from sensorimotor.service.config import ZenohSettings
 from sensorimotor.service.errors import ConfigError
-from sensorimotor_services.gateway.app import create_app
-from sensorimotor_services.gateway.settings import load_settings
 
 DESCRIPTION = "the HTTP gateway (FastAPI): completions and models over HTTP"
 DEFAULT_PORT = 8000
@@ -70,6 +67,12 @@ class _Server(uvicorn.Server):
 
 
 def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    # imported here so that 'sensorimotor --help' and other commands do not load FastAPI
+    from pydantic import ValidationError
+
+    from sensorimotor_services.gateway.app import create_app
+    from sensorimotor_services.gateway.settings import load_settings
+
     try:
         settings = load_settings(host=args.host, port=args.port)
     except ValidationError as exc:

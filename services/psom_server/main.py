@@ -6,8 +6,6 @@ import argparse
 from pathlib import Path
 
 from sensorimotor.service.config import ZenohSettings
-from sensorimotor_services.psom_server.server import PsomServer
-from sensorimotor_services.psom_server.settings import load_settings
 
 DESCRIPTION = "the PSOM associative-memory server (completions, model uploads)"
 
@@ -33,6 +31,9 @@ def up_argv(args: argparse.Namespace) -> list[str]:
 
 
 def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    from sensorimotor_services.psom_server.server import PsomServer
+    from sensorimotor_services.psom_server.settings import load_settings
+
     settings = load_settings(models_dir=args.models_dir, workers=args.workers,
                              batch_processes=args.batch_processes,
                              builtins=False if args.no_builtins else None)
