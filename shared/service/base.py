@@ -226,7 +226,10 @@ class Service:
 
         def on_sample(sample: zenoh.Sample) -> None:
             key_text, raw = str(sample.key_expr), sample.payload.to_bytes()
-            executor.submit(self._deliver, callback, schema, key_text, raw)
+            try:
+                executor.submit(self._deliver, callback, schema, key_text, raw)
+            except RuntimeError:  # stopping: the executor no longer takes work
+                pass
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
 
