@@ -79,6 +79,20 @@ class RecorderSettings:
                              compression=Compression[self.compression.upper()])
 
 
+def stated_publish_time(_topic: str, message: dict) -> int | None:
+    """An exchange's reply time: the service publishes it as it replies.
+
+    Used only when the sample carries no Zenoh timestamp (publishers without
+    ``timestamping`` enabled).
+    """
+    stamp = message.get("reply_time")
+    if isinstance(stamp, dict):
+        sec, nsec = stamp.get("sec"), stamp.get("nsec")
+        if isinstance(sec, int) and isinstance(nsec, int):
+            return sec * 1_000_000_000 + nsec
+    return None
+
+
 class Recorder(Service):
     """Service ``recorder``; see the module documentation."""
 
@@ -101,7 +115,8 @@ class Recorder(Service):
     def setup(self) -> None:
         writer = RecordingWriter(self.settings.path, schemas=topic_schemas(self.keys),
                                  metadata=self._metadata(),
-                                 options=self.settings.writer_options())
+                                 options=self.settings.writer_options(),
+                                 publish_time_of=stated_publish_time)
         self.sink = RecordingSink(writer)
         self._subscriber = self.session.declare_subscriber(self.keys.everything(),
                                                            self._on_sample)

@@ -153,13 +153,18 @@ class RecordingWriter:
     options : WriterOptions
     clock : callable
         Monotonic clock (s) deciding when to flush; injectable for tests.
+    publish_time_of : callable, optional
+        ``(topic, message) -> ns | None``: the publish time a message states (used when
+        :meth:`write` is given none), e.g. an exchange's reply time.
     """
 
     def __init__(self, path: str | Path, *, schemas: SchemaResolver | None = None,
                  metadata: Mapping[str, Mapping[str, Any]] | None = None,
                  options: WriterOptions | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 publish_time_of: Callable[[str, dict], int | None] | None = None) -> None:
         self.path = Path(path)
+        self._publish_time_of = publish_time_of
         self.options = options or WriterOptions()
         self._schemas = schemas or (lambda topic: None)
         self._metadata: dict[str, dict[str, str]] = {}
@@ -187,13 +192,17 @@ class RecordingWriter:
             The payload as received; a JSON object is stored as is, anything else is
             wrapped as ``sensorimotor.RawPayload`` (base64).
         log_time, publish_time : int
-            Nanoseconds since the epoch; ``publish_time`` defaults to ``log_time``.
+            Nanoseconds since the epoch; ``publish_time`` defaults to what
+            ``publish_time_of`` finds in the message, else to ``log_time``.
         encoding : str
             The payload's Zenoh encoding, kept for wrapped payloads.
         """
         file = self._writable()
         schema = self._schemas(topic) or ANY_OBJECT
-        if not _is_json_object(payload):
+        document = _json_object(payload)
+        if document is not None and publish_time is None and self._publish_time_of:
+            publish_time = self._publish_time_of(topic, document)
+        if document is None:
             payload = json.dumps({"encoding": encoding,
                                   "data": base64.b64encode(payload).decode()}).encode()
             schema = RAW_PAYLOAD
@@ -293,11 +302,12 @@ class RecordingWriter:
         return self._open_next()
 
 
-def _is_json_object(payload: bytes) -> bool:
-    """True if ``payload`` is UTF-8 JSON whose top level is an object."""
+def _json_object(payload: bytes) -> dict | None:
+    """``payload`` parsed, if it is UTF-8 JSON whose top level is an object; else None."""
     if not payload.lstrip()[:1] == b"{":
-        return False
+        return None
     try:
-        return isinstance(json.loads(payload), dict)
+        document = json.loads(payload)
     except (UnicodeDecodeError, json.JSONDecodeError):
-        return False
+        return None
+    return document if isinstance(document, dict) else None

@@ -17,10 +17,12 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from sensorimotor.recording import McapScan, resolve_parts
+from sensorimotor.recording import McapScan, RecordingWriter, resolve_parts, time_msg
 from sensorimotor.service import messages
+from sensorimotor_services.recorder.service import stated_publish_time
 
 N_FAST = 20_000
+T = 1_800_000_000_000_000_000
 
 
 @pytest.fixture(scope="module")
@@ -84,6 +86,8 @@ def test_high_rate_nothing_lost_and_every_message_validates(router, tools, tmp_p
                       f"{ns}/test/blob": "sensorimotor.RawPayload"}
     got = [json.loads(m.data)["i"] for _, c, m in triples if c.topic.endswith("/test/stream")]
     assert got == list(range(N_FAST))
+    # Samples routed through the router carry its Zenoh timestamp: the publish time
+    assert all(0 < m.log_time - m.publish_time < 5e9 for _, _, m in triples)
     with open(path, "rb") as f:
         metadata = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
     assert metadata["sensorimotor"]["version"]
@@ -155,3 +159,13 @@ def test_info_command_on_a_recording(tmp_path):
     assert info["messages"] == stats.message_count and info["complete"]
     assert sum(c["messages"] for c in info["channels"]) == stats.message_count
     assert "models" in info["metadata"]
+
+
+def test_publish_time_stated_by_the_message(tmp_path):
+    path = tmp_path / "p.mcap"
+    with RecordingWriter(path, publish_time_of=stated_publish_time) as w:
+        w.write_json("ns/exchange/a/b", {"reply_time": time_msg(T - 5)}, log_time=T)
+        w.write_json("ns/exchange/a/b", {"reply_time": "bad"}, log_time=T + 1)
+        w.write_json("ns/exchange/a/b", {"reply_time": time_msg(T)}, log_time=T + 2,
+                     publish_time=T - 9)  # a Zenoh timestamp wins
+    assert [m.publish_time for _, _, m in mcap_triples(path)] == [T - 5, T + 1, T - 9]

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import httpx
+import jsonschema
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
@@ -61,6 +62,10 @@ def test_there_are_golden_recordings_with_their_records():
                      "message": json.loads(m.data)}
                     for s, c, m in make_reader(stream).iter_messages(log_time_order=False)]
         assert read == listed, f"{path.name} and its .json disagree: regenerate both"
+        with open(path, "rb") as stream:
+            for schema, _, message in make_reader(stream).iter_messages():
+                doc = json.loads(schema.data)
+                jsonschema.validators.validator_for(doc)(doc).validate(json.loads(message.data))
         assert expected_records(path)["messages"] == listed
 
 
