@@ -16,7 +16,7 @@ Parameter vector (last axis of every ``params`` array), names and default ranges
 index  name       meaning                      default sampling range
 =====  =========  ===========================  ============================
 0      open       weight of the open hand      [0, 1]
-1      fist       weight of the fist           [0, 1]
+1      fist       weight of the fist           [0, 0.6]
 2      grip       weight of the precision grip [0, 1]
 3      roll       about the arm axis (rad)     [-40 deg, 40 deg]
 4      pitch      about image x axis (rad)     [-30 deg, 30 deg]
@@ -26,6 +26,9 @@ index  name       meaning                      default sampling range
 =====  =========  ===========================  ============================
 
 A ``params`` array may end in 5 values (posture only, placement neutral) or all 8.
+The fist's default range stops at 0.6 because with a full grip on top the fingers
+already close into a fist (larger sums push the phalanges through the palm); any value
+may still be passed explicitly.
 """
 
 from __future__ import annotations
@@ -72,7 +75,7 @@ class ParamRanges:
     """Sampling ranges ``(lo, hi)`` of the eight parameters (see the module docstring)."""
 
     open: tuple[float, float] = (0.0, 1.0)
-    fist: tuple[float, float] = (0.0, 1.0)
+    fist: tuple[float, float] = (0.0, 0.6)
     grip: tuple[float, float] = (0.0, 1.0)
     roll: tuple[float, float] = (float(np.radians(-40.0)), float(np.radians(40.0)))
     pitch: tuple[float, float] = (float(np.radians(-30.0)), float(np.radians(30.0)))
