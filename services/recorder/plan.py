@@ -98,15 +98,18 @@ def make_plan(recording: Recording, *, via: Via = "auto", inputs: tuple[str, ...
     exchange_prefix = keys.exchange_any()[:-2]
     candidates: list[Step] = []
     outputs: dict[str, list[RecordedMessage]] = {}
+    malformed: list[tuple[str, str]] = []
     for message in recording.messages:
-        if message.topic == http_topic:
+        kind = ("http" if message.topic == http_topic else
+                "zenoh" if message.topic.startswith(exchange_prefix) else None)
+        if kind is not None:
             doc = message.decoded()
-            candidates.append(Step(0, "http", message.topic, doc,
-                                   _ns(doc["request_time"]), message))
-        elif message.topic.startswith(exchange_prefix):
-            doc = message.decoded()
-            candidates.append(Step(0, "zenoh", message.topic, doc,
-                                   _ns(doc["request_time"]), message))
+            try:
+                candidates.append(Step(0, kind, message.topic, doc,
+                                       _ns(doc["request_time"]), message))
+            except (KeyError, TypeError):
+                malformed.append((f"message {message.topic} #{message.sequence}",
+                                  "not an exchange (no request_time)"))
         elif _matches(message.topic, namespace, inputs):
             candidates.append(Step(0, "input", message.topic, message.data,
                                    message.log_time, message))
@@ -115,7 +118,8 @@ def make_plan(recording: Recording, *, via: Via = "auto", inputs: tuple[str, ...
     candidates.sort(key=lambda s: (s.start_ns, s.message.log_time))
     for number, step in enumerate(candidates, start=1):
         step.number = number
-    plan = Plan([], namespace=namespace, outputs=outputs if _has_inputs(candidates) else {})
+    plan = Plan([], malformed, namespace=namespace,
+                outputs=outputs if _has_inputs(candidates) else {})
     inner = _inner_zenoh_exchanges(candidates, keys) if via == "auto" else {}
     for step in candidates:
         reason = _skip_reason(step, via, inner, skip_paths)
