@@ -172,7 +172,20 @@ def _loads_checked(raw: bytes) -> Any:
 
 
 def dumps(document: Any) -> bytes:
-    """Serialise a message compactly; NaN and infinities are refused (ValueError)."""
+    """Serialise a message compactly; NaN and infinities are refused (ValueError).
+
+    pydantic-core writes it (about 7 us for a completion reply, against 100 us for the
+    standard library); the standard library takes over when the output holds a NaN or
+    Infinity token (or the text does), or for what pydantic-core cannot write (lone
+    surrogates), and then raises on a non-finite number.
+    """
+    try:
+        out = pydantic_core.to_json(document, inf_nan_mode="constants")
+    except (ValueError, TypeError):
+        pass
+    else:
+        if b"NaN" not in out and b"Infinity" not in out:
+            return out
     return json.dumps(document, separators=(",", ":"), allow_nan=False).encode()
 
 
