@@ -1,4 +1,22 @@
-"""LLM networks as estimators: :class:`LLMRegressor` and :class:`LLMClassifier`."""
+"""LLM networks as estimators: :class:`LLMRegressor` and :class:`LLMClassifier`.
+
+When to use which fit (16 nodes, beta 2, on the smooth 2-D -> 2-D map of
+``tests/shared/test_llm.py`` with 2000 samples, and in ``sensorimotor reproduce objects``):
+
+- ``"lstsq"`` is the default: for fixed prototypes it gives the optimum of the
+  (ridge-regularised) squared error in one solve, 10-100x faster than the adaptive
+  epochs (0.07 s against 2 s), deterministic, and with no learning rates to tune; with
+  k-means prototypes it beat the adaptive rules (test RMSE 0.030 against 0.035) and it
+  did on the toy-piece jets (accuracy 0.990 against 0.982).  It needs all data at once
+  and, in joint mode, a system of N (L+1) unknowns (the local mode scales to any N).
+- ``"adaptive"`` (rules 4-6) also moves the input prototypes, so it wins when the
+  placement is poor (a random subset of the data: RMSE 0.027 against 0.035 for
+  lstsq), and it is the only choice for streamed or drifting data, where it keeps
+  learning sample by sample in constant memory.  Its result depends on the
+  learning-rate schedule and epochs.
+- ``"both"`` (lstsq start, adaptive epochs, lstsq polish) combined the two on the
+  smooth map (RMSE 0.023 with random placement) at the cost of the adaptive epochs.
+"""
 
 from __future__ import annotations
 

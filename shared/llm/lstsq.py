@@ -12,8 +12,8 @@ Two fits are offered:
   matrix has N (L+1) rows, so it is used up to ``JOINT_MAX_PARAMS``.
 - ``"local"``: each node alone minimises ``sum_n g_nr ||y_n - c_r - A_r x_n||^2 +
   ridge ||A_r||^2``, a weighted ridge regression per node with the activities as weights
-  (the mixture-of-experts fit).  It costs N solves of size L+1 and equals the joint fit
-  for winner-take-all activities.
+  (the mixture-of-experts fit).  It costs N solves of size min(n, L) and equals the
+  joint fit for winner-take-all activities.
 """
 
 from __future__ import annotations
@@ -38,6 +38,41 @@ def _penalty(n_in: int, ridge: float, weight: float) -> np.ndarray:
     return pen
 
 
+def weighted_ridge(
+    dx: np.ndarray, Y: np.ndarray, w: np.ndarray, ridge: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted ridge regression ``Y ~ b + dx A^T`` with an unpenalised offset ``b``.
+
+    Minimises ``sum_n w_n ||y_n - b - A dx_n||^2 + ridge ||A||^2`` by centring on the
+    weighted means (which absorbs the offset) and solving the smaller of the primal
+    (L x L) and dual (n x n) systems; both give the same A.
+
+    Parameters
+    ----------
+    dx : shape (n, L); Y : shape (n, M); w : shape (n,), positive weights.
+
+    Returns
+    -------
+    ``(b (M,), A (M, L))``
+    """
+    sw = float(w.sum())
+    mx = w @ dx / sw
+    my = w @ Y / sw
+    sq = np.sqrt(w)[:, None]
+    Xs = (dx - mx) * sq
+    Ys = (Y - my) * sq
+    n, n_in = Xs.shape
+    if n < n_in:  # dual: A^T = Xs^T (Xs Xs^T + ridge I)^-1 Ys
+        gram = Xs @ Xs.T
+        gram[np.diag_indices_from(gram)] += ridge
+        At = Xs.T @ _solve(gram, Ys)
+    else:
+        gram = Xs.T @ Xs
+        gram[np.diag_indices_from(gram)] += ridge
+        At = _solve(gram, Xs.T @ Ys)
+    return my - mx @ At, At.T
+
+
 def fit_local(
     X: np.ndarray, Y: np.ndarray, g: np.ndarray, w_in: np.ndarray, ridge: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -54,13 +89,7 @@ def fit_local(
     A = np.empty((n_nodes, m_out, n_in))
     for r in range(n_nodes):
         sel = g[:, r] > 1e-12
-        wts = g[sel, r]
-        dx = np.hstack([np.ones((int(sel.sum()), 1)), X[sel] - w_in[r]])  # local coordinates
-        gram = (dx * wts[:, None]).T @ dx
-        gram[np.diag_indices_from(gram)] += _penalty(n_in, ridge, float(wts.sum()))
-        theta = _solve(gram, (dx * wts[:, None]).T @ Y[sel])  # (L+1, M)
-        w_out[r] = theta[0]
-        A[r] = theta[1:].T
+        w_out[r], A[r] = weighted_ridge(X[sel] - w_in[r], Y[sel], g[sel, r], ridge)
     return w_out, A
 
 
