@@ -39,7 +39,7 @@ from sensorimotor.service import client
 from sensorimotor.service.client import AliveServices
 from sensorimotor.service.config import ZenohSettings, open_session
 from sensorimotor.service.keys import Keys
-from sensorimotor_services.common import PARENT_ENV
+from sensorimotor_services.common import PARENT_ENV, is_loopback_endpoint
 
 DESCRIPTION = ("HTTP, Zenoh and in-process completion latency and sustained rate (puma-ik), "
                "so that each layer's overhead shows")
@@ -289,7 +289,10 @@ def run(args: argparse.Namespace) -> dict:
     namespace = system.namespace if system else args.namespace
     endpoint = system.endpoint if system else (args.connect or "tcp/127.0.0.1:7447")
     url = system.url if system else args.url
-    settings = ZenohSettings(mode="client", connect=(endpoint,), namespace=namespace)
+    # a loopback peer, like the services under 'sensorimotor up' (a client would add the
+    # router's hop to every query: measured p50 3.9 ms against 2.1 ms on a busy machine)
+    mode = "peer" if is_loopback_endpoint(endpoint) else "client"
+    settings = ZenohSettings(mode=mode, connect=(endpoint,), namespace=namespace)
     result: dict[str, Any] = {
         "benchmark": "gateway", "model": MODEL,
         "machine": {"cpus": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2)},
