@@ -3,19 +3,21 @@
 In one run, on the same queries of the built-in ``puma-ik`` model (poses from random
 joint angles in the training box):
 
-- in process: ``PSOM.complete`` in this process;
-- Zenoh: the PSOM server's ``complete`` queryable, one query at a time (latency), then
-  ``--concurrency`` queries in flight for ``--duration`` seconds (sustained rate);
-- HTTP: the gateway's ``POST /v1/models/puma-ik/complete``, the same two ways, over
-  keep-alive connections from a minimal asyncio HTTP/1.1 client (so that the client's
-  own cost stays small beside the server's on a 2-core machine).
+- latency: each query in turn ``PSOM.complete`` in this process, then the PSOM
+  server's ``complete`` queryable over Zenoh, then the gateway's ``POST
+  /v1/models/puma-ik/complete`` over a keep-alive connection; interleaved so that a
+  busy machine's load falls on the three alike. The overheads are medians of the
+  per-query differences;
+- sustained rate: ``--concurrency`` requests in flight for ``--duration`` seconds over
+  Zenoh, then over HTTP (a minimal asyncio HTTP/1.1 client, so that the client's own
+  cost stays small beside the server's on a 2-core machine).
 
 Two query kinds: ``ik`` (the 9 pose components given, the 6 angles completed: the
 paper's use) and ``fk`` (the 6 angles given, the pose completed). The system under
 test is started here (router, PSOM server, gateway, each its own process, on free
-loopback ports) unless ``--url`` and ``--connect`` name a running one. With
-``--record`` the sustained HTTP phase runs again with the recorder subscribed, to
-show what recording costs.
+loopback ports, the bench joining as a loopback peer) unless ``--url`` and
+``--connect`` name a running one. With ``--record`` the sustained HTTP phase runs
+again with the recorder subscribed, to show what recording costs.
 """
 
 from __future__ import annotations
@@ -84,30 +86,7 @@ def stats(seconds: list[float]) -> dict[str, float]:
             "mean_ms": round(float(ms.mean()), 3), "n": int(ms.size)}
 
 
-def in_process(queries: list[dict], requests: int) -> dict[str, float]:
-    from sensorimotor.models.builtin import BUILTIN_MODELS
-
-    psom = BUILTIN_MODELS[MODEL]()
-    X = [np.array([np.nan if v is None else v for v in q["x"]]) for q in queries]
-    times = []
-    for i in range(requests):
-        started = time.perf_counter()
-        psom.complete(X[i % len(X)])
-        times.append(time.perf_counter() - started)
-    return stats(times)
-
-
 # -- Zenoh -----------------------------------------------------------------------------------
-def zenoh_latency(session, keys: Keys, payloads: list[bytes], requests: int) -> dict:
-    key = keys.psom_complete(MODEL)
-    times = []
-    for i in range(requests):
-        started = time.perf_counter()
-        client.query(session, key, payload=payloads[i % len(payloads)])
-        times.append(time.perf_counter() - started)
-    return stats(times)
-
-
 async def _zenoh_load(session, keys: Keys, payloads: list[bytes], duration: float,
                       concurrency: int) -> dict:
     key = keys.psom_complete(MODEL)
@@ -169,20 +148,6 @@ class _Connection:
     def close(self) -> None:
         if self.writer is not None:
             self.writer.close()
-
-
-async def _http_latency(url: str, payloads: list[bytes], requests: int) -> dict:
-    conn = _connection(url)
-    times, errors = [], 0
-    try:
-        for i in range(requests):
-            started = time.perf_counter()
-            status = await conn.post(payloads[i % len(payloads)])
-            times.append(time.perf_counter() - started)
-            errors += status != 200
-    finally:
-        conn.close()
-    return {**stats(times), "errors": errors}
 
 
 async def _http_load(url: str, payloads: list[bytes], duration: float,
@@ -320,29 +285,60 @@ def run(args: argparse.Namespace) -> dict:
 def _measure(kind: str, args, session, keys: Keys, url: str) -> dict:
     queries = make_queries(kind, args.queries, args.seed)
     payloads = [json.dumps(q).encode() for q in queries]
-    for payload in payloads[:20]:  # warm both paths up
+    for payload in payloads[:20]:  # warm the Zenoh path up
         client.query(session, keys.psom_complete(MODEL), payload=payload)
-    _log(f"{kind}: in process")
-    out: dict[str, Any] = {"in_process": in_process(queries, args.requests)}
-    _log(f"{kind}: Zenoh")
-    out["zenoh"] = zenoh_latency(session, keys, payloads, args.requests)
+    _log(f"{kind}: latency, the three layers interleaved query by query")
+    out: dict[str, Any] = asyncio.run(_interleaved(queries, payloads, session, keys, url,
+                                                   args.requests))
+    _log(f"{kind}: sustained Zenoh load")
     out["zenoh"]["sustained"] = asyncio.run(_zenoh_load(session, keys, payloads,
                                                         args.duration, args.concurrency))
-    _log(f"{kind}: HTTP")
-    asyncio.run(_http_latency(url, payloads, 20))
-    out["http"] = asyncio.run(_http_latency(url, payloads, args.requests))
+    _log(f"{kind}: sustained HTTP load")
     out["http"]["sustained"] = asyncio.run(_http_load(url, payloads, args.duration,
                                                       args.concurrency))
-    inp, zen, web = out["in_process"], out["zenoh"], out["http"]
-    out["overhead_ms"] = {"zenoh_over_in_process_p50": round(zen["p50_ms"] - inp["p50_ms"], 3),
-                          "http_over_zenoh_p50": round(web["p50_ms"] - zen["p50_ms"], 3)}
-    sustained = web["sustained"]
+    web, zen, sustained = out["http"], out["zenoh"], out["http"]["sustained"]
     out["targets_met"] = {
         "http_p50_le_3ms": web["p50_ms"] <= TARGETS["http_p50_ms"],
         "http_ge_500_req_per_s_zero_errors": (sustained["req_per_s"] >= TARGETS["http_req_per_s"]
                                               and sustained["errors"] == 0),
         "zenoh_p50_le_1ms": zen["p50_ms"] <= TARGETS["zenoh_p50_ms"],
     }
+    return out
+
+
+async def _interleaved(queries: list[dict], payloads: list[bytes], session, keys: Keys,
+                       url: str, requests: int) -> dict:
+    """Each query in process, over Zenoh and over HTTP in turn, so that the load of a busy
+    machine falls on the three alike; overheads are medians of per-query differences."""
+    from sensorimotor.models.builtin import BUILTIN_MODELS
+
+    psom = BUILTIN_MODELS[MODEL]()
+    X = [np.array([np.nan if v is None else v for v in q["x"]]) for q in queries]
+    key = keys.psom_complete(MODEL)
+    conn = _connection(url)
+    times = {"in_process": [], "zenoh": [], "http": []}
+    errors = 0
+    try:
+        for _ in range(20):
+            await conn.post(payloads[0])
+        for i in range(requests):
+            j = i % len(queries)
+            started = time.perf_counter()
+            psom.complete(X[j])
+            times["in_process"].append(time.perf_counter() - started)
+            started = time.perf_counter()
+            client.query(session, key, payload=payloads[j])
+            times["zenoh"].append(time.perf_counter() - started)
+            started = time.perf_counter()
+            errors += await conn.post(payloads[j]) != 200
+            times["http"].append(time.perf_counter() - started)
+    finally:
+        conn.close()
+    out: dict[str, Any] = {layer: stats(t) for layer, t in times.items()}
+    out["http"]["errors"] = errors
+    inp, zen, web = (np.asarray(times[k]) * 1e3 for k in ("in_process", "zenoh", "http"))
+    out["overhead_ms"] = {"zenoh_over_in_process_p50": round(float(np.median(zen - inp)), 3),
+                          "http_over_zenoh_p50": round(float(np.median(web - zen)), 3)}
     return out
 
 
