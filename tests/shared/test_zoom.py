@@ -1,0 +1,205 @@
+"""Tests of the neural-zooming cascade: windows, features, augmentation, fitting, errors."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from threadpoolctl import threadpool_limits
+
+from sensorimotor.errors import InvalidInputError
+from sensorimotor.zoom import (
+    AugmentConfig,
+    CascadeNotFittedError,
+    FeatureConfig,
+    ImageBatchError,
+    LandmarkShapeError,
+    StageConfig,
+    ZoomCascade,
+    ZoomConfig,
+    ZoomConfigError,
+    crop_windows,
+    window_features,
+)
+from sensorimotor.zoom.augment import augment, copies_for
+from sensorimotor.zoom.features import _bank, gabor_scale, lattice_offsets
+
+
+def blob_images(n: int, rng: np.random.Generator, size: int = 80, k: int = 1):
+    """Images with ``k`` Gaussian blobs of different widths; landmarks = blob centres.
+
+    With several blobs, blob ``j`` lies in the ``j``-th vertical strip of the image.
+    """
+    yy, xx = np.mgrid[:size, :size]
+    pts = rng.uniform(15, size - 15, (n, k, 2))
+    if k > 1:
+        strip = (size - 30) / k
+        pts[:, :, 0] = 15 + strip * (np.arange(k) + rng.uniform(0.15, 0.85, (n, k)))
+    images = np.zeros((n, size, size), np.float32)
+    for j in range(k):
+        sigma = 2.5 + 1.5 * j
+        d2 = (xx - pts[:, j, 0, None, None]) ** 2 + (yy - pts[:, j, 1, None, None]) ** 2
+        images += np.exp(-d2 / (2 * sigma**2)).astype(np.float32)
+    return images, pts
+
+
+@pytest.fixture(autouse=True)
+def one_blas_thread():
+    """Small LLM solves are ~40x slower with 2 BLAS threads on a busy 2-core machine."""
+    with threadpool_limits(limits=1):
+        yield
+
+
+def small_config(**kw) -> ZoomConfig:
+    base = ZoomConfig(augment=AugmentConfig(target_images=200, shift=4.0))
+    return replace(base, **kw)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([80, 40, 20, 15]),
+       st.sampled_from(["magnitude", "real"]))
+def test_window_features_equal_gabor_jets_on_each_window(seed, size, mode):
+    rng = np.random.default_rng(seed)
+    images = rng.random((3, 60, 70)).astype(np.float32)
+    centres = rng.integers(-10, 80, (3, 2))
+    cfg = FeatureConfig(mode=mode)
+    feats = window_features(images, centres, size, cfg)
+    windows = crop_windows(images, centres, size)
+    bank = _bank(cfg)
+    ref = np.array([bank.jet(w, lattice_offsets(cfg, size), scale=gabor_scale(cfg, size),
+                             mode=mode).ravel() for w in windows])
+    assert feats.shape == (3, cfg.n_features)
+    np.testing.assert_allclose(feats, ref, rtol=1e-4, atol=1e-5)
+
+
+def test_default_features_are_36_gabor_wavelets_on_a_3x3_lattice():
+    cfg = FeatureConfig()
+    assert cfg.n_features == 36
+    offs = lattice_offsets(cfg, 20)
+    assert offs.shape == (9, 2)
+    np.testing.assert_array_equal(np.unique(offs[:, 0]), [5, 10, 15])  # central half of 20
+    assert gabor_scale(cfg, 20) == pytest.approx(0.25)
+
+
+def test_crop_windows_copies_pixels_and_pads_with_zero():
+    img = np.arange(100, dtype=np.float32).reshape(1, 10, 10) + 1
+    w = crop_windows(img, np.array([[5, 5]]), 4)[0]
+    np.testing.assert_array_equal(w, img[0, 3:7, 3:7])
+    corner = crop_windows(img, np.array([[0, 0]]), 4)[0]
+    assert np.all(corner[:2] == 0) and np.all(corner[:, :2] == 0)
+    np.testing.assert_array_equal(corner[2:, 2:], img[0, :2, :2])
+
+
+def test_augmentation_maps_landmarks_with_the_images():
+    rng = np.random.default_rng(0)
+    images, pts = blob_images(5, rng)
+    cfg = AugmentConfig(target_images=20, shift=6.0, log_scale=0.1, rotation_deg=10.0)
+    out, moved, mask = augment(images, pts, cfg, rng, np.ones((5, 1), bool))
+    assert out.shape == (20, 80, 80) and moved.shape == (20, 1, 2) and mask.shape == (20, 1)
+    np.testing.assert_array_equal(out[:5], images)
+    yy, xx = np.mgrid[:80, :80]
+    for img, p in zip(out, moved[:, 0], strict=True):
+        w = img ** 4  # the blob's centroid, sharpened against the tails
+        centroid = np.array([(w * xx).sum(), (w * yy).sum()]) / w.sum()
+        assert np.linalg.norm(centroid - p) < 0.15
+    assert copies_for(50, AugmentConfig(1000)) == 20 and copies_for(50, None) == 1
+
+
+def test_cascade_locates_a_blob_to_sub_pixel_precision():
+    rng = np.random.default_rng(1)
+    train, train_pts = blob_images(80, rng)
+    test, test_pts = blob_images(40, rng)
+    cascade = ZoomCascade(small_config(), random_state=0).fit(train, train_pts[:, 0])
+    est = cascade.predict(test)
+    err = np.linalg.norm(est - test_pts[:, 0], axis=1)
+    assert est.shape == (40, 2)
+    assert np.median(err) < 0.7 and err.max() < 3.0
+    single = ZoomCascade(small_config(stages=(StageConfig(80, n_nodes=10, jitter=0.0),)),
+                         random_state=0).fit(train, train_pts[:, 0])
+    err_single = np.linalg.norm(single.predict(test) - test_pts[:, 0], axis=1)
+    assert np.median(err) < np.median(err_single)  # zooming in pays
+
+
+def test_stages_zoom_in_on_their_window_centres():
+    rng = np.random.default_rng(2)
+    train, pts = blob_images(60, rng)
+    cascade = ZoomCascade(small_config(), random_state=0).fit(train, pts[:, 0])
+    est, path = cascade.predict(train[:20], return_path=True)
+    assert path.shape == (20, 1, 3, 2)
+    np.testing.assert_array_equal(path[:, 0, 0], np.broadcast_to([40, 40], (20, 2)))
+    d1 = np.linalg.norm(path[:, 0, 1] - pts[:20, 0], axis=1)
+    d2 = np.linalg.norm(path[:, 0, 2] - pts[:20, 0], axis=1)
+    assert np.all(d1 < 20) and np.all(d2 < 10)  # each landmark stays inside its windows
+    assert np.all(path == np.rint(path))
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_several_landmarks_with_a_mask(shared):
+    rng = np.random.default_rng(3)
+    train, pts = blob_images(60, rng, k=2)
+    test, test_pts = blob_images(20, rng, k=2)
+    mask = np.ones((60, 2), bool)
+    mask[:10, 1] = False
+    cascade = ZoomCascade(small_config(share_first_stage=shared), random_state=0)
+    cascade.fit(train, pts, mask=mask)
+    assert len(cascade.regressors_[0]) == (1 if shared else 2)
+    assert [len(r) for r in cascade.regressors_[1:]] == [2, 2]
+    est = cascade.predict(test)
+    assert est.shape == (20, 2, 2)
+    # two blobs of different width: each landmark is found at its own blob
+    err = np.linalg.norm(est - test_pts, axis=2)
+    assert np.median(err) < 1.5
+
+
+def test_interpolated_intermediate_targets():
+    cfg = small_config(stages=(StageConfig(80, n_nodes=5, jitter=0.0, interpolation=0.5),
+                               StageConfig(40), StageConfig(20)))
+    rng = np.random.default_rng(4)
+    train, pts = blob_images(60, rng)
+    cascade = ZoomCascade(cfg, random_state=0).fit(train, pts[:, 0])
+    _, path = cascade.predict(train[:30], return_path=True)
+    halfway = 40 + 0.5 * (pts[:30, 0] - 40)
+    assert np.median(np.linalg.norm(path[:, 0, 1] - halfway, axis=1)) < 2.5
+    assert np.median(np.linalg.norm(path[:, 0, 1] - pts[:30, 0], axis=1)) > 4
+
+
+def test_fitting_is_seeded():
+    rng = np.random.default_rng(5)
+    train, pts = blob_images(40, rng)
+    a = ZoomCascade(small_config(), random_state=3).fit(train, pts[:, 0]).predict(train[:5])
+    b = ZoomCascade(small_config(), random_state=3).fit(train, pts[:, 0]).predict(train[:5])
+    np.testing.assert_array_equal(a, b)
+
+
+def test_uint8_images_are_read_as_0_to_1():
+    rng = np.random.default_rng(6)
+    train, pts = blob_images(40, rng)
+    as_bytes = np.rint(train * 255).astype(np.uint8)
+    a = ZoomCascade(small_config(), random_state=0).fit(as_bytes, pts[:, 0]).predict(as_bytes[:5])
+    b = ZoomCascade(small_config(), random_state=0).fit(as_bytes / 255.0, pts[:, 0])
+    np.testing.assert_allclose(a, b.predict(as_bytes[:5] / 255.0), atol=1e-6)
+
+
+def test_errors_say_what_is_wrong():
+    rng = np.random.default_rng(7)
+    train, pts = blob_images(12, rng)
+    with pytest.raises(CascadeNotFittedError):
+        ZoomCascade().predict(train)
+    with pytest.raises(LandmarkShapeError):
+        ZoomCascade(small_config()).fit(train, pts[:5, 0])
+    with pytest.raises(LandmarkShapeError):
+        ZoomCascade(small_config()).fit(train, pts[:, 0], mask=np.ones((12, 3), bool))
+    with pytest.raises(ImageBatchError):
+        ZoomCascade(small_config()).fit(np.zeros((12, 80, 80, 3)), pts[:, 0])
+    bad = small_config(stages=(StageConfig(80), StageConfig(40, interpolation=0.5)))
+    with pytest.raises(ZoomConfigError) as info:
+        ZoomCascade(bad).fit(train, pts[:, 0])
+    assert isinstance(info.value, InvalidInputError)
+    with pytest.raises(ZoomConfigError):
+        ZoomCascade(small_config(stages=(StageConfig(120),))).fit(train, pts[:, 0])
+    fitted = ZoomCascade(small_config()).fit(train, pts[:, 0])
+    with pytest.raises(ImageBatchError):
+        fitted.predict(np.zeros((2, 64, 64)))
