@@ -147,8 +147,9 @@ class TemplateMatcher:
 
     Every training image gives one patch of ``2 half + 1`` px around its (rounded)
     landmark (at most ``max_templates``, a seeded random choice); a test image's estimate
-    is the position of the highest correlation with any patch, refined by a parabola
-    through the neighbouring scores.
+    is the position of the highest correlation with any patch, plus that patch's own
+    sub-pixel landmark offset, refined by a parabola through the neighbouring scores.
+    Near-constant windows (the black background) are ignored.
     """
 
     def __init__(self, half: int = 7, max_templates: int = 200, random_state: int = 0) -> None:
@@ -163,10 +164,15 @@ class TemplateMatcher:
         if len(idx) > self.max_templates:
             idx = np.sort(rng.choice(idx, self.max_templates, replace=False))
         padded = np.pad(images.astype(np.float32), ((0, 0), (h, h), (h, h)))
-        xy = np.rint(points).astype(int) + h
-        self.templates_ = [padded[i, y - h:y + h + 1, x - h:x + h + 1]
-                           for i, (x, y) in zip(idx, xy[idx], strict=True)]
-        self.templates_ = [t for t in self.templates_ if t.std() > 0]
+        xy = np.rint(points).astype(int)
+        keep = []
+        for i in idx:
+            x, y = xy[i] + h
+            patch = padded[i, y - h:y + h + 1, x - h:x + h + 1]
+            if patch.std() > 0:
+                keep.append((patch, points[i] - xy[i]))
+        self.templates_ = [t for t, _ in keep]
+        self.residuals_ = np.array([r for _, r in keep]).reshape(-1, 2)  # landmark - patch centre
         return self
 
     def predict(self, images: np.ndarray) -> np.ndarray:
@@ -174,11 +180,28 @@ class TemplateMatcher:
         out = np.empty((len(images), 2))
         for i, img in enumerate(images.astype(np.float32)):
             padded = np.pad(img, h)
-            scores = np.max([cv2.matchTemplate(padded, t, cv2.TM_CCOEFF_NORMED)
-                             for t in self.templates_], axis=0)
+            each = np.stack([cv2.matchTemplate(padded, t, cv2.TM_CCOEFF_NORMED)
+                             for t in self.templates_])
+            best = each.argmax(axis=0)
+            scores = each.max(axis=0)
+            scores[_local_std(padded, 2 * h + 1) < 1e-3 * (padded.std() + 1e-12)] = -1.0
             y, x = np.unravel_index(int(np.argmax(scores)), scores.shape)
-            out[i] = (x + _parabola(scores, y, x, 1), y + _parabola(scores, y, x, 0))
+            dx, dy = self.residuals_[best[y, x]]
+            out[i] = (x + dx + _parabola(scores, y, x, 1), y + dy + _parabola(scores, y, x, 0))
         return out
+
+
+def _local_std(image: np.ndarray, k: int) -> np.ndarray:
+    """Standard deviation of every ``k x k`` window (valid positions), like matchTemplate's map.
+
+    Windows of (almost) constant intensity make the normalised correlation 0 / 0, which
+    OpenCV answers with arbitrary values; the matcher ignores them.
+    """
+    mean = cv2.blur(image, (k, k), borderType=cv2.BORDER_CONSTANT)
+    sq = cv2.blur(image * image, (k, k), borderType=cv2.BORDER_CONSTANT)
+    var = np.maximum(sq - mean * mean, 0.0)
+    r = k // 2
+    return np.sqrt(var[r:image.shape[0] - r, r:image.shape[1] - r])
 
 
 def _parabola(s: np.ndarray, y: int, x: int, axis: int) -> float:

@@ -1,0 +1,94 @@
+"""Tests of ``sensorimotor reproduce zoom`` at a small size."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from sensorimotor import experiments
+from sensorimotor.experiments import zoom
+from sensorimotor.zoom import AugmentConfig, ZoomConfig
+
+FIELDS = ("train_images", "test_images", "median_px", "mean_px", "p90_px", "max_px",
+          "within_3px", "images_per_s")
+
+
+@pytest.fixture(scope="module")
+def result():
+    cfg = zoom.ZoomExperimentConfig(
+        train_sizes=(20, 40), test_images=10, large_test_images=20,
+        fingertip_train_sizes=(20,), sheet_images=4, template_max=10,
+        cascade=ZoomConfig(augment=AugmentConfig(target_images=80)))
+    return zoom.run(seed=0, progress=False, config=cfg)
+
+
+def test_result_document_has_the_protocol_rows(result):
+    assert result["experiment"] == "zoom"
+    assert experiments.EXPERIMENTS["zoom"] == "sensorimotor.experiments.zoom"
+    rows = result["results"]
+    assert [(r["train_images"], r["test_images"]) for r in rows] == [
+        (20, 10), (20, 20), (40, 10), (40, 20)]
+    for r in rows + result["peers"]:
+        for key in FIELDS:
+            assert np.isfinite(r[key]), key
+        assert r["median_px"] <= r["p90_px"] <= r["max_px"]
+        assert 0.0 <= r["within_3px"] <= 1.0 and r["images_per_s"] > 0
+        assert r["silhouette"]["tips"] + r["in_front_of_hand"]["tips"] == r["test_images"]
+    methods = {p["method"] for p in result["peers"]}
+    assert methods == {"single LLM, whole image", "template matching (OpenCV)",
+                       "zoom cascade, kNN"}
+    json.dumps(result)  # JSON-ready
+
+
+def test_all_fingertips_are_reported_in_both_modes(result):
+    rows = result["fingertips"]
+    assert {(r["finger"], r["mode"]) for r in rows} == {
+        (f, m) for f in ("thumb", "index", "middle", "ring", "little")
+        for m in ("one cascade per fingertip", "shared first stage")}
+    index = [r for r in rows if r["finger"] == "index"]
+    assert all(r["test_images"] == 20 for r in index)  # the index tip is always visible
+
+
+def test_cascade_beats_chance_even_when_small(result):
+    # guessing the image centre is ~20 px off for fingertips; the cascade must do better
+    assert result["results"][-1]["median_px"] < 8.0
+
+
+def test_table_and_plot(result, tmp_path):
+    table = zoom.format_table(result)
+    assert "zoom cascade (LLM)" in table and "template matching" in table
+    assert "goals at 50 train images" in table
+    path = tmp_path / "zoom.png"
+    zoom.plot(result, str(path))
+    assert path.stat().st_size > 10_000
+    assert len(result["sheet"]) == 4 and len(result["sheet"][0]["windows"]) == 3
+
+
+def test_error_stats_and_silhouette():
+    s = zoom.error_stats(np.array([0.0, 1.0, 2.0, 4.0, 10.0]))
+    assert s["median_px"] == 2.0 and s["max_px"] == 10.0 and s["within_3px"] == 0.6
+    images = np.zeros((2, 20, 20), np.uint8)
+    images[1] = 200
+    sil = zoom.on_silhouette(images, np.array([[10.0, 10.0], [10.0, 10.0]]), 0.2)
+    assert sil.tolist() == [True, False]
+
+
+def test_template_matcher_finds_an_exact_copy_with_sub_pixel_refinement():
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[:60, :60]
+    pts = rng.uniform(15, 45, (6, 2))
+    images = np.stack([np.exp(-((xx - x) ** 2 + (yy - y) ** 2) / 8.0) for x, y in pts])
+    images = (images * 255).astype(np.float32)
+    matcher = zoom.TemplateMatcher(half=5).fit(images[:3], pts[:3])
+    err = np.linalg.norm(matcher.predict(images[3:]) - pts[3:], axis=1)
+    assert err.max() < 0.4
+
+
+def test_single_llm_peer_is_the_first_stage_alone():
+    cfg = zoom.single_llm_config(ZoomConfig())
+    assert len(cfg.stages) == 1 and cfg.stages[0].size == 80
+    assert cfg.stages[0].interpolation == 1.0
+    assert replace(cfg, share_first_stage=False).stages == cfg.stages
