@@ -14,12 +14,12 @@ from sensorimotor.service import messages
 from sensorimotor.service.client import AliveServices, query_async
 from sensorimotor.service.config import ZenohSettings, open_session
 from sensorimotor.service.errors import InvalidMessageError, ServiceUnavailableError
-from sensorimotor.service.keys import Keys
+from sensorimotor.service.keys import GATEWAY_SERVICE, PSOM_SERVICE, Keys
 
 log = logging.getLogger("sensorimotor.service.gateway")
 
-SERVICE_NAME = "gateway"
-PSOM = "psom"
+SERVICE_NAME = GATEWAY_SERVICE
+PSOM = PSOM_SERVICE
 JSON = zenoh.Encoding.APPLICATION_JSON
 
 
@@ -47,9 +47,11 @@ class ZenohLink:
             self._token = self.session.liveliness().declare_token(self.keys.alive(SERVICE_NAME))
 
     def close(self) -> None:
-        for entity in (self._token, self._http, self.alive):
+        for entity in (self._token, self._http):
             if entity is not None:
-                (entity.close if isinstance(entity, AliveServices) else entity.undeclare)()
+                entity.undeclare()
+        if self.alive is not None:
+            self.alive.close()
         self._token = self._http = self.alive = None
         if self.session is not None:
             self.session.close()

@@ -31,7 +31,7 @@ from sensorimotor_services.psom_server.settings import ModelLimits, PsomServerSe
 from sensorimotor_services.psom_server.store import ModelStore, ServedModel, builtin_factories
 
 ADMIN = "admin"
-SERVICE_NAME = "psom"
+SERVICE_NAME = K.PSOM_SERVICE
 
 
 class PsomServer(Service):

@@ -21,6 +21,10 @@ from sensorimotor.service.errors import ConfigError
 
 DEFAULT_NAMESPACE = "sensorimotor"
 
+# Service names: the last chunk of their liveliness token and the first of their exchanges.
+PSOM_SERVICE = "psom"
+GATEWAY_SERVICE = "gateway"
+
 # Operations of the PSOM server (the last chunk of its keys, and of its exchange keys).
 OP_MODELS = "models"
 OP_COMPLETE = "complete"
