@@ -9,6 +9,7 @@ stops the services, then the router. Children also end if ``up`` itself is kille
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import socket
@@ -32,6 +33,9 @@ from sensorimotor_services import registry
 from sensorimotor_services.common import PARENT_ENV, setup_logging
 
 START_TIMEOUT = 60.0
+POSE = {"x": 0.6579, "y": -0.0197, "z": -0.0314, "ax": 0.9853, "ay": 0.0331, "az": -0.1677,
+        "nx": -0.1696, "ny": 0.313, "nz": -0.9345}
+"""The pose of the banner's example (the gateway's OpenAPI example too)."""
 STOP_TIMEOUT = 10.0
 
 
@@ -152,9 +156,10 @@ def _banner(args, endpoint: str, namespace: str, names: list[str], children) -> 
               "  processes      " + ", ".join(f"{c.name} {c.process.pid}" for c in children)]
     if "gateway" in names:
         url = registry.load("gateway").url(args)
-        lines += ["  try:", f"    curl -s {url}/v1/models/puma-ik/complete "
-                  "-H 'content-type: application/json' \\",
-                  "      -d '{\"given\": {\"x\": 0.6579, \"y\": -0.0197, \"z\": -0.0314}}'"]
+        lines += ["  try (inverse kinematics of the PUMA arm: a pose in, the joint angles out):",
+                  f"    curl -s {url}/v1/models/puma-ik/complete "
+                  "-H 'content-type: application/json' -d \\",
+                  f"      '{json.dumps({'given': POSE}, separators=(',', ':'))}'"]
     lines += ["Ctrl-C stops everything.", ""]
     print("\n".join(lines), flush=True)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import shlex
 import signal
 import subprocess
 import threading
@@ -14,8 +15,6 @@ from pathlib import Path
 
 import httpx
 import zenoh
-
-CURL_BODY = {"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}
 
 
 def descendants(pid: int) -> set[int]:
@@ -81,9 +80,14 @@ def test_up_serves_the_curl_example_and_ctrl_c_stops_everything(tools, tmp_path)
     try:
         banner = read_banner(process)
         assert f"http://127.0.0.1:{port}" in banner and endpoint in banner
-        reply = httpx.post(f"http://127.0.0.1:{port}/v1/models/puma-ik/complete",
-                           json=CURL_BODY, timeout=30)
-        assert reply.status_code == 200 and len(reply.json()["x"]) == 15
+        # the banner's curl example, sent as printed (URL, header and body)
+        words = shlex.split(banner.split("curl ", 1)[1].split("Ctrl-C")[0].replace("\\\n", " "))
+        url = next(w for w in words if w.startswith("http://"))
+        header = words[words.index("-H") + 1].split(": ")
+        response = httpx.post(url, content=words[words.index("-d") + 1],
+                              headers={header[0]: header[1]}, timeout=30)
+        reply = response.json()
+        assert len(reply["x"]) == 15 and reply["converged"], response.text[:300]
         pids = descendants(process.pid)
         assert len(pids) >= 4  # router, psom, its batch process, gateway
     finally:
