@@ -12,6 +12,7 @@ on the training views only.
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from itertools import product
@@ -206,15 +207,21 @@ def _render(seed: int, cfg: ObjectsConfig, progress: bool):
     return train, test
 
 
-def _frames_per_s(pipe: RecognitionPipeline, images) -> float:
-    """Whole pipeline (frame -> labels) on one core, after a warm-up."""
+def _frames_per_s(pipe: RecognitionPipeline, images) -> dict:
+    """Whole pipeline (frame -> labels) on one core, after a warm-up.
+
+    Returns wall-clock frames/s, frames per CPU second of this process (independent of
+    other load on the machine) and the 1-minute load average during the measurement.
+    """
     with threadpool_limits(limits=1):
         for img in images[:10]:
             pipe.detect(img)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for img in images:
             pipe.detect(img)
-        return len(images) / (time.perf_counter() - t0)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"wall": len(images) / wall, "cpu": len(images) / max(cpu, 1e-9),
+            "load_average": os.getloadavg()[0]}
 
 
 def run(*, seed: int = 0, progress: bool = True, config: ObjectsConfig | None = None) -> dict:
@@ -240,18 +247,28 @@ def _run(seed: int, progress: bool, cfg: ObjectsConfig) -> dict:
                   (lambda v=vals: _llm(n_classes, *v, seed=seed))) for vals in grid]
         cv, params, _ = _select(_bar(cands, progress, f"LLM CV ({kind})", len(cands)),
                                 X, y, cfg.cv_folds, seed)
+        # second stage: the fit method, by the same cross-validation (ties keep lstsq)
+        hyper = tuple(params.values())
+        methods = [({"fit_method": m}, (lambda m=m, h=hyper: _llm(n_classes, *h, fit_method=m,
+                                                                   seed=seed)))
+                   for m in ("lstsq", "adaptive", "both")]
+        method_cv = {m["fit_method"]: _cv_score(make, X, y, cfg.cv_folds, seed)
+                     for m, make in methods}
+        chosen = max(method_cv, key=lambda m: (method_cv[m], m == "lstsq"))
         variants = {}
         for method in ("lstsq", "adaptive", "both"):
             t0 = time.perf_counter()
             model = _llm(n_classes, *params.values(), fit_method=method, seed=seed).fit(X, y)
             fit_s = time.perf_counter() - t0
             preds = _object_predictions(model, per_frame, matches)
-            variants[method] = {"accuracy": _accuracy(preds, test), "fit_s": fit_s}
-            if method == "lstsq":
+            variants[method] = {"accuracy": _accuracy(preds, test), "fit_s": fit_s,
+                                "cv": method_cv[method]}
+            if method == chosen:
                 best_model, best_preds = model, preds
         raw_model = _llm(n_classes, *params.values(), seed=seed).fit(raw, y)
-        out[kind] = {"cv": cv, "params": params, "variants": variants, "preds": best_preds,
-                     "accuracy": variants["lstsq"]["accuracy"], "X_shape": list(X.shape),
+        out[kind] = {"cv": cv, "params": {**params, "fit_method": chosen},
+                     "variants": variants, "preds": best_preds,
+                     "accuracy": variants[chosen]["accuracy"], "X_shape": list(X.shape),
                      "llm_raw": _accuracy(_object_predictions(raw_model, per_raw, matches),
                                           test)}
         pipe.fit_features(X, y)
@@ -389,7 +406,7 @@ def _document(seed, cfg, train, test, out, peers, pipes) -> dict:
         "accuracy": out["colour"]["accuracy"],
         "accuracy_grey": out["grey"]["accuracy"],
         "per_class": _per_class(out["colour"]["preds"], test),
-        "frames_per_s": fps,
+        "frames_per_s": fps["wall"],
     }
     llm = {kind: {k: out[kind][k] for k in ("cv", "params", "variants", "llm_raw", "X_shape")}
            for kind in ("colour", "grey")}
@@ -401,7 +418,10 @@ def _document(seed, cfg, train, test, out, peers, pipes) -> dict:
         "paper": PAPER,
         "details": {
             "llm": llm,
-            "frames_per_s_grey": fps_grey,
+            "frames_per_s_grey": fps_grey["wall"],
+            "frames_per_cpu_s": fps["cpu"],
+            "frames_per_cpu_s_grey": fps_grey["cpu"],
+            "load_average_during_timing": fps["load_average"],
             "frame_size": [int(test[0].rgb.shape[1]), int(test[0].rgb.shape[0])],
             "objects_per_frame": [min(len(f.objects) for f in test),
                                   max(len(f.objects) for f in test)],
@@ -420,14 +440,17 @@ def _document(seed, cfg, train, test, out, peers, pipes) -> dict:
 def format_table(result: dict) -> str:
     """Plain-text table: ours, the peers and the paper."""
     r = result["results"]
+    chosen = {k: v["params"].get("fit_method", "lstsq")
+              for k, v in result.get("details", {}).get("llm", {}).items()}
     lines = [
         f"objects: {len(r['classes'])} classes, {r['train_views_per_class']} training views "
         f"per class, {r['test_views']} test views",
         f"{'method':<34}{'features':<26}{'colour':>8}{'grey':>8}",
-        f"{'LLM (ours)':<34}{'gabor jets':<26}{r['accuracy']:>8.3f}{r['accuracy_grey']:>8.3f}",
+        f"{'LLM (ours), fit by CV choice':<34}{'gabor jets':<26}{r['accuracy']:>8.3f}"
+        f"{r['accuracy_grey']:>8.3f}   (fit: {chosen.get('colour')}, {chosen.get('grey')})",
     ]
     d = result.get("details", {}).get("llm", {})
-    for method in ("adaptive", "both"):
+    for method in ("lstsq", "adaptive", "both"):
         if d:
             c, g = d["colour"]["variants"][method], d["grey"]["variants"][method]
             lines.append(f"{'LLM, fit ' + method:<34}{'gabor jets':<26}"
@@ -438,9 +461,13 @@ def format_table(result: dict) -> str:
     for p in result["peers"]:
         lines.append(f"{p['name']:<34}{p['features'][:25]:<26}{p['accuracy']:>8.3f}"
                      f"{p['accuracy_grey']:>8.3f}")
-    fps_grey = result.get("details", {}).get("frames_per_s_grey", float("nan"))
+    det = result.get("details", {})
+    fps_grey = det.get("frames_per_s_grey", float("nan"))
     lines.append(f"frames/s, whole pipeline, one core: {r['frames_per_s']:.0f} (colour), "
-                 f"{fps_grey:.0f} (grey); paper about {result['paper']['frames_per_s']:.0f}")
+                 f"{fps_grey:.0f} (grey); per CPU second {det.get('frames_per_cpu_s', 0):.0f}, "
+                 f"{det.get('frames_per_cpu_s_grey', 0):.0f} (load average "
+                 f"{det.get('load_average_during_timing', 0):.1f}); paper about "
+                 f"{result['paper']['frames_per_s']:.0f}")
     lines.append("per class: " + ", ".join(f"{k} {v:.2f}" for k, v in r["per_class"].items()))
     for name, s in result.get("gabor_optimisation", {}).get("settings", {}).items():
         lines.append(f"Fisher-optimised Gabor masks ({name}, grey): accuracy "

@@ -60,6 +60,10 @@ def test_sheet_entries_point_at_test_objects(result):
 def test_table_and_plot(result, tmp_path):
     table = objects.format_table(result)
     assert "LLM (ours)" in table and "raw ROI" in table
+    fit = result["details"]["llm"]["colour"]["params"]["fit_method"]
+    assert fit in ("lstsq", "adaptive", "both")
+    variant = result["details"]["llm"]["colour"]["variants"][fit]["accuracy"]
+    assert result["results"]["accuracy"] == variant
     path = tmp_path / "objects.png"
     objects.plot(result, str(path))
     for p in (path, tmp_path / "objects_masks.png"):
