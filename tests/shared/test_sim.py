@@ -1,0 +1,139 @@
+"""The simulated workcell (sensorimotor.sim): joint checks, bounded-speed motion, FK, views."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pybullet as p
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sensorimotor.kinematics import puma, redundant_arm
+from sensorimotor.scenes.layout import Region, random_layout
+from sensorimotor.sim import (
+    JointCommandError,
+    SimWorld,
+    UnknownSimArmError,
+    check_joints,
+    default_arms,
+    step_towards,
+)
+
+LIMITS = np.array([[-1.0, 1.0], [0.0, 2.0], [-3.0, 0.0]])
+
+
+@pytest.fixture(scope="module")
+def world():
+    layout = random_layout(np.random.default_rng(2), ["duck", "mug", "torus"],
+                           Region((0.5, 0.0), (0.15, 0.15)))
+    with SimWorld(layout=layout) as w:
+        yield w
+
+
+@settings(max_examples=80, deadline=None)
+@given(start=st.lists(st.floats(-3, 3), min_size=3, max_size=3),
+       goal=st.lists(st.floats(-3, 3), min_size=3, max_size=3),
+       speed=st.floats(0.1, 5.0), dt=st.floats(0.001, 0.1))
+def test_step_towards_is_bounded_straight_and_exact(start, goal, speed, dt):
+    start, goal = np.array(start), np.array(goal)
+    q = step_towards(start, goal, speed, dt)
+    assert np.abs(q - start).max() <= speed * dt + 1e-12
+    if np.abs(goal - start).max() <= speed * dt:
+        assert np.array_equal(q, goal)
+    else:  # on the straight line from start to goal
+        t = np.abs(q - start).max() / np.abs(goal - start).max()
+        assert np.allclose(q, start + t * (goal - start), atol=1e-9)
+
+
+def test_check_joints_names_the_fault():
+    assert np.array_equal(check_joints([0.5, 1.0, -1.0], LIMITS), [0.5, 1.0, -1.0])
+    for bad, where in (([0.5, 1.0], "joints"), ([0.5, np.nan, -1.0], "joints[1]"),
+                       ([0.5, 1.0, np.inf], "joints[2]"), ([1.5, 1.0, -1.0], "joints[0]"),
+                       ([[0.5, 1.0, -1.0]], "joints"), (["a", 1, 2], "joints")):
+        with pytest.raises(JointCommandError) as info:
+            check_joints(bad, LIMITS)
+        assert info.value.where == where
+    with pytest.raises(JointCommandError, match=r"outside the limits \[-1.0000, 1.0000\]"):
+        check_joints([1.5, 1.0, -1.0], LIMITS)
+
+
+def test_world_fk_matches_the_kinematics_in_the_world_frame(world):
+    rng = np.random.default_rng(0)
+    puma_spec, red_spec = default_arms()
+    for q in puma.sample_joints(5, rng):
+        pos, quat = world.fk("puma", q)
+        assert np.allclose(pos, puma_spec.to_world(puma.position(q))[0], atol=1e-6)
+        assert np.isclose(np.linalg.norm(quat), 1.0)
+    for q in redundant_arm.sample_joints(5, rng):
+        pos, _ = world.fk("redundant", q)
+        assert np.allclose(pos, red_spec.to_world(redundant_arm.fk(q))[0], atol=1e-6)
+    assert np.allclose(red_spec.to_base(red_spec.to_world([[1.0, 2.0, 0.5]])), [1.0, 2.0, 0.5])
+    with pytest.raises(UnknownSimArmError):
+        world.fk("scara", [0.0])
+
+
+def test_commands_move_at_bounded_speed_and_bad_ones_move_nothing(world):
+    start = world.state("puma")
+    assert not start.moving
+    with pytest.raises(JointCommandError):
+        world.command("puma", [0.0] * 5)
+    with pytest.raises(JointCommandError):
+        world.command("puma", [*puma.HOME[:5], np.deg2rad(300.0)])
+    with pytest.raises(JointCommandError):
+        world.command("puma", puma.HOME, speed=99.0)
+    world.step(0.1)
+    assert np.array_equal(world.state("puma").joints, start.joints)  # nothing moved
+    target = puma.HOME.copy()
+    command = world.command("puma", target, speed=1.5)
+    distance = np.abs(target - start.joints).max()
+    steps = 0
+    previous = start.joints
+    while not world.settled("puma"):
+        world.step(0.02)
+        now = world.state("puma").joints
+        assert np.abs(now - previous).max() <= 1.5 * 0.02 + 1e-12
+        previous = now
+        steps += 1
+    assert steps == int(np.ceil(distance / (1.5 * 0.02) - 1e-9))
+    state = world.state("puma")
+    assert np.array_equal(state.joints, target) and state.command == command
+    assert np.allclose(state.tool_position, world.fk("puma", target)[0], atol=1e-9)
+
+
+def test_wait_settled_sees_settling_preemption_and_timeout(world):
+    command = world.command("redundant", [1.2, 0.6, -0.5, -0.5])
+    assert world.wait_settled("redundant", command, 0.01) == "timeout"
+    outcome = {}
+
+    def waiter():
+        outcome["first"] = world.wait_settled("redundant", command, 5.0)
+
+    thread = threading.Thread(target=waiter)
+    thread.start()
+    world.step(0.05)
+    newer = world.command("redundant", [1.3, 0.6, -0.5, -0.5])
+    thread.join(5.0)
+    assert outcome["first"] == "preempted"
+    while not world.settled("redundant"):
+        world.step(0.05)
+    assert world.wait_settled("redundant", newer, 0.01) == "settled"
+
+
+def test_parked_arms_stay_out_of_the_table_camera(world):
+    for spec in default_arms():
+        world.command(spec.name, spec.park)
+    while not all(world.settled(n) for n in world.arm_names):
+        world.step(0.05)
+    cam = world.table.overhead_camera()
+    with world.lock:
+        _, _, _, _, seg = p.getCameraImage(
+            cam.width, cam.height, viewMatrix=cam.view_matrix.T.ravel().tolist(),
+            projectionMatrix=cam.projection_matrix.T.ravel().tolist(),
+            renderer=p.ER_TINY_RENDERER, physicsClientId=world.client)
+    seen = set(np.unique(np.asarray(seg)).tolist())
+    assert not seen & set(world.arm_bodies.values())
+    objects = world.objects()
+    assert [o.class_name for o in objects] == ["duck", "mug", "torus"]
+    assert all(np.isclose(o.position[2], world.table_height) for o in objects)
