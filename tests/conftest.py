@@ -1,0 +1,12 @@
+"""Suite-wide test settings."""
+
+import pytest
+from threadpoolctl import threadpool_limits
+
+
+@pytest.fixture(autouse=True, scope="session")
+def single_threaded_blas():
+    """One BLAS thread: the suite's matrices are small and the 2-core CI machine also runs the
+    services under test, so BLAS threads only wait on each other (measured 3-40x slower)."""
+    with threadpool_limits(limits=1):
+        yield
