@@ -2,7 +2,10 @@
 
 Every message type is described by one JSON Schema in the repository's
 ``schemas/`` folder (the single source of truth): ``schemas/<name>.json``.
-Adding a message type means adding a file there; :func:`validate` then knows it.
+Adding a message type means adding a file there, with ``"$id":
+"https://sensorimotor.example/schemas/<name>.json"``, a ``title`` and a
+``description`` (a test checks all three); :func:`validate` then knows it, and
+other schemas may refer to it as ``{"$ref": "<name>.json"}``.
 Messages are parsed strictly (:func:`loads`): NaN, Infinity and numbers too large
 for a float are refused, so a body that validates holds only finite numbers.
 """
