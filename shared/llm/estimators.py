@@ -6,8 +6,10 @@ When to use which fit (16 nodes, beta 2, on the smooth 2-D -> 2-D map of
 - ``"lstsq"`` is the default: for fixed prototypes it gives the optimum of the
   (ridge-regularised) squared error in one solve, 10-100x faster than the adaptive
   epochs (0.07 s against 2 s), deterministic, and with no learning rates to tune; with
-  k-means prototypes it beat the adaptive rules (test RMSE 0.030 against 0.035) and it
-  did on the toy-piece jets (accuracy 0.990 against 0.982).  It needs all data at once
+  k-means prototypes it beat the adaptive rules (test RMSE 0.030 against 0.035), and on
+  the colour toy-piece jets (accuracy 0.990 against 0.984); on the grey jets the
+  adaptive rules scored 0.982 against 0.974 on the test views, though cross-validation
+  on the 200 training views preferred lstsq (0.985 against 0.980).  It needs all data at once
   and, in joint mode, a system of N (L+1) unknowns (the local mode scales to any N).
 - ``"adaptive"`` (rules 4-6) also moves the input prototypes, so it wins when the
   placement is poor (a random subset of the data: RMSE 0.027 against 0.035 for
