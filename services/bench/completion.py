@@ -13,11 +13,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy.optimize import least_squares
 from tqdm import tqdm
 
 from sensorimotor.kinematics import puma
-from sensorimotor.models import builtin
 from sensorimotor.psom import PSOM
 
 DESCRIPTION = ("PSOM completion latency and batched throughput beside "
@@ -36,6 +34,8 @@ def add_arguments(parser) -> None:
 
 def build_models() -> dict[str, tuple[PSOM, int]]:
     """The two benchmark models and, for each, how many leading (angle) dimensions are asked."""
+    from sensorimotor.models import builtin  # imported here: the CLI lists benchmarks at start
+
     return {"puma6": (builtin.puma_ik(n=3), 6), "position3": (builtin.puma_position(n=3), 3)}
 
 
@@ -77,6 +77,8 @@ def batch_throughput(psom: PSOM, X: np.ndarray, batch: int, min_seconds: float =
 
 def scipy_peer(psom: PSOM, X: np.ndarray, progress: bool) -> tuple[float, np.ndarray]:
     """Mean seconds per query and the residuals of scipy's LM on the same problems."""
+    from scipy.optimize import least_squares  # 0.6 s to import: only when the bench runs
+
     C = np.where(np.isnan(X), 0.0, 1.0)
     starts = psom.node_positions(psom.best_nodes(X, C, 1)[:, 0])
     residuals = np.empty(len(X))

@@ -24,7 +24,7 @@ from threadpoolctl import threadpool_limits
 from sensorimotor.psom.basis import LagrangeBasis
 from sensorimotor.psom.errors import NotFittedError, PrototypeError, QueryError
 from sensorimotor.psom.grid import validate_nodes
-from sensorimotor.psom.lm import LMOptions, levenberg_marquardt
+from sensorimotor.psom.lm import LMOptions, levenberg_marquardt, levenberg_marquardt_one
 from sensorimotor.psom.query import named_query, prepare_queries
 from sensorimotor.psom.results import BatchCompletion, Completion
 
@@ -237,9 +237,14 @@ class PSOM:
         Xr, Cr = np.repeat(X, k, axis=0), np.repeat(C, k, axis=0)
         # The GEMMs here are small (D x N times N x 64 d): BLAS threads only add
         # synchronisation, which costs 3-10x on a busy 2-core machine (measured).
-        with single_threaded_blas(B * k > CHUNK):
-            res = levenberg_marquardt(self._evaluate, Xr, Cr, starts.reshape(B * k, self.d),
-                                      self.lower_, self.upper_, LMOptions(max_iter=self.max_iter))
+        options = LMOptions(max_iter=self.max_iter)
+        if B * k == 1:
+            res = levenberg_marquardt_one(self._evaluate, Xr[0], Cr[0], starts[0, 0],
+                                          self.lower_, self.upper_, options)
+        else:
+            with single_threaded_blas(B * k > CHUNK):
+                res = levenberg_marquardt(self._evaluate, Xr, Cr, starts.reshape(B * k, self.d),
+                                          self.lower_, self.upper_, options)
         best = np.argmin(res.cost.reshape(B, k), axis=1)
         pick = np.arange(B) * k + best
         return BatchCompletion(
