@@ -63,6 +63,9 @@ class ZenohSettings:
         Prefix of every key expression.
     multicast_scouting : bool
         Off by default; turning it on lets sessions find each other over multicast.
+    timestamping : bool
+        On by default, in every mode: each sample carries its publisher's timestamp
+        (a recording's publish time is then the publisher's clock, not the recorder's).
     """
 
     mode: Mode = "peer"
@@ -70,6 +73,7 @@ class ZenohSettings:
     listen: tuple[str, ...] | None = None
     namespace: str = DEFAULT_NAMESPACE
     multicast_scouting: bool = False
+    timestamping: bool = True
     extra: tuple[tuple[str, str], ...] = field(default=())
     """Further ``(key, json5 value)`` pairs inserted into the Zenoh configuration."""
 
@@ -123,6 +127,7 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
     config.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
     config.insert_json5("listen/endpoints", json.dumps(list(settings.listen_endpoints())))
     config.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
+    config.insert_json5("timestamping/enabled", json.dumps(settings.timestamping))
     for key, value in settings.extra:
         config.insert_json5(key, value)
     return config
