@@ -30,6 +30,7 @@ SERVICES: dict[str, str] = {
     "psom": "sensorimotor_services.psom_server.main",
     "gateway": "sensorimotor_services.gateway.main",
     "recorder": "sensorimotor_services.recorder.main",
+    "arm-sim": "sensorimotor_services.arm_sim.main",
 }
 
 ROUTER = "router"

@@ -24,6 +24,9 @@ DEFAULT_NAMESPACE = "sensorimotor"
 # Service names: the last chunk of their liveliness token and the first of their exchanges.
 PSOM_SERVICE = "psom"
 GATEWAY_SERVICE = "gateway"
+ARM_SIM_SERVICE = "arm-sim"
+VISION_SERVICE = "vision"
+ATTENTION_SERVICE = "attention"
 
 # Operations of the PSOM server (the last chunk of its keys, and of its exchange keys).
 OP_MODELS = "models"
@@ -34,6 +37,17 @@ OP_MODEL_PUT = "put"
 OP_MODEL_DELETE = "delete"
 PSOM_MODEL_OPERATIONS = (OP_COMPLETE, OP_COMPLETE_BATCH, OP_MODEL_GET, OP_MODEL_PUT,
                          OP_MODEL_DELETE)
+
+# Operations of the arm simulator, the vision and the attention services.
+OP_ARMS = "arms"
+OP_ARM_INFO = "info"
+OP_ARM_CURRENT = "current"
+OP_ARM_FK = "fk"
+OP_ARM_MOVE = "move"
+OP_SCENE_OBJECTS = "objects"
+OP_DETECT = "detect"
+OP_LOCATE = "locate"
+OP_LATEST = "latest"
 
 _CHUNK = r"[A-Za-z0-9_][A-Za-z0-9_.\-]*"
 _NAMESPACE_RE = re.compile(rf"^{_CHUNK}(/{_CHUNK})*$")
@@ -130,5 +144,83 @@ class Keys:
     def psom_model_of_key(self, key: str) -> str:
         """The model chunk of a PSOM model key (it may be a wildcard; the caller checks)."""
         prefix = self._k("psom", "")
+        rest = key[len(prefix):] if key.startswith(prefix) else ""
+        return rest.split("/", 1)[0]
+
+    # -- arm simulator -----------------------------------------------------------------------
+    def arms(self) -> str:
+        """Queryable: describe every simulated arm (``arm-list``)."""
+        return self._k(OP_ARMS)
+
+    def arm_op(self, arm: str, operation: str) -> str:
+        """Queryable of one arm: ``info``, ``current``, ``fk`` or ``move``."""
+        return self._k("arm", arm, operation)
+
+    def arm_any(self, operation: str) -> str:
+        """What the simulator declares for ``operation``: every arm at once."""
+        return self._k("arm", "*", operation)
+
+    def arm_of_key(self, key: str) -> str:
+        """The arm chunk of an arm key."""
+        prefix = self._k("arm", "")
+        rest = key[len(prefix):] if key.startswith(prefix) else ""
+        return rest.split("/", 1)[0]
+
+    def arm_joint_command(self, arm: str) -> str:
+        """Subscribed by the simulator: target joints (``arm-joint-command``)."""
+        return self._k("arm", arm, "joints", "cmd")
+
+    def arm_joint_rejected(self, arm: str) -> str:
+        """Published by the simulator for each refused joint command."""
+        return self._k("arm", arm, "joints", "rejected")
+
+    def arm_state(self, arm: str) -> str:
+        """Published by the simulator at its state rate (``arm-state``)."""
+        return self._k("arm", arm, "state")
+
+    def scene_objects(self) -> str:
+        """Queryable: ground truth of the toys on the table (``scene-objects``)."""
+        return self._k("scene", OP_SCENE_OBJECTS)
+
+    def scene_hand(self) -> str:
+        """Published with each hand image: the posture rendered (``hand-truth``)."""
+        return self._k("scene", "hand")
+
+    def camera_image(self, camera: str) -> str:
+        """Published by the simulator's cameras (``camera-image``)."""
+        return self._k("camera", camera, "image")
+
+    # -- vision and attention ----------------------------------------------------------------
+    def vision_objects(self, camera: str) -> str:
+        """Published by the vision service for each processed frame (``vision-objects``)."""
+        return self._k("vision", camera, "objects")
+
+    def vision_latest(self, camera: str) -> str:
+        """Queryable: the last ``vision-objects`` of ``camera``."""
+        return self._k("vision", camera, OP_LATEST)
+
+    def vision_detect(self) -> str:
+        """Queryable: recognise the objects of one ``camera-image`` sent with the query."""
+        return self._k("vision", OP_DETECT)
+
+    def attention_fingertips(self, camera: str) -> str:
+        """Published by the attention service for each processed hand image."""
+        return self._k("attention", camera, "fingertips")
+
+    def attention_posture(self, camera: str) -> str:
+        """Published by the attention service: the hand posture of each processed image."""
+        return self._k("attention", camera, "posture")
+
+    def attention_latest(self, camera: str) -> str:
+        """Queryable: the last fingertips and posture of ``camera``."""
+        return self._k("attention", camera, OP_LATEST)
+
+    def attention_locate(self) -> str:
+        """Queryable: fingertips and posture of one hand ``camera-image`` sent with the query."""
+        return self._k("attention", OP_LOCATE)
+
+    def camera_of_key(self, key: str, service: str) -> str:
+        """The camera chunk of a ``<ns>/<service>/<camera>/...`` key."""
+        prefix = self._k(service, "")
         rest = key[len(prefix):] if key.startswith(prefix) else ""
         return rest.split("/", 1)[0]

@@ -1,0 +1,51 @@
+"""``sensorimotor serve arm-sim``: the arm simulator as a process (registry entry)."""
+
+from __future__ import annotations
+
+import argparse
+
+from sensorimotor.service.config import ZenohSettings
+from sensorimotor_services.arm_sim.service import ArmSimulator
+from sensorimotor_services.arm_sim.settings import load_settings
+
+DESCRIPTION = ("the arm simulator: PUMA 560 and redundant arm beside a toy table in pybullet, "
+               "table and hand cameras")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--objects", metavar="LIST",
+                        help="comma-separated toy classes on the table (default: 4 drawn)")
+    parser.add_argument("--scene-seed", type=int, help="seed of the toy layout (default 0)")
+    parser.add_argument("--camera-rate", type=float, metavar="HZ",
+                        help="table camera images per second (default 5; 0: none)")
+    parser.add_argument("--hand-rate", type=float, metavar="HZ",
+                        help="hand camera images per second (default 2; 0: none)")
+    parser.add_argument("--state-rate", type=float, metavar="HZ",
+                        help="arm states per second and arm (default 10; 0: none)")
+    parser.add_argument("--max-speed", type=float, metavar="RAD_S",
+                        help="largest joint speed (default 2 rad/s)")
+
+
+def add_up_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--objects", metavar="LIST", help="toy classes on the table")
+    parser.add_argument("--scene-seed", type=int, help="seed of the toy layout")
+    parser.add_argument("--camera-rate", type=float, metavar="HZ",
+                        help="table camera images per second (default 5)")
+    parser.add_argument("--hand-rate", type=float, metavar="HZ",
+                        help="hand camera images per second (default 2)")
+
+
+def up_argv(args: argparse.Namespace) -> list[str]:
+    argv = []
+    for option, value in (("--objects", args.objects), ("--scene-seed", args.scene_seed),
+                          ("--camera-rate", args.camera_rate), ("--hand-rate", args.hand_rate)):
+        if value is not None:
+            argv += [option, str(value)]
+    return argv
+
+
+def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    settings = load_settings(objects=args.objects, scene_seed=args.scene_seed,
+                             camera_rate_hz=args.camera_rate, hand_rate_hz=args.hand_rate,
+                             state_rate_hz=args.state_rate, max_speed=args.max_speed)
+    return ArmSimulator(zenoh_settings, settings).run()

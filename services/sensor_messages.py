@@ -1,0 +1,135 @@
+"""Building and reading the sensor and arm messages (schemas ``camera-image``, ``pose``, ...).
+
+Numbers leave numpy here as plain floats; images travel as base64 rows (Foxglove's
+RawImage fields) with the camera's intrinsics and optical-frame pose, so a receiver can
+back-project pixels without knowing the camera in advance.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sensorimotor.scenes.camera import CameraInfo
+from sensorimotor.scenes.projection import camera_pose, pose_quaternion, quaternion_matrix
+from sensorimotor.service.errors import InvalidMessageError
+from sensorimotor.service.messages import stamp
+
+CHANNELS = {"rgb8": 3, "mono8": 1}
+
+
+def vector3(v) -> dict[str, float]:
+    x, y, z = (float(c) for c in v)
+    return {"x": x, "y": y, "z": z}
+
+
+def quaternion(q) -> dict[str, float]:
+    x, y, z, w = (float(c) for c in q)
+    return {"x": x, "y": y, "z": z, "w": w}
+
+
+def pose(position, orientation) -> dict[str, Any]:
+    """A ``pose`` message from a position (3,) and a quaternion (x, y, z, w)."""
+    return {"position": vector3(position), "orientation": quaternion(orientation)}
+
+
+def vec(message: dict[str, float]) -> np.ndarray:
+    """A ``vector3`` message as an array (3,)."""
+    return np.array([message["x"], message["y"], message["z"]], float)
+
+
+def quat(message: dict[str, float]) -> np.ndarray:
+    """A ``quaternion`` message as an array (x, y, z, w)."""
+    return np.array([message["x"], message["y"], message["z"], message["w"]], float)
+
+
+def now_stamp() -> dict[str, int]:
+    return stamp(time.time_ns())
+
+
+def stamp_ns(message: dict[str, int]) -> int:
+    """Nanoseconds since the epoch of a ``time`` message."""
+    return int(message["sec"]) * 1_000_000_000 + int(message["nsec"])
+
+
+def image_message(image: np.ndarray, camera: str, sequence: int, captured_ns: int,
+                  info: CameraInfo | None = None, frame_id: str = "") -> dict[str, Any]:
+    """A ``camera-image`` message of an (H, W, 3) RGB or (H, W) grey uint8 frame."""
+    img = np.ascontiguousarray(image, dtype=np.uint8)
+    encoding = "rgb8" if img.ndim == 3 else "mono8"
+    message: dict[str, Any] = {
+        "timestamp": stamp(captured_ns), "frame_id": frame_id or f"{camera}_optical",
+        "camera": camera, "sequence": int(sequence), "width": int(img.shape[1]),
+        "height": int(img.shape[0]), "encoding": encoding,
+        "step": int(img.shape[1] * CHANNELS[encoding]),
+        "data": base64.b64encode(img.tobytes()).decode("ascii"),
+    }
+    if info is not None:
+        rotation, position = camera_pose(info)
+        message["intrinsics"] = {"K": [float(v) for v in info.intrinsics.ravel()],
+                                 "fov_deg": float(info.fov_deg)}
+        message["pose"] = pose(position, pose_quaternion(rotation))
+    return message
+
+
+@dataclass
+class DecodedImage:
+    """A received frame: pixels (H, W, 3) or (H, W), and the camera if the message had it."""
+
+    pixels: np.ndarray
+    camera: str
+    sequence: int
+    captured_ns: int
+    intrinsics: np.ndarray | None
+    rotation: np.ndarray | None
+    position: np.ndarray | None
+
+
+def decode_image(message: dict[str, Any], *, need_camera: bool = False) -> DecodedImage:
+    """The pixels and camera of a (schema-valid) ``camera-image`` message.
+
+    Raises
+    ------
+    InvalidMessageError
+        The data is not base64 of ``height * step`` bytes, ``step`` does not fit
+        ``width`` and the encoding, or (``need_camera``) intrinsics or pose are missing.
+    """
+    channels = CHANNELS[message["encoding"]]
+    width, height, step = message["width"], message["height"], message["step"]
+    if step != width * channels:
+        raise InvalidMessageError(f"step {step} does not match width {width} x {channels} "
+                                  f"channel(s) of {message['encoding']}", where="step")
+    try:
+        raw = base64.b64decode(message["data"], validate=True)
+    except (binascii.Error, ValueError) as exc:
+        raise InvalidMessageError(f"data is not base64: {exc}", where="data") from None
+    if len(raw) != height * step:
+        raise InvalidMessageError(f"data holds {len(raw)} bytes, height x step is "
+                                  f"{height * step}", where="data")
+    pixels = np.frombuffer(raw, np.uint8).reshape((height, width, channels) if channels > 1
+                                                  else (height, width))
+    K = rotation = position = None
+    if "intrinsics" in message:
+        K = np.asarray(message["intrinsics"]["K"], float).reshape(3, 3)
+        if abs(np.linalg.det(K)) < 1e-12:
+            raise InvalidMessageError("the intrinsics matrix K is singular", where="intrinsics.K")
+    if "pose" in message:
+        rotation = quaternion_matrix(quat(message["pose"]["orientation"]))
+        position = vec(message["pose"]["position"])
+    if need_camera and (K is None or rotation is None):
+        raise InvalidMessageError("the image needs its camera's intrinsics and pose to be "
+                                  "located in the world", where="intrinsics" if K is None
+                                  else "pose")
+    return DecodedImage(pixels, message["camera"], int(message["sequence"]),
+                        stamp_ns(message["timestamp"]), K, rotation, position)
+
+
+def frame_counters(received: int, processed: int, dropped: int, failed: int = 0
+                   ) -> dict[str, int]:
+    return {"received": int(received), "processed": int(processed), "dropped": int(dropped),
+            "failed": int(failed)}
