@@ -1,11 +1,17 @@
 """The gateway's side of Zenoh: one session, liveliness of the services, queries, recording.
 
 The gateway never imports the PSOM server: everything goes through these queries.
+Each query carries the selector parameters ``origin=gateway;request=<id>``, where
+``<id>`` is the HTTP request's id (also in its recorded ``http-exchange``), so that a
+replay pairs an HTTP exchange with the Zenoh exchange it caused exactly.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
+import os
+from contextvars import ContextVar
 from typing import Any
 
 import zenoh
@@ -21,6 +27,24 @@ log = logging.getLogger("sensorimotor.service.gateway")
 SERVICE_NAME = GATEWAY_SERVICE
 PSOM = PSOM_SERVICE
 JSON = zenoh.Encoding.APPLICATION_JSON
+ORIGIN_PARAMETER = "origin=gateway"
+
+current_request: ContextVar[str | None] = ContextVar("sensorimotor_gateway_request",
+                                                     default=None)
+"""The id of the HTTP request being served (set by the middleware for its task)."""
+_ids = itertools.count(1)
+_ID_PREFIX = f"{os.getpid():x}.{os.urandom(3).hex()}"
+
+
+def new_request_id() -> str:
+    """An id unique to this gateway process and request (``<pid>.<random>-<n>``)."""
+    return f"{_ID_PREFIX}-{next(_ids)}"
+
+
+def query_parameters() -> str:
+    """The selector parameters of a query made while serving the current request."""
+    request = current_request.get()
+    return ORIGIN_PARAMETER if request is None else f"{ORIGIN_PARAMETER};request={request}"
 
 
 class ZenohLink:
@@ -76,7 +100,7 @@ class ZenohLink:
                 f"{self.keys.alive(service)}); start it with 'sensorimotor up' or "
                 f"'sensorimotor serve {service}'", where=service)
         return await query_async(self.session, key, payload=payload, timeout=timeout,
-                                 parse=False)
+                                 parse=False, parameters=query_parameters())
 
     def recording(self) -> bool:
         """Whether anyone subscribes to the gateway's HTTP exchanges."""

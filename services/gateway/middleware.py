@@ -4,7 +4,8 @@ uvicorn has no body-size limit of its own, so the body is read here, up to the
 limit of its route (model uploads and batches may be larger than the rest), and
 handed to the application; a larger one gets 413 without being read to the end.
 When someone subscribes to the gateway's exchange key, each request and response
-(method, path, status, bodies, latency) is published once the response is sent.
+(method, path, status, bodies, latency, request id) is published once the response is
+sent. Each request gets an id that its Zenoh queries carry (see :mod:`.link`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 
 from sensorimotor.service import messages
 from sensorimotor.service.errors import PayloadTooLargeError
+from sensorimotor_services.gateway.link import current_request, new_request_id
 from sensorimotor_services.gateway.settings import GatewaySettings
 
 ASGIApp = Callable[[dict, Callable, Callable], Awaitable[None]]
@@ -60,19 +62,24 @@ class GatewayMiddleware:
                 reply.extend(message.get("body", b""))
             await send(message)
 
+        request_id = new_request_id()
         body = await _read_body(scope, receive, limit)
         if body is None:
             await _too_large(send_and_keep, limit)
             body = b""
         else:
-            await self.app(scope, _replay(body, receive), send_and_keep)
+            token = current_request.set(request_id)
+            try:
+                await self.app(scope, _replay(body, receive), send_and_keep)
+            finally:
+                current_request.reset(token)
         if recording:
             replied = time.time_ns()
             link.record({
                 "method": scope["method"], "path": scope["path"],
                 "query": scope.get("query_string", b"").decode("latin-1"), "status": status,
                 "request_time": messages.stamp(started), "reply_time": messages.stamp(replied),
-                "latency_ms": (replied - started) / 1e6,
+                "latency_ms": (replied - started) / 1e6, "request_id": request_id,
             }, body, bytes(reply))
 
 

@@ -82,8 +82,13 @@ def _payload(body: Any, payload: bytes | None) -> bytes | None:
     return None if body is None else messages.dumps(body)
 
 
+def selector(key: str, parameters: str = "") -> str:
+    """``key?parameters`` (just ``key`` without parameters)."""
+    return f"{key}?{parameters}" if parameters else key
+
+
 def query(session: zenoh.Session, key: str, body: Any = None, *, payload: bytes | None = None,
-          timeout: float = 10.0) -> Any:
+          timeout: float = 10.0, parameters: str = "") -> Any:
     """Send one query and wait for its reply (blocking).
 
     Parameters
@@ -92,9 +97,13 @@ def query(session: zenoh.Session, key: str, body: Any = None, *, payload: bytes 
         The request document (or give ``payload``, JSON bytes already serialised).
     timeout : float
         Seconds to wait for an answer.
+    parameters : str
+        Selector parameters (``a=1;b=2``), e.g. who asks: the service records them in
+        the exchange.
     """
     collector = _Collector(key, timeout)
-    replies = session.get(key, payload=_payload(body, payload), encoding=JSON, timeout=timeout)
+    replies = session.get(selector(key, parameters), payload=_payload(body, payload),
+                          encoding=JSON, timeout=timeout)
     for reply in replies:
         collector.on_reply(reply)
     return collector.outcome()
@@ -102,10 +111,11 @@ def query(session: zenoh.Session, key: str, body: Any = None, *, payload: bytes 
 
 async def query_async(session: zenoh.Session, key: str, body: Any = None, *,
                       payload: bytes | None = None, timeout: float = 10.0,
-                      parse: bool = True) -> Any:
+                      parse: bool = True, parameters: str = "") -> Any:
     """Send one query and await its reply without blocking the event loop.
 
-    With ``parse=False`` the reply comes back as the JSON bytes the service sent.
+    With ``parse=False`` the reply comes back as the JSON bytes the service sent;
+    ``parameters`` as for :func:`query`.
     """
     loop = asyncio.get_running_loop()
     done = loop.create_future()
@@ -114,7 +124,7 @@ async def query_async(session: zenoh.Session, key: str, body: Any = None, *,
     def finished() -> None:
         loop.call_soon_threadsafe(_resolve, done)
 
-    session.get(key, zenoh.handlers.Callback(collector.on_reply, finished),
+    session.get(selector(key, parameters), zenoh.handlers.Callback(collector.on_reply, finished),
                 payload=_payload(body, payload), encoding=JSON, timeout=timeout)
     try:
         await asyncio.wait_for(done, timeout + 1.0)
