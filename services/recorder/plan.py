@@ -13,10 +13,13 @@ A recording holds three kinds of things a replay can act on:
 Rules for what is left out, each reported:
 
 1. The recorder's own queries (selector parameter ``origin=recorder``).
-2. A Zenoh exchange the gateway made while serving a recorded HTTP exchange (its
-   request and reply lie inside the HTTP exchange's time window, its request body is
-   the HTTP body, and the model is the one in the path): replaying the HTTP exchange
-   sends it again. One HTTP exchange claims at most one Zenoh exchange. With
+2. A Zenoh exchange the gateway made while serving a recorded HTTP exchange:
+   replaying the HTTP exchange sends it again. The gateway's queries carry
+   ``origin=gateway;request=<id>`` and its HTTP exchanges their ``request_id``, which
+   pairs them exactly. Recordings made before the gateway sent ids are paired by
+   time instead (the Zenoh request and reply lie inside the HTTP exchange's time
+   window, its request body is the HTTP body, the model is the one in the path; one
+   HTTP exchange claims at most one Zenoh exchange). With
    ``via="zenoh"`` every Zenoh exchange is replayed and no HTTP one; with ``via="http"``
    only HTTP exchanges.
 3. HTTP paths whose answer is not a computation (:data:`DEFAULT_SKIPPED_PATHS`:
@@ -151,18 +154,38 @@ def _inner_zenoh_exchanges(steps: list[Step], keys: Keys) -> dict[int, Step]:
     """Zenoh exchange number -> the HTTP exchange during which the gateway made it."""
     claimed: dict[int, Step] = {}
     zenoh_steps = [s for s in steps if s.kind == "zenoh"]
+    by_id: dict[str, list[Step]] = {}
+    for z in zenoh_steps:
+        request_id = _parameter(z.document.get("parameters") or "", "request")
+        if request_id is not None:
+            by_id.setdefault(request_id, []).append(z)
     for http in (s for s in steps if s.kind == "http"):
+        request_id = http.document.get("request_id")
+        if request_id is not None:
+            for z in by_id.get(request_id, []):
+                claimed[z.number] = http
+            continue
         start, end = _ns(http.document["request_time"]), _ns(http.document["reply_time"])
         model = _model_of_path(http.document["path"])
         for z in zenoh_steps:
             d = z.document
             if (z.number not in claimed and start <= _ns(d["request_time"])
                     and _ns(d["reply_time"]) <= end
+                    and _parameter(d.get("parameters") or "", "request") is None
                     and d.get("request") == http.document.get("request_body")
                     and (model is None or d.get("model") in (model, None))):
                 claimed[z.number] = http
                 break
     return claimed
+
+
+def _parameter(parameters: str, name: str) -> str | None:
+    """The value of ``name`` in selector parameters ``a=1;b=2`` (None if absent)."""
+    for part in parameters.split(";"):
+        key, sep, value = part.partition("=")
+        if sep and key == name:
+            return value
+    return None
 
 
 def _model_of_path(path: str) -> str | None:

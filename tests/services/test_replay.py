@@ -238,3 +238,41 @@ def test_plan_leaves_out_the_recorders_gateways_and_health_exchanges(tmp_path):
     assert "not a computation" in reasons["exchange #5 HTTP GET /healthz"]
     assert [s.number for s in make_plan(recording, via="zenoh").steps] == [3, 4]
     assert [s.number for s in make_plan(recording, via="http").steps] == [2]
+
+
+def test_plan_pairs_gateway_queries_by_request_id_even_when_times_overlap(tmp_path):
+    def exchange(start, end, parameters):
+        return {"service": "psom", "operation": "complete", "key": "ns/psom/m/complete",
+                "parameters": parameters, "model": "m", "request": {"x": [1, None]},
+                "reply": {}, "request_time": time_msg(start), "reply_time": time_msg(end),
+                "latency_ms": (end - start) / 1e6}
+
+    def http(start, end, request_id):
+        return {"method": "POST", "path": "/v1/models/m/complete", "query": "", "status": 200,
+                "request_body": {"x": [1, None]}, "reply_body": {},
+                "request_time": time_msg(start), "reply_time": time_msg(end),
+                "latency_ms": (end - start) / 1e6, "request_id": request_id}
+
+    path = tmp_path / "ids.mcap"
+    with RecordingWriter(path, metadata={"configuration": {"namespace": "ns"}}) as w:
+        # two identical HTTP requests in flight at once: times and bodies cannot tell
+        # which Zenoh exchange belongs to which; the ids can (b's query came first)
+        w.write_json("ns/exchange/psom/complete", exchange(12, 20, "origin=gateway;request=b"),
+                     log_time=20)
+        w.write_json("ns/exchange/psom/complete", exchange(13, 21, "origin=gateway;request=a"),
+                     log_time=21)
+        w.write_json("ns/gateway/http", http(10, 30, "a"), log_time=30)
+        w.write_json("ns/gateway/http", http(11, 31, "b"), log_time=31)
+        # a gateway query whose HTTP exchange is not in the recording is replayed itself
+        w.write_json("ns/exchange/psom/complete", exchange(40, 41, "origin=gateway;request=c"),
+                     log_time=41)
+    plan = make_plan(open_recording(path))
+    reasons = dict(plan.skipped)
+    assert [s.label for s in plan.steps] == [
+        "exchange #1 HTTP POST /v1/models/m/complete",
+        "exchange #2 HTTP POST /v1/models/m/complete",
+        "exchange #5 Zenoh ns/psom/m/complete?origin=gateway;request=c"]
+    assert "for exchange #2 " in reasons["exchange #3 Zenoh ns/psom/m/complete?origin=gateway;"
+                                         "request=b"] + " "
+    assert "for exchange #1 " in reasons["exchange #4 Zenoh ns/psom/m/complete?origin=gateway;"
+                                         "request=a"] + " "
