@@ -68,10 +68,22 @@ def redundant_arm_psom(n: int = 5, spacing: str = "inset", inset=REDUNDANT_ARM_I
                 n_starts)
 
 
+def hand_posture() -> PSOM:
+    """The hand-posture PSOM of paper section 7: 3^5 nodes, 13-D, 8 starts by default.
+
+    See :mod:`sensorimotor.posture.model` (dimension names, fingertips, node inset). Imported
+    here on use: the hand model pulls in pybullet.
+    """
+    from sensorimotor.posture import hand_posture_psom
+
+    return hand_posture_psom()
+
+
 BUILTIN_MODELS: dict[str, Callable[[], PSOM]] = {
     "puma-ik": puma_ik,
     "puma-position": puma_position,
     "redundant-arm": redundant_arm_psom,
+    "hand-posture": hand_posture,
 }
 
 
