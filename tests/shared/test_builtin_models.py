@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 
+from sensorimotor import posture
 from sensorimotor.errors import InvalidInputError
 from sensorimotor.kinematics import puma
 from sensorimotor.kinematics import redundant_arm as ra
@@ -15,11 +16,12 @@ from sensorimotor.psom import PSOM, grid_points
 
 
 def test_names_and_shapes_are_stable():
-    assert set(BUILTIN_MODELS) == {"puma-ik", "puma-position", "redundant-arm"}
+    assert set(BUILTIN_MODELS) == {"puma-ik", "puma-position", "redundant-arm", "hand-posture"}
     expected = {
         "puma-ik": ((3,) * 6, puma.PUMA_DIMS),
         "puma-position": ((5,) * 3, puma.POSITION_DIMS),
         "redundant-arm": ((5,) * 4, ra.ARM_DIMS),
+        "hand-posture": ((3,) * 5, posture.DIMS),
     }
     for name, (shape, dims) in expected.items():
         model = build(name)
@@ -35,7 +37,7 @@ def test_factories_are_fast_and_prototypes_are_the_kinematics(name):
     assert time.perf_counter() - t0 < 1.0
     s = grid_points(model.nodes)
     embed = {"puma-ik": puma.embed, "puma-position": puma.embed_position,
-             "redundant-arm": ra.embed}[name]
+             "redundant-arm": ra.embed, "hand-posture": posture.embed}[name]
     np.testing.assert_allclose(model.prototypes_, embed(s))
     # The search box is the training box of joint angles.
     assert np.all(model.lower_ <= s.min(axis=0)) and np.all(model.upper_ >= s.max(axis=0))
