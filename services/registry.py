@@ -31,6 +31,8 @@ SERVICES: dict[str, str] = {
     "gateway": "sensorimotor_services.gateway.main",
     "recorder": "sensorimotor_services.recorder.main",
     "arm-sim": "sensorimotor_services.arm_sim.main",
+    "vision": "sensorimotor_services.vision.main",
+    "attention": "sensorimotor_services.attention.main",
 }
 
 ROUTER = "router"

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import pydantic_core
 
 from sensorimotor.scenes.camera import CameraInfo
 from sensorimotor.scenes.projection import camera_pose, pose_quaternion, quaternion_matrix
@@ -55,6 +56,21 @@ def now_stamp() -> dict[str, int]:
 def stamp_ns(message: dict[str, int]) -> int:
     """Nanoseconds since the epoch of a ``time`` message."""
     return int(message["sec"]) * 1_000_000_000 + int(message["nsec"])
+
+
+def loads_frame(raw: bytes) -> Any:
+    """Parse a frame message quickly (pydantic-core; NaN refused).
+
+    :func:`sensorimotor.service.messages.loads` sends any body holding ``e`` and three
+    digits (which base64 image data nearly always does) down its careful slow path,
+    5 ms for a 160 x 120 frame; this parser takes 0.3 ms. It lets a number beyond float
+    range through as infinity, which the schema validation that must follow refuses
+    (jsonschema-rs counts no infinity as a number).
+    """
+    try:
+        return pydantic_core.from_json(raw, allow_inf_nan=False)
+    except ValueError as exc:
+        raise InvalidMessageError(f"the frame is not valid JSON: {exc}") from None
 
 
 def image_message(image: np.ndarray, camera: str, sequence: int, captured_ns: int,
@@ -115,9 +131,14 @@ def decode_image(message: dict[str, Any], *, need_camera: bool = False) -> Decod
                                                   else (height, width))
     K = rotation = position = None
     if "intrinsics" in message:
-        K = np.asarray(message["intrinsics"]["K"], float).reshape(3, 3)
-        if abs(np.linalg.det(K)) < 1e-12:
-            raise InvalidMessageError("the intrinsics matrix K is singular", where="intrinsics.K")
+        try:
+            K = np.asarray(message["intrinsics"]["K"], float).reshape(3, 3)
+        except OverflowError:
+            raise InvalidMessageError("K holds a number beyond float range",
+                                      where="intrinsics.K") from None
+        if not np.all(np.isfinite(K)) or abs(np.linalg.det(K)) < 1e-12:
+            raise InvalidMessageError("the intrinsics matrix K is singular or not finite",
+                                      where="intrinsics.K")
     if "pose" in message:
         rotation = quaternion_matrix(quat(message["pose"]["orientation"]))
         position = vec(message["pose"]["position"])

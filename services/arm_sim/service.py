@@ -318,9 +318,9 @@ class ArmSimulator(Service):
         if publisher is None:
             return
         captured = time.time_ns()
-        frame = self.world.render(self.camera)
+        rgb = self.world.render_rgb(self.camera)
         sequence = self._next_sequence(name)
-        self._put(publisher, image_message(frame.rgb, name, sequence, captured, self.camera),
+        self._put(publisher, image_message(rgb, name, sequence, captured, self.camera),
                   "camera-image")
 
     def _publish_hand(self) -> None:

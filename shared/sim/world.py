@@ -101,6 +101,9 @@ class SimWorld:
         self.time = 0.0
         try:
             self.table = TableScene(client=self.client, table_position=table_position)
+            # The floor lies below the table top and never shows in the table camera (the
+            # frames are pixel-identical without it), but costs a third of each render.
+            p.removeBody(self.table.plane_id, physicsClientId=self.client)
             self._toys = list(layout)
             self._bodies = place(self.table, self._toys)
             self._arms = {spec.name: _Arm(spec, self.client, self._shadow)
@@ -223,6 +226,21 @@ class SimWorld:
         """The world as ``camera`` sees it (arms included), labels of the toys."""
         with self.lock:
             return self.table.render(camera, lighting)
+
+    def render_rgb(self, camera: CameraInfo, lighting: Lighting | None = None) -> np.ndarray:
+        """Only the RGB frame (H, W, 3) uint8: no segmentation, no labels (faster)."""
+        light = lighting or Lighting()
+        with self.lock:
+            _, _, rgba, _, _ = p.getCameraImage(
+                camera.width, camera.height,
+                viewMatrix=camera.view_matrix.T.ravel().tolist(),
+                projectionMatrix=camera.projection_matrix.T.ravel().tolist(),
+                shadow=0, renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK,
+                lightDirection=list(light.direction), lightColor=list(light.color),
+                lightAmbientCoeff=light.ambient, lightDiffuseCoeff=light.diffuse,
+                lightSpecularCoeff=light.specular, physicsClientId=self.client)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(camera.height, camera.width, 4)
+        return np.ascontiguousarray(rgb[..., :3])
 
     def close(self) -> None:
         for attr in ("client", "_shadow"):

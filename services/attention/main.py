@@ -1,0 +1,30 @@
+"""``sensorimotor serve attention``: the attention service as a process (registry entry)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sensorimotor.service.config import ZenohSettings
+from sensorimotor_services.attention.service import AttentionService
+from sensorimotor_services.attention.settings import load_settings
+
+DESCRIPTION = ("the attention service: hand images -> fingertips (zoom cascade) -> hand "
+               "posture (the PSOM server's hand-posture model)")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--cameras", metavar="LIST", help="hand cameras to watch (default hand)")
+    parser.add_argument("--posture-model", metavar="NAME",
+                        help="PSOM model from fingertips to posture (default hand-posture)")
+    parser.add_argument("--model-dir", type=Path, metavar="DIR",
+                        help="load a trained zoom cascade from DIR (default: the cache, else "
+                        "train)")
+    parser.add_argument("--train-images", type=int, metavar="N",
+                        help="rendered training hands when training (default 200)")
+
+
+def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    settings = load_settings(cameras=args.cameras, posture_model=args.posture_model,
+                             model_dir=args.model_dir, train_images=args.train_images)
+    return AttentionService(zenoh_settings, settings).run()

@@ -1,0 +1,221 @@
+"""The attention service: hand images -> fingertips (zoom cascade) -> posture (PSOM server).
+
+Keys (``<ns>`` the namespace, ``<camera>`` a watched hand camera, default ``hand``):
+
+==================================  ==========================================  ==========
+key                                 what (schemas)                              kind
+==================================  ==========================================  ==========
+``<ns>/camera/<camera>/image``      mono8 hand images (camera-image)            subscribed
+``<ns>/attention/<camera>/fingertips`` the five fingertips (fingertips)          published
+``<ns>/attention/<camera>/posture`` open, fist, grip, roll, pitch (hand-posture) published
+``<ns>/attention/<camera>/latest``  none -> the last of both (attention-locate-reply) queryable
+``<ns>/attention/locate``           camera-image -> attention-locate-reply      queryable
+==================================  ==========================================  ==========
+
+The posture comes from a completion query to the PSOM server's ``hand-posture`` model
+with the fingertips it embeds (found from the model's dimension names,
+``<finger>_u``/``<finger>_v``). When that model is not served (or the PSOM server is
+absent) the fingertips are still published and the posture message says why it has none.
+Frames are taken newest first (:class:`~sensorimotor_services.frames.NewestFrames`).
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from sensorimotor.errors import SensorimotorError
+from sensorimotor.hand import FINGERS, POSTURE_NAMES
+from sensorimotor.service import keys as K
+from sensorimotor.service import messages
+from sensorimotor.service.base import Request, Service
+from sensorimotor.service.client import query
+from sensorimotor.service.config import ZenohSettings
+from sensorimotor.service.errors import InvalidMessageError, NotFoundError, ServiceError
+from sensorimotor.zoom import ZoomCascade
+from sensorimotor_services.attention import training
+from sensorimotor_services.attention.settings import AttentionSettings
+from sensorimotor_services.frames import Frame, NewestFrames
+from sensorimotor_services.sensor_messages import decode_image, loads_frame, stamp_ns
+from sensorimotor_services.trained import Trained
+
+JSON = zenoh.Encoding.APPLICATION_JSON
+_TIP_DIM = re.compile(rf"^({'|'.join(FINGERS)})_(u|v)$")
+MODEL_RETRY_S = 5.0
+
+
+def posture_query(dims: list[str], tips: np.ndarray) -> dict[str, Any]:
+    """The named completion query giving the model's fingertip dimensions from ``tips`` (5, 2).
+
+    Raises
+    ------
+    InvalidMessageError
+        The model has no ``<finger>_u`` / ``<finger>_v`` dimension.
+    """
+    given = {}
+    for dim in dims:
+        match = _TIP_DIM.match(dim)
+        if match:
+            given[dim] = float(tips[FINGERS.index(match.group(1)), "uv".index(match.group(2))])
+    if not given:
+        raise InvalidMessageError(f"the posture model has no fingertip dimensions "
+                                  f"(<finger>_u/_v) among {dims}")
+    return {"given": given}
+
+
+class AttentionService(Service):
+    """Service ``attention`` (see the module documentation)."""
+
+    name = K.ATTENTION_SERVICE
+
+    def __init__(self, zenoh_settings: ZenohSettings,
+                 settings: AttentionSettings | None = None) -> None:
+        super().__init__(zenoh_settings)
+        self.settings = settings or AttentionSettings()
+        s = self.settings
+        self.model: Trained[ZoomCascade] = Trained(
+            "attention", s.recipe(), lambda: training.train(s), training.save, training.load,
+            s.model_dir)
+        self.frames = NewestFrames(self._process, name="attention-frames")
+        self._latest: dict[str, dict[str, Any]] = {}
+        self._lock = threading.Lock()
+        self._subscribers: list[Any] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._dims: list[str] | None = None
+        self._dims_error = ""
+        self._dims_checked = -1e9
+
+    def describe(self) -> str:
+        return f"cameras {self.settings.cameras}, posture model {self.settings.posture_model}"
+
+    def setup(self) -> None:
+        k = self.keys
+        self.queryable(k.attention_locate(), self.locate, operation=K.OP_LOCATE,
+                       request_schema="camera-image", reply_schema="attention-locate-reply")
+        self.queryable(k.attention_latest("*"), self.latest, operation=K.OP_LATEST,
+                       reply_schema="attention-locate-reply")
+        for camera in [c.strip() for c in self.settings.cameras.split(",") if c.strip()]:
+            self._subscribers.append(self.session.declare_subscriber(
+                k.camera_image(camera), self._on_image))
+        self.frames.start(paused=True)
+        self.model.start(on_ready=lambda _model: self.frames.resume())
+
+    def interrupt(self) -> None:
+        self.frames.stop()
+
+    def teardown(self) -> None:
+        for entity in (*self._subscribers, *self._publishers.values()):
+            entity.undeclare()
+        self._subscribers.clear()
+        self._publishers.clear()
+
+    # -- streams ----------------------------------------------------------------------------
+    def _on_image(self, sample: zenoh.Sample) -> None:
+        self.frames.offer(Frame(str(sample.key_expr), sample.payload.to_bytes(),
+                                time.time_ns()))
+
+    def _process(self, frame: Frame) -> bool:
+        try:
+            message = messages.validate("camera-image", loads_frame(frame.payload))
+            reply = self._locate(message)
+        except (ServiceError, SensorimotorError) as exc:
+            self.log.warning("dropped a hand image of %s: %s", frame.key, exc)
+            return False
+        camera = message["camera"]
+        counters = self.frames.counters()
+        counters["processed"] += 1
+        now = time.time_ns()
+        for part in ("fingertips", "posture"):
+            reply[part]["frames"] = counters
+            reply[part]["latency_ms"] = max((now - stamp_ns(message["timestamp"])) / 1e6, 0.0)
+        if self.options.validate_replies:
+            messages.validate("attention-locate-reply", reply)
+        with self._lock:
+            self._latest[camera] = reply
+        self._put(self.keys.attention_fingertips(camera), reply["fingertips"])
+        self._put(self.keys.attention_posture(camera), reply["posture"])
+        return True
+
+    def _put(self, key: str, document: dict[str, Any]) -> None:
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            publisher = self.session.declare_publisher(
+                key, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE)
+            self._publishers[key] = publisher
+        publisher.put(messages.dumps(document), encoding=JSON)
+
+    # -- the work ---------------------------------------------------------------------------
+    def _locate(self, message: dict[str, Any]) -> dict[str, Any]:
+        if message["encoding"] != "mono8":
+            raise InvalidMessageError("the attention service needs mono8 hand images",
+                                      where="encoding")
+        cascade = self.model.get()
+        image = decode_image(message)
+        if image.pixels.shape != tuple(cascade.image_shape_):
+            raise InvalidMessageError(f"hand images must be {cascade.image_shape_[1]} x "
+                                      f"{cascade.image_shape_[0]} px, got {image.pixels.shape[1]}"
+                                      f" x {image.pixels.shape[0]}", where="width")
+        tips = np.asarray(cascade.predict(image.pixels[None]))[0]
+        head = {"timestamp": message["timestamp"], "camera": message["camera"],
+                "sequence": message["sequence"]}
+        fingertips = {**head, "fingertips": [{"finger": f, "u": float(u), "v": float(v)}
+                                             for f, (u, v) in zip(FINGERS, tips, strict=True)]}
+        return {"fingertips": fingertips, "posture": {**head, **self._posture(tips)}}
+
+    def _posture(self, tips: np.ndarray) -> dict[str, Any]:
+        """The posture fields: by the PSOM server, or null with the reason."""
+        model = self.settings.posture_model
+        dims = self._model_dims()
+        if dims is None:
+            return {"model": model, "posture": None, "residual": None,
+                    "reason": self._dims_error}
+        try:
+            reply = query(self.session, self.keys.psom_complete(model),
+                          posture_query(dims, tips), timeout=self.settings.posture_timeout_s)
+        except ServiceError as exc:
+            if isinstance(exc, NotFoundError):
+                self._dims = None  # the model went away; look again later
+                self._dims_checked = time.monotonic()
+                self._dims_error = f"the PSOM server does not serve {model!r}"
+            return {"model": model, "posture": None, "residual": None,
+                    "reason": f"{exc.code}: {exc.message}"}
+        values = reply["values"]
+        return {"model": model, "residual": reply["residual"],
+                "posture": {n: values[n] for n in POSTURE_NAMES if n in values}}
+
+    def _model_dims(self) -> list[str] | None:
+        """The posture model's dimension names (asked once, again every few s while absent)."""
+        if self._dims is not None or time.monotonic() - self._dims_checked < MODEL_RETRY_S:
+            return self._dims
+        self._dims_checked = time.monotonic()
+        model = self.settings.posture_model
+        try:
+            info = query(self.session, self.keys.psom_model_get(model), timeout=2.0)
+            self._dims = list(info["dims"])
+        except ServiceError as exc:
+            self._dims_error = (f"the PSOM server does not serve {model!r} ({exc.code}); "
+                                "fingertips only" if exc.status == 404 else
+                                f"the PSOM server did not answer ({exc.code}); fingertips only")
+            self.log.warning("no hand posture: %s", self._dims_error)
+        return self._dims
+
+    # -- queryables -------------------------------------------------------------------------
+    def locate(self, request: Request) -> dict[str, Any]:
+        """Fingertips and posture of the hand image sent with the query."""
+        return self._locate(request.body)
+
+    def latest(self, request: Request) -> dict[str, Any]:
+        camera = self.keys.camera_of_key(request.key, "attention")
+        with self._lock:
+            reply = self._latest.get(camera)
+        if reply is None:
+            self.model.get()
+            raise NotFoundError(f"no hand image of camera {camera!r} processed yet (frames: "
+                                f"{self.frames.counters()})", where="camera")
+        return reply

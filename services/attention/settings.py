@@ -1,0 +1,32 @@
+"""Settings of the attention service, from the environment (``SENSORIMOTOR_ATTENTION_*``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class AttentionSettings(BaseSettings):
+    """Everything the attention service can be told (prefix ``SENSORIMOTOR_ATTENTION_``)."""
+
+    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_ATTENTION_", frozen=True)
+
+    cameras: str = Field("hand", description="comma-separated hand cameras to watch")
+    posture_model: str = Field("hand-posture", description="PSOM model: fingertips -> posture")
+    posture_timeout_s: float = Field(5.0, gt=0, description="wait this long for the PSOM server")
+    model_dir: Path | None = Field(None, description="load a trained zoom cascade from here "
+                                   "(default: the cache, else train and cache)")
+    train_images: int = Field(200, ge=10, le=5000, description="rendered training hands")
+    augment_to: int = Field(800, ge=0, description="augmented training images (0: none)")
+    seed: int = Field(0, description="seed of the training hands and the cascade")
+
+    def recipe(self) -> dict:
+        """What shapes the trained cascade (its cache key)."""
+        return self.model_dump(include={"train_images", "augment_to", "seed"})
+
+
+def load_settings(**overrides) -> AttentionSettings:
+    """The settings from the environment, with explicit ``overrides`` (None values ignored)."""
+    return AttentionSettings(**{k: v for k, v in overrides.items() if v is not None})

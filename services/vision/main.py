@@ -1,0 +1,29 @@
+"""``sensorimotor serve vision``: the vision service as a process (registry entry)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sensorimotor.service.config import ZenohSettings
+from sensorimotor_services.vision.service import VisionService
+from sensorimotor_services.vision.settings import load_settings
+
+DESCRIPTION = ("the vision service: table camera images -> toys named and located on the "
+               "table (Gabor jets, LLM classifier, back-projection)")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--cameras", metavar="LIST",
+                        help="cameras to watch (default table; * for all)")
+    parser.add_argument("--model-dir", type=Path, metavar="DIR",
+                        help="load a trained tabletop vision from DIR (default: the cache "
+                        "$SENSORIMOTOR_CACHE_DIR or ~/.cache/sensorimotor, else train)")
+    parser.add_argument("--train-views", type=int, metavar="N",
+                        help="training views per class when training (default 20)")
+
+
+def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    settings = load_settings(cameras=args.cameras, model_dir=args.model_dir,
+                             train_views_per_class=args.train_views)
+    return VisionService(zenoh_settings, settings).run()

@@ -1,0 +1,154 @@
+"""The vision service: camera images in, recognised and located objects out.
+
+Keys (``<ns>`` the namespace, ``<camera>`` a watched camera, default ``table``):
+
+===============================  ===========================================  ==========
+key                              what (schemas)                               kind
+===============================  ===========================================  ==========
+``<ns>/camera/<camera>/image``   RGB frames with intrinsics and pose          subscribed
+``<ns>/vision/<camera>/objects`` class, confidence, ROI, fixation, position   published
+``<ns>/vision/<camera>/latest``  none -> the last vision-objects (404: none)  queryable
+``<ns>/vision/detect``           camera-image -> vision-objects               queryable
+===============================  ===========================================  ==========
+
+Frames are taken newest first from a one-frame slot per camera
+(:class:`~sensorimotor_services.frames.NewestFrames`): when the pipeline is slower than
+the camera, older frames are dropped and counted (``frames`` in every message). Until
+the model is trained (or loaded) frames are dropped too and ``detect`` answers 503.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import zenoh
+
+from sensorimotor.service import keys as K
+from sensorimotor.service import messages
+from sensorimotor.service.base import Request, Service
+from sensorimotor.service.config import ZenohSettings
+from sensorimotor.service.errors import InvalidMessageError, NotFoundError, ServiceError
+from sensorimotor.vision.tabletop import TabletopDetection, TabletopVision
+from sensorimotor_services.frames import Frame, NewestFrames
+from sensorimotor_services.sensor_messages import decode_image, loads_frame, stamp_ns, vector3
+from sensorimotor_services.trained import Trained
+from sensorimotor_services.vision import training
+from sensorimotor_services.vision.settings import VisionSettings
+
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+def detection_message(d: TabletopDetection) -> dict[str, Any]:
+    return {"class": d.class_name, "confidence": d.confidence, "roi": list(d.roi),
+            "fixation": {"u": d.fixation[0], "v": d.fixation[1]},
+            "centroid": {"u": d.centroid[0], "v": d.centroid[1]}, "area": d.area,
+            "position": vector3(d.position), "height": d.height}
+
+
+class VisionService(Service):
+    """Service ``vision`` (see the module documentation)."""
+
+    name = K.VISION_SERVICE
+
+    def __init__(self, zenoh_settings: ZenohSettings, settings: VisionSettings | None = None):
+        super().__init__(zenoh_settings)
+        self.settings = settings or VisionSettings()
+        s = self.settings
+        self.model: Trained[TabletopVision] = Trained(
+            "vision", s.recipe(), lambda: training.train(s),
+            lambda model, path: model.save(path), TabletopVision.load, s.model_dir)
+        self.frames = NewestFrames(self._process, name="vision-frames")
+        self._latest: dict[str, dict[str, Any]] = {}
+        self._lock = threading.Lock()
+        self._subscribers: list[Any] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+
+    def describe(self) -> str:
+        return f"cameras {self.settings.cameras}, table at z = {self.settings.table_height} m"
+
+    def setup(self) -> None:
+        k = self.keys
+        self.queryable(k.vision_detect(), self.detect, operation=K.OP_DETECT,
+                       request_schema="camera-image", reply_schema="vision-objects")
+        self.queryable(k.vision_latest("*"), self.latest, operation=K.OP_LATEST,
+                       reply_schema="vision-objects")
+        cameras = [c.strip() for c in self.settings.cameras.split(",") if c.strip()]
+        for camera in cameras or ["*"]:
+            self._subscribers.append(self.session.declare_subscriber(
+                k.camera_image(camera), self._on_image))
+        self.frames.start(paused=True)
+        self.model.start(on_ready=lambda _model: self.frames.resume())
+
+    def interrupt(self) -> None:
+        self.frames.stop()
+
+    def teardown(self) -> None:
+        for entity in (*self._subscribers, *self._publishers.values()):
+            entity.undeclare()
+        self._subscribers.clear()
+        self._publishers.clear()
+
+    # -- streams ----------------------------------------------------------------------------
+    def _on_image(self, sample: zenoh.Sample) -> None:
+        """On Zenoh's thread: into the camera's slot, nothing else."""
+        self.frames.offer(Frame(str(sample.key_expr), sample.payload.to_bytes(),
+                                time.time_ns()))
+
+    def _process(self, frame: Frame) -> bool:
+        try:
+            message = messages.validate("camera-image", loads_frame(frame.payload))
+            if message["encoding"] != "rgb8":
+                raise InvalidMessageError("the vision service needs rgb8 images",
+                                          where="encoding")
+            reply = self._recognise(message)
+        except ServiceError as exc:
+            self.log.warning("dropped a frame of %s: %s", frame.key, exc)
+            return False
+        camera = message["camera"]
+        reply["frames"] = self.frames.counters()
+        reply["frames"]["processed"] += 1  # this one
+        reply["latency_ms"] = max((time.time_ns() - stamp_ns(reply["timestamp"])) / 1e6, 0.0)
+        if self.options.validate_replies:
+            messages.validate("vision-objects", reply)
+        with self._lock:
+            self._latest[camera] = reply
+        self._publisher(self.keys.vision_objects(camera)).put(messages.dumps(reply),
+                                                              encoding=JSON)
+        return True
+
+    def _publisher(self, key: str) -> zenoh.Publisher:
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            publisher = self.session.declare_publisher(
+                key, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE)
+            self._publishers[key] = publisher
+        return publisher
+
+    def _recognise(self, message: dict[str, Any]) -> dict[str, Any]:
+        image = decode_image(message, need_camera=True)
+        vision = self.model.get()
+        detections = vision.detect(image.pixels, image.intrinsics, image.rotation,
+                                   image.position, self.settings.table_height)
+        return {"timestamp": message["timestamp"], "camera": message["camera"],
+                "sequence": message["sequence"],
+                "objects": [detection_message(d) for d in detections]}
+
+    # -- queryables -------------------------------------------------------------------------
+    def detect(self, request: Request) -> dict[str, Any]:
+        """Recognise the objects of the image sent with the query."""
+        if request.body["encoding"] != "rgb8":
+            raise InvalidMessageError("the vision service needs rgb8 images", where="encoding")
+        return self._recognise(request.body)
+
+    def latest(self, request: Request) -> dict[str, Any]:
+        camera = self.keys.camera_of_key(request.key, "vision")
+        with self._lock:
+            reply = self._latest.get(camera)
+        if reply is None:
+            self.model.get()  # 503 while training
+            raise NotFoundError(f"no frame of camera {camera!r} processed yet (frames: "
+                                f"{self.frames.counters()})", where="camera")
+        return reply

@@ -1,0 +1,38 @@
+"""Settings of the vision service, from the environment (``SENSORIMOTOR_VISION_*``) by a factory.
+
+The camera geometry it trains for defaults to the arm simulator's table camera.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class VisionSettings(BaseSettings):
+    """Everything the vision service can be told (environment prefix ``SENSORIMOTOR_VISION_``)."""
+
+    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_VISION_", frozen=True)
+
+    cameras: str = Field("table", description="comma-separated cameras to watch, or * for all")
+    table_height: float = Field(0.625, description="z of the table plane (m)")
+    model_dir: Path | None = Field(None, description="load a trained tabletop vision from here "
+                                   "(default: the cache, else train and cache)")
+    train_views_per_class: int = Field(20, ge=2, le=500, description="training views per class")
+    seed: int = Field(0, description="seed of the training layouts")
+    camera_width: int = Field(160, ge=16, le=1024)
+    camera_height: int = Field(120, ge=16, le=1024)
+    camera_fov_deg: float = Field(45.0, gt=1, lt=170)
+    camera_distance: float = Field(0.45, gt=0.05, le=3.0)
+
+    def recipe(self) -> dict:
+        """What shapes the trained model (its cache key)."""
+        return self.model_dump(include={"train_views_per_class", "seed", "camera_width",
+                                        "camera_height", "camera_fov_deg", "camera_distance"})
+
+
+def load_settings(**overrides) -> VisionSettings:
+    """The settings from the environment, with explicit ``overrides`` (None values ignored)."""
+    return VisionSettings(**{k: v for k, v in overrides.items() if v is not None})
