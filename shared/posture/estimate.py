@@ -5,9 +5,9 @@ observed fingertips and the PSOM's fingertip components over the 5-D posture ``s
 posture components of ``w(s)`` are the answer. The search is local, and the map from
 posture to four projected tips has competing minima (mostly the near-mirror pitch, tilted
 towards instead of away from the camera, which projects almost the same tips): a search
-from the one best discrete node ends in the wrong one for about 0.5 % of exact
-observations (paper: "about 3 %"). The remedies measured (``sensorimotor reproduce
-hand-posture`` reports all of them):
+from the one best discrete node ends in the wrong one for 0.4-1 % of exact observations
+(paper: "about 3 %"). The remedies measured (``sensorimotor reproduce hand-posture``
+reports all of them):
 
 - ``"single"``: one start at the best discrete node (the paper's PSOM);
 - ``"multistart"``: start at the ``n_starts`` best discrete nodes, keep the lowest residual;
@@ -16,6 +16,14 @@ hand-posture`` reports all of them):
 - ``"ensemble"``: the paper's suggestion, PSOMs trained on different grids (node insets
   :data:`ENSEMBLE_INSETS`, 243 samples each); every member proposes its one-start
   answer, and the proposal with the lowest residual summed over all members wins.
+
+On 3000 validation hands (seed 321; 3-D fingertip error > 20 mm counted as wrong) with
+exact tips: single 0.43 %, 2 starts 0.17 %, 4 and 8 starts 0.03 % (the same as a search
+started at the true posture), restart at 0.5 px^2 0.03 % with 1.1 searches per query,
+ensemble 0.13 % with three times the samples. With 1 px noise or zoom-located tips
+most residuals are above any useful threshold, so the restart costs about as much as the
+multi-start. Default: 8 starts (1.8 ms per query in a batch, one core), which on
+every input left no search failure, only the wrong postures the tips themselves allow.
 """
 
 from __future__ import annotations
@@ -37,7 +45,7 @@ from sensorimotor.psom import PSOM
 
 REMEDIES = ("single", "multistart", "restart", "ensemble")
 ENSEMBLE_INSETS: tuple[float, ...] = (INSET, 0.04, 0.20)
-RESTART_RESIDUAL = 1.0
+RESTART_RESIDUAL = 0.5
 """Residual (px^2, summed over the 8 tip coordinates) above which ``"restart"`` searches again."""
 
 

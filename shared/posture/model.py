@@ -9,30 +9,34 @@ order and with the names of :data:`DIMS`::
     little_u little_v
 
 Which four fingertips: thumb, index, middle and little. Measured on 3000 validation hands
-(seed 321, exact tips, 3^5 nodes, inset 0.13) for every choice of four:
+(seed 321, postures uniform in the range, 3^5 nodes at :data:`INSET`) for every choice of
+four; "wrong": the five fingertips more than 20 mm off in 3-D
+(:data:`~sensorimotor.posture.metrics.WRONG_POSTURE_MM`):
 
-======================  ====================  ====================  ===================
-fingertips              wrong posture, 1 st.  wrong posture, 8 st.  3-D > 20 mm, 1 px
-======================  ====================  ====================  ===================
-thumb index middle ring 0.93 %                0.17 %                4.4 %
-thumb index middle lit. 0.53 %                0.03 %                2.7 %
-thumb index ring little 0.57 %                0.03 %                3.7 %
-thumb middle ring lit.  1.53 %                0.20 %                4.3 %
-======================  ====================  ====================  ===================
+==========================  ==============  ===============  ===========================
+fingertips                  wrong, 1 start  wrong, 8 starts  wrong, 8 starts, 1 px noise
+==========================  ==============  ===============  ===========================
+thumb index middle ring     0.97 %          0.13 %          4.40 %
+thumb index middle little   0.43 %          0.03 %          2.70 %
+thumb index ring little     0.57 %          0.03 %          3.63 %
+thumb middle ring little    1.67 %          0.13 %          4.13 %
+index middle ring little    2.27 %          0.20 %          12.50 %
+==========================  ==============  ===============  ===========================
 
-("wrong posture": mean 3-D error of the five fingertips > 20 mm; last column with 1 px
-Gaussian noise on the tips.) Thumb and index carry the precision grip, which the other
-fingers barely show; middle and little are the two tips farthest apart across the
-palm, so they see roll and the spread of the open hand best, and the ring tip adds
-little beside them. Without the index finger the grip is confused with the fist.
+(median reprojection error 0.37-0.47 px for all of them on exact tips.) Thumb and index
+carry the precision grip, which the other fingers barely show; middle and little are the
+two tips farthest apart across the palm, so they see roll and the spread of the open hand
+best, and the ring tip adds little beside them. Without the thumb the rotations are
+poorly fixed (noise sensitivity triples).
 
 Nodes: three per axis, equidistant with the border nodes moved inward by
 :data:`INSET` of each axis range (the idea of the C-PSOM's Chebyshev spacing, which moves
-them 6.7 %); mean forward interpolation error over the tips on the validation hands
-(seed 123): 0.86 px equidistant, 0.55 px Chebyshev, 0.47 px at 0.10, 0.46 px at 0.12
-and 0.13, 0.47 px at 0.16. The box of the best-match search is the sampling range of
-the hand model (:class:`~sensorimotor.hand.ParamRanges`), so postures beyond the outer
-nodes are reached by the PSOM's polynomial continuation, never beyond the range.
+them 6.7 %). Mean (99th percentile) forward interpolation error of the four tips on
+3000 validation hands (seed 123): equidistant 0.86 (1.59) px, Chebyshev 0.55 (1.06),
+inset 0.10 0.48 (1.05), 0.12 0.46 (1.23), 0.13 0.46 (1.32), 0.16 0.47 (1.63); 0.12 is
+the compromise between mean and tail. The box of the best-match search is the sampling
+range of the hand model (:class:`~sensorimotor.hand.ParamRanges`), so postures beyond the
+outer nodes are reached by the PSOM's polynomial continuation, never beyond the range.
 """
 
 from __future__ import annotations
