@@ -6,12 +6,13 @@ arranged in the mapping direction the experiment asks for) and predicts ``Y`` fo
 Each peer gets a fair, cheap model selection on its training set only:
 
 - ``knn``: k-nearest neighbours, distance-weighted, k chosen by 3-fold cross-validation;
-- ``mlp``: multilayer perceptron 2 x 64 tanh units, L-BFGS, up to 3000 iterations;
+- ``mlp``: multilayer perceptron 2 x 64 tanh units, L-BFGS, up to 10000 iterations;
 - ``gp``: Gaussian-process regression, constant x anisotropic RBF + white noise kernel,
   hyperparameters by maximum marginal likelihood (2 restarts up to 300 samples, else none:
   each likelihood evaluation costs O(n^3));
 - ``gmr``: Gaussian mixture regression on the joint ``[X, Y]`` (EM, k-means++ start, OAS
-  shrinkage), number of components chosen by 3-fold cross-validation, conditioned on ``X``.
+  shrinkage), number of components (1 to 16) chosen by 3-fold cross-validation, conditioned
+  on ``X``.
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ def _mlp(X, Y, seed):
     from sklearn.neural_network import MLPRegressor
 
     model = MLPRegressor(hidden_layer_sizes=(64, 64), activation="tanh", solver="lbfgs", alpha=1e-6,
-                         max_iter=3000, tol=1e-10, random_state=seed)
+                         max_iter=10000, tol=1e-10, random_state=seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # ConvergenceWarning at max_iter is expected
         model.fit(X, Y)
@@ -119,7 +120,7 @@ def _gmm(a: np.ndarray, b: np.ndarray, k: int, seed: int):
 
 def _gmr(X, Y, seed):
     dim = X.shape[1] + Y.shape[1]
-    ks = [k for k in (1, 2, 4, 8, 16, 32) if k * (dim + 1) <= (2 * len(X)) // 3] or [1]
+    ks = [k for k in (1, 2, 4, 8, 16) if k * (dim + 1) <= (2 * len(X)) // 3] or [1]
     scores = {k: _kfold_rmse(lambda a, b, c, k=k: _gmm(a, b, k, seed)(c), X, Y, seed)
               for k in ks}
     best = min(scores, key=scores.get)
@@ -158,13 +159,18 @@ def fit_predict(method: str, X_train: np.ndarray, Y_train: np.ndarray, X_test: n
     if X_test.ndim != 2 or X_test.shape[1] != X_train.shape[1]:
         raise InvalidInputError(f"X_test must have shape (n, {X_train.shape[1]}), "
                                 f"got {X_test.shape}")
+    from threadpoolctl import threadpool_limits  # installed with scikit-learn
+
     mx, sx = _standardize(X_train)
     my, sy = _standardize(Y_train)
-    t0 = time.perf_counter()
-    predict, params = _PEERS[method]((X_train - mx) / sx, (Y_train - my) / sy, seed)
-    t1 = time.perf_counter()
-    Yz = np.asarray(predict((X_test - mx) / sx)).reshape(len(X_test), -1)
-    t2 = time.perf_counter()
+    # One BLAS thread: these are small matrices, and on a shared 2-core machine OpenBLAS
+    # threads spin against each other (MLP fit measured 154 s CPU with 2 threads, 4.8 s with 1).
+    with threadpool_limits(limits=1):
+        t0 = time.perf_counter()
+        predict, params = _PEERS[method]((X_train - mx) / sx, (Y_train - my) / sy, seed)
+        t1 = time.perf_counter()
+        Yz = np.asarray(predict((X_test - mx) / sx)).reshape(len(X_test), -1)
+        t2 = time.perf_counter()
     return PeerPrediction(method=method, Y_pred=Yz * sy + my, fit_seconds=t1 - t0,
                           predict_seconds_per_query=(t2 - t1) / max(len(X_test), 1),
                           train_samples=len(X_train), params=params)

@@ -12,9 +12,12 @@ validation targets (seed 123, not the experiments' seed 0):
   (theta1..theta3, x, y, z). Mean error about 0.083 mm (Chebyshev 0.092, equidistant 0.118).
   With 3^3 nodes the best inset is 12 % (mean 9.1 mm against 11.4 Chebyshev, 18.7 equidistant).
 - ``redundant-arm``: 5^4 nodes over the paper's box [0,180]x[0,120]x[-120,0]x[-120,0] deg,
-  inset 8 % for theta0 and 4 % for theta1..theta3, 10-D
+  inset 10 % for theta0 (nodes 18..162 deg) and 4 % for theta1..theta3, 10-D
   (:data:`~sensorimotor.kinematics.redundant_arm.ARM_DIMS`). theta0 dominates the error: five
-  nodes over 180 deg interpolate cos/sin coarsely, worst near the borders.
+  nodes over 180 deg interpolate cos/sin coarsely, worst near the borders. On 300 validation
+  targets in front of the arm (theta0 33..138 deg, joint variance 0 reachable) the max error
+  is 0.0075 equidistant, 0.0054 with a 4 % inset on all axes, 0.0035 with this choice; targets
+  within 18 deg of the x-axis lie outside the theta0 node hull and are extrapolated.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from sensorimotor.psom import PSOM, grid_points
 PUMA_IK_INSET = 0.10
 PUMA_POSITION_INSET = 0.04
 PUMA_POSITION_INSETS = {3: 0.12, 5: 0.04}  # per node count, chosen on validation targets
-REDUNDANT_ARM_INSET = (0.08, 0.04, 0.04, 0.04)
+REDUNDANT_ARM_INSET = (0.10, 0.04, 0.04, 0.04)
 
 
 def _fit(nodes: list[np.ndarray], embed: Callable, dims: list[str], box: np.ndarray,
