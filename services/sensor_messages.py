@@ -15,9 +15,8 @@ from typing import Any
 
 import numpy as np
 import pydantic_core
+from scipy.spatial.transform import Rotation
 
-from sensorimotor.scenes.camera import CameraInfo
-from sensorimotor.scenes.projection import camera_pose, pose_quaternion, quaternion_matrix
 from sensorimotor.service.errors import InvalidMessageError
 from sensorimotor.service.messages import stamp
 
@@ -73,9 +72,19 @@ def loads_frame(raw: bytes) -> Any:
         raise InvalidMessageError(f"the frame is not valid JSON: {exc}") from None
 
 
+def rotation_of(quaternion_xyzw) -> np.ndarray:
+    """Rotation matrix (3, 3) of a quaternion (x, y, z, w); refuses non-finite or zero ones."""
+    q = np.asarray(quaternion_xyzw, float)
+    if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
+        raise InvalidMessageError(f"an orientation is 4 finite numbers, not all 0; got "
+                                  f"{q.tolist()}", where="orientation")
+    return Rotation.from_quat(q).as_matrix()
+
+
 def image_message(image: np.ndarray, camera: str, sequence: int, captured_ns: int,
-                  info: CameraInfo | None = None, frame_id: str = "") -> dict[str, Any]:
-    """A ``camera-image`` message of an (H, W, 3) RGB or (H, W) grey uint8 frame."""
+                  info=None, frame_id: str = "") -> dict[str, Any]:
+    """A ``camera-image`` message of an (H, W, 3) RGB or (H, W) grey uint8 frame; ``info``
+    (a :class:`~sensorimotor.scenes.camera.CameraInfo`) adds intrinsics and pose."""
     img = np.ascontiguousarray(image, dtype=np.uint8)
     encoding = "rgb8" if img.ndim == 3 else "mono8"
     message: dict[str, Any] = {
@@ -86,6 +95,8 @@ def image_message(image: np.ndarray, camera: str, sequence: int, captured_ns: in
         "data": base64.b64encode(img.tobytes()).decode("ascii"),
     }
     if info is not None:
+        from sensorimotor.scenes.projection import camera_pose, pose_quaternion
+
         rotation, position = camera_pose(info)
         message["intrinsics"] = {"K": [float(v) for v in info.intrinsics.ravel()],
                                  "fov_deg": float(info.fov_deg)}
@@ -140,7 +151,7 @@ def decode_image(message: dict[str, Any], *, need_camera: bool = False) -> Decod
             raise InvalidMessageError("the intrinsics matrix K is singular or not finite",
                                       where="intrinsics.K")
     if "pose" in message:
-        rotation = quaternion_matrix(quat(message["pose"]["orientation"]))
+        rotation = rotation_of(quat(message["pose"]["orientation"]))
         position = vec(message["pose"]["position"])
     if need_camera and (K is None or rotation is None):
         raise InvalidMessageError("the image needs its camera's intrinsics and pose to be "

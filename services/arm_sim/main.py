@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 
 from sensorimotor.service.config import ZenohSettings
-from sensorimotor_services.arm_sim.service import ArmSimulator
-from sensorimotor_services.arm_sim.settings import load_settings
 
 DESCRIPTION = ("the arm simulator: PUMA 560 and redundant arm beside a toy table in pybullet, "
                "table and hand cameras")
@@ -45,6 +43,10 @@ def up_argv(args: argparse.Namespace) -> list[str]:
 
 
 def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    # imported here: 'sensorimotor --help' and 'up' need only the options above
+    from sensorimotor_services.arm_sim.service import ArmSimulator
+    from sensorimotor_services.arm_sim.settings import load_settings
+
     settings = load_settings(objects=args.objects, scene_seed=args.scene_seed,
                              camera_rate_hz=args.camera_rate, hand_rate_hz=args.hand_rate,
                              state_rate_hz=args.state_rate, max_speed=args.max_speed)

@@ -6,8 +6,6 @@ import argparse
 from pathlib import Path
 
 from sensorimotor.service.config import ZenohSettings
-from sensorimotor_services.attention.service import AttentionService
-from sensorimotor_services.attention.settings import load_settings
 
 DESCRIPTION = ("the attention service: hand images -> fingertips (zoom cascade) -> hand "
                "posture (the PSOM server's hand-posture model)")
@@ -25,6 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    # imported here: 'sensorimotor --help' and 'up' need only the options above
+    from sensorimotor_services.attention.service import AttentionService
+    from sensorimotor_services.attention.settings import load_settings
+
     settings = load_settings(cameras=args.cameras, posture_model=args.posture_model,
                              model_dir=args.model_dir, train_images=args.train_images)
     return AttentionService(zenoh_settings, settings).run()

@@ -20,6 +20,16 @@ def register(subparsers) -> None:
     p.add_argument("--targets", type=int, default=5, help="random target poses (default 5)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.set_defaults(func=completion_demo)
+    from sensorimotor_services.demos import reach
+
+    r = sub.add_parser(
+        "reach", help="perception -> action: see the toys, reach above each with both arms",
+        description="With the system up: the table camera sees the toys, the vision service "
+                    "names and locates them, a PSOM completion turns a target above each into "
+                    "joint angles, the arm simulator moves there; prints per object the class, "
+                    "true class, target and reach errors (mm) and the image-to-command latency.")
+    reach.add_arguments(r)
+    r.set_defaults(func=reach.main)
 
 
 def completion_demo(args) -> int:

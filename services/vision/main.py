@@ -6,8 +6,6 @@ import argparse
 from pathlib import Path
 
 from sensorimotor.service.config import ZenohSettings
-from sensorimotor_services.vision.service import VisionService
-from sensorimotor_services.vision.settings import load_settings
 
 DESCRIPTION = ("the vision service: table camera images -> toys named and located on the "
                "table (Gabor jets, LLM classifier, back-projection)")
@@ -24,6 +22,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    # imported here: 'sensorimotor --help' and 'up' need only the options above
+    from sensorimotor_services.vision.service import VisionService
+    from sensorimotor_services.vision.settings import load_settings
+
     settings = load_settings(cameras=args.cameras, model_dir=args.model_dir,
                              train_views_per_class=args.train_views)
     return VisionService(zenoh_settings, settings).run()

@@ -108,14 +108,31 @@ class TabletopVision:
         return [str(c) for c in self.pipeline.classifier.classes_]
 
     # -- segmentation ----------------------------------------------------------------------
+    def mask(self, image: np.ndarray, grey: np.ndarray | None = None) -> np.ndarray:
+        """The figure mask (H, W) bool, before closing.
+
+        For the colour method (the default) it is :func:`foreground_mask`'s, computed with
+        OpenCV channel minima and maxima: 0.2 ms instead of 3 ms per 160 x 120 frame
+        (numpy reduces over a last axis of 3 slowly).
+        """
+        seg = self.config.segmentation
+        img = np.asarray(image)
+        if seg.method != "colour" or seg.open_px > 0 or img.dtype != np.uint8:
+            return foreground_mask(image, seg)
+        r, g, b = cv2.split(np.ascontiguousarray(img[..., :3]))
+        chroma = cv2.subtract(cv2.max(cv2.max(r, g), b), cv2.min(cv2.min(r, g), b))
+        grey = to_grey(img) if grey is None else grey
+        return (chroma > seg.threshold) | (grey > 2 * seg.threshold)
+
     def blobs(self, image: np.ndarray, grey: np.ndarray | None = None) -> list[Blob]:
         """Blobs of an RGB frame (H, W, 3), largest first (colour mask, then closing)."""
         seg = self.config.segmentation
-        mask = foreground_mask(image, seg)
+        grey = to_grey(image) if grey is None else grey
+        mask = self.mask(image, grey)
         if self.close_px > 0:
             k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.close_px + 1,) * 2)
             mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, k).astype(bool)
-        return find_blobs(image, seg, mask=mask, grey=to_grey(image) if grey is None else grey)
+        return find_blobs(image, seg, mask=mask, grey=grey)
 
     # -- training --------------------------------------------------------------------------
     def fit(self, frames: Iterable[Frame]) -> TabletopVision:

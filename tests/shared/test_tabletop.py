@@ -67,6 +67,17 @@ def test_names_and_locates_unseen_layouts(trained, test_frames):
     assert trained.heights_["mug"] > trained.heights_["domino"] + 0.01  # tall vs flat
 
 
+def test_fast_colour_mask_is_the_segmentation_mask(trained, test_frames):
+    from sensorimotor.vision.segmentation import foreground_mask
+
+    for frame in test_frames[:3]:
+        noisy = np.clip(frame.rgb.astype(int) + np.random.default_rng(0).integers(
+            -40, 40, frame.rgb.shape), 0, 255).astype(np.uint8)
+        for image in (frame.rgb, noisy):
+            assert np.array_equal(trained.mask(image),
+                                  foreground_mask(image, trained.config.segmentation))
+
+
 def test_save_load_gives_the_same_detections(trained, test_frames, tmp_path):
     trained.save(tmp_path / "vision")
     loaded = TabletopVision.load(tmp_path / "vision")
