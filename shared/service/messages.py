@@ -29,6 +29,8 @@ from sensorimotor.service.errors import InvalidMessageError
 SCHEMA_DIR_ENV = "SENSORIMOTOR_SCHEMA_DIR"
 SCHEMA_BASE_URI = "https://sensorimotor.example/schemas/"
 _MAX_INT_DIGITS = 308
+MAX_MESSAGE_CHARS = 300
+"""Longest validation message in an error reply."""
 
 
 # -- where the schemas are -------------------------------------------------------------------
@@ -95,18 +97,28 @@ def validate(name: str, document: Any, *, where: str = "") -> Any:
     The error names the first fault and where it is (``where`` prefixes the path).
     """
     check = validator(name)
-    if check.is_valid(document):
-        return document
-    errors = []
-    for error in check.iter_errors(document):
-        errors.append(error)
-        if len(errors) == 10:
-            break
-    details = [{"where": format_path(e.instance_path, where), "message": e.message}
+    try:
+        if check.is_valid(document):
+            return document
+        errors = []
+        for error in check.iter_errors(document):
+            errors.append(error)
+            if len(errors) == 10:
+                break
+    except ValueError as exc:  # jsonschema-rs: "Recursion limit reached"
+        raise InvalidMessageError(f"does not follow schema {name!r}: the document is nested "
+                                  f"too deeply to check ({exc})", where=where or None) from None
+    details = [{"where": format_path(e.instance_path, where), "message": _short(e.message)}
                for e in errors]
     first = errors[0]
-    raise InvalidMessageError(f"does not follow schema {name!r}: {first.message}",
+    raise InvalidMessageError(f"does not follow schema {name!r}: {_short(first.message)}",
                               where=format_path(first.instance_path, where), details=details)
+
+
+def _short(message: str, limit: int = MAX_MESSAGE_CHARS) -> str:
+    """A validator message cut to ``limit`` characters (it quotes the faulty value whole,
+    which for a huge array would make the error reply as large as the request)."""
+    return message if len(message) <= limit else message[:limit - 3] + "..."
 
 
 def is_valid(name: str, document: Any) -> bool:
