@@ -45,6 +45,7 @@ class PsomServer(Service):
         super().__init__(zenoh_settings, ServiceOptions(
             lanes={FAST: self.settings.workers, SLOW: self.settings.batch_processes, ADMIN: 1},
             max_pending=self.settings.max_pending,
+            max_request_bytes=self.settings.max_request_bytes,
             validate_replies=self.settings.validate_replies))
         self.store = store or ModelStore(
             self.settings.resolved_models_dir(),

@@ -43,6 +43,8 @@ class PsomServerSettings(BaseSettings):
     max_pending: int = Field(512, ge=1, description="queries waiting per lane before "
                              "'overloaded' errors")
     validate_replies: bool = Field(True, description="check each reply against its schema")
+    max_request_bytes: int = Field(64 * 1024 * 1024, ge=1024, description="largest query "
+                                   "payload over Zenoh (413 'payload_too_large' beyond)")
 
     def resolved_models_dir(self) -> Path:
         return self.models_dir if self.models_dir is not None else default_models_dir()

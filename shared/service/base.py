@@ -49,6 +49,7 @@ from sensorimotor.service.errors import (
     InternalServiceError,
     InvalidMessageError,
     OverloadedError,
+    PayloadTooLargeError,
     ServiceError,
     ServiceUnavailableError,
 )
@@ -137,6 +138,8 @@ class ServiceOptions:
     may add its own (e.g. one for uploads, so that they never wait behind a batch)."""
     max_pending: int = 512
     """Queries waiting per lane before new ones get an ``overloaded`` error."""
+    max_request_bytes: int = 64 * 1024 * 1024
+    """Largest query payload; a larger one is answered ``payload_too_large`` unparsed."""
     validate_replies: bool = True
     """Check each reply against its schema before sending it (cheap: jsonschema-rs)."""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -350,6 +353,10 @@ class Service:
                                  ServiceUnavailableError(f"service {self.name} is stopping"))
                 return
             try:
+                if len(raw) > self.options.max_request_bytes:
+                    raise PayloadTooLargeError(
+                        f"the payload has {len(raw)} bytes; {self.name} takes at most "
+                        f"{self.options.max_request_bytes}")
                 if op.parse:
                     request.body = messages.loads(raw)
                     request.parsed = bool(raw)
@@ -421,7 +428,10 @@ class Service:
                 "reply_time": messages.stamp(replied),
                 "latency_ms": (replied - request.received_ns) / 1e6,
             })
-            body = raw if request.parsed else _as_json_text(raw)
+            if len(raw) > self.options.max_request_bytes:
+                body = messages.dumps(f"<{len(raw)} bytes, over the limit: not recorded>")
+            else:
+                body = raw if request.parsed else _as_json_text(raw)
             publisher.put(head[:-1] + b',"request":' + body + b"," + outcome + b"}",
                           encoding=JSON)
         except (zenoh.ZError, ServiceError, ValueError) as exc:
