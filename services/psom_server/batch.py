@@ -50,7 +50,8 @@ def _answer_batch(model: ServedModel, body: Any, validate_replies: bool) -> byte
     """Everything a parsed batch needs, in the batch process: returns the reply bytes."""
     messages.validate("completion-batch-request", body)
     prepared = queries.prepare(model, body["queries"], where="queries")
-    reply = {"results": queries.replies(model, queries.complete(model, prepared))}
+    reply = {"results": queries.replies(model, queries.complete(model, prepared,
+                                                                  where="queries"))}
     if validate_replies:
         messages.validate("completion-batch-reply", reply)
     try:

@@ -100,12 +100,33 @@ def _named(model: ServedModel, query: dict, x: np.ndarray, c: np.ndarray, at: st
                                 where=f"{at}given")
 
 
-def complete(model: ServedModel, prepared: Prepared) -> BatchCompletion:
+def complete(model: ServedModel, prepared: Prepared, where: str = "") -> BatchCompletion:
     """Run the prepared queries on the model: one vectorised call per distinct ``n_starts``.
 
     Rows without ``s0`` start from their best discrete node, which is what the PSOM
     does by default, so that rows with and without a start go in the same call.
+
+    Raises
+    ------
+    InvalidQueryError
+        A completion is not finite: a finite value so far outside the model's range
+        (e.g. 1e170) that the search overflows. It is the query's fault (422), not a
+        reply that breaks its schema (which the base answers as a 500).
     """
+    with np.errstate(over="ignore", invalid="ignore"):
+        result = _complete(model, prepared)
+    finite = (np.isfinite(result.x).all(axis=1) & np.isfinite(result.s).all(axis=1)
+              & np.isfinite(result.residual))
+    if not finite.all():
+        i = int(np.flatnonzero(~finite)[0])
+        raise InvalidQueryError(
+            f"the completion overflowed (not finite): a value is far outside the range of "
+            f"{model.name}; send values of the model's order of magnitude",
+            where=f"{where}[{i}]" if where else None)
+    return result
+
+
+def _complete(model: ServedModel, prepared: Prepared) -> BatchCompletion:
     psom = model.psom
     X, C, S0 = prepared.X, prepared.C, prepared.S0.copy()
     unset = np.isnan(S0).any(axis=1)
