@@ -302,12 +302,29 @@ class RecordingWriter:
         return self._open_next()
 
 
+def _not_json(token: str) -> float:
+    raise ValueError(f"{token} is not a JSON number")
+
+
+def _finite(token: str) -> float:
+    value = float(token)
+    if value in (float("inf"), float("-inf")):
+        raise ValueError(f"{token[:20]} overflows a float")
+    return value
+
+
 def _json_object(payload: bytes) -> dict | None:
-    """``payload`` parsed, if it is UTF-8 JSON whose top level is an object; else None."""
+    """``payload`` parsed, if it is strict UTF-8 JSON whose top level is an object; else None.
+
+    NaN, Infinity and numbers beyond float range are not JSON (a reader would refuse the
+    record), and a payload nested too deeply to parse is no object either: such payloads
+    are kept as raw payloads. (A deeply nested one used to raise RecursionError here,
+    which ended the recorder's writer thread.)
+    """
     if not payload.lstrip()[:1] == b"{":
         return None
     try:
-        document = json.loads(payload)
-    except (UnicodeDecodeError, json.JSONDecodeError):
+        document = json.loads(payload, parse_constant=_not_json, parse_float=_finite)
+    except (UnicodeDecodeError, ValueError, RecursionError):
         return None
     return document if isinstance(document, dict) else None
