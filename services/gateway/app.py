@@ -15,7 +15,14 @@ from sensorimotor_services.gateway import handlers
 from sensorimotor_services.gateway.deps import require_token
 from sensorimotor_services.gateway.link import ZenohLink
 from sensorimotor_services.gateway.middleware import GatewayMiddleware
-from sensorimotor_services.gateway.routes import completions, health, models
+from sensorimotor_services.gateway.routes import (
+    arms,
+    attention,
+    completions,
+    health,
+    models,
+    vision,
+)
 from sensorimotor_services.gateway.settings import GatewaySettings
 
 log = logging.getLogger("sensorimotor.service.gateway")
@@ -60,6 +67,8 @@ def create_app(settings: GatewaySettings, zenoh_settings: ZenohSettings, *,
     protected = [Depends(require_token)]
     app.include_router(models.router, dependencies=protected)
     app.include_router(completions.router, dependencies=protected)
+    for sensor_routes in (arms, vision, attention):
+        app.include_router(sensor_routes.router, dependencies=protected)
     app.add_middleware(GatewayMiddleware, settings=settings,
                        link_of=lambda scope: link if link.session is not None else None)
     return app
