@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet
+
 from sensorimotor.kinematics.urdf import TOOL_LINK_INDEX, write_urdf
 
 
@@ -119,7 +120,8 @@ class BulletArm:
                 kwargs["jointDamping"] = [settings.joint_damping] * self.n_joints
             t0 = time.perf_counter()
             sol = pybullet.calculateInverseKinematics(
-                self.body, self.tool_link, target.tolist(), maxNumIterations=settings.max_iterations,
+                self.body, self.tool_link, target.tolist(),
+                maxNumIterations=settings.max_iterations,
                 residualThreshold=settings.residual_threshold, physicsClientId=self.client,
                 **kwargs,
             )

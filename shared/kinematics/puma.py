@@ -17,6 +17,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+
 from sensorimotor.kinematics.joints import as_joint_batch, squeeze_if
 
 N_JOINTS = 6

@@ -22,6 +22,7 @@ axis represents them exactly; only x, y, z are approximated.
 from __future__ import annotations
 
 import numpy as np
+
 from sensorimotor.kinematics.joints import as_joint_batch
 
 N_JOINTS = 4

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from sensorimotor.kinematics import puma, redundant_arm
 from sensorimotor.kinematics.errors import UnknownArmError
 

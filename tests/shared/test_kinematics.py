@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+
 from sensorimotor.kinematics import puma, urdf
 from sensorimotor.kinematics import redundant_arm as ra
 from sensorimotor.kinematics.bullet import BulletArm
