@@ -46,6 +46,38 @@ services:
       - router
       - psom
 
+  arm-sim:
+    <<: *sensorimotor
+    command: ["sensorimotor", "serve", "arm-sim", "--connect", "tcp/router:7447", "--mode",
+              "client"]
+    depends_on:
+      - router
+
+  vision:
+    <<: *sensorimotor
+    command: ["sensorimotor", "serve", "vision", "--connect", "tcp/router:7447", "--mode",
+              "client"]
+    environment:
+      SENSORIMOTOR_NAMESPACE: sensorimotor
+      SENSORIMOTOR_CACHE_DIR: /data/cache  # the trained classifier, kept across restarts
+    volumes:
+      - cache:/data/cache
+    depends_on:
+      - router
+
+  attention:
+    <<: *sensorimotor
+    command: ["sensorimotor", "serve", "attention", "--connect", "tcp/router:7447", "--mode",
+              "client"]
+    environment:
+      SENSORIMOTOR_NAMESPACE: sensorimotor
+      SENSORIMOTOR_CACHE_DIR: /data/cache  # the trained zoom cascade
+    volumes:
+      - cache:/data/cache
+    depends_on:
+      - router
+      - psom
+
   # Only with `docker compose --profile record up`: everything into an MCAP file.
   recorder:
     <<: *sensorimotor
@@ -60,3 +92,4 @@ services:
 volumes:
   models:
   recordings:
+  cache:

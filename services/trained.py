@@ -13,6 +13,7 @@ Cache folder: ``$SENSORIMOTOR_CACHE_DIR``, else ``$XDG_CACHE_HOME/sensorimotor``
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import logging
 import os
@@ -39,6 +40,18 @@ def cache_root() -> Path:
         return Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "sensorimotor"
+
+
+def code_digest(*modules: str) -> str:
+    """A hash of the source files of ``modules`` (dotted names): the code that trains a model
+    is part of its recipe, so a changed training code never loads a stale cached model."""
+    digest = hashlib.sha256()
+    for name in modules:
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.origin is None:
+            raise ModuleNotFoundError(f"no module {name}")
+        digest.update(name.encode() + b"\0" + Path(spec.origin).read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def cache_path(kind: str, recipe: dict[str, Any]) -> Path:

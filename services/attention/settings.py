@@ -7,6 +7,13 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+TRAINING_CODE = ("sensorimotor.zoom.cascade", "sensorimotor.zoom.features",
+                 "sensorimotor.zoom.augment", "sensorimotor.zoom.config",
+                 "sensorimotor.llm.estimators", "sensorimotor.hand.render",
+                 "sensorimotor.hand.dataset", "sensorimotor.hand.postures",
+                 "sensorimotor_services.attention.training")
+"""Modules whose code shapes the trained cascade (part of its cache key)."""
+
 
 class AttentionSettings(BaseSettings):
     """Everything the attention service can be told (prefix ``SENSORIMOTOR_ATTENTION_``)."""
@@ -23,8 +30,11 @@ class AttentionSettings(BaseSettings):
     seed: int = Field(0, description="seed of the training hands and the cascade")
 
     def recipe(self) -> dict:
-        """What shapes the trained cascade (its cache key)."""
-        return self.model_dump(include={"train_images", "augment_to", "seed"})
+        """What shapes the trained cascade (its cache key): these settings and the code."""
+        from sensorimotor_services.trained import code_digest
+
+        return {**self.model_dump(include={"train_images", "augment_to", "seed"}),
+                "code": code_digest(*TRAINING_CODE)}
 
 
 def load_settings(**overrides) -> AttentionSettings:

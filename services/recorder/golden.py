@@ -27,6 +27,7 @@ from sensorimotor.service.client import query
 from sensorimotor.service.config import open_session, remote_settings
 from sensorimotor.service.errors import ServiceError
 from sensorimotor.service.keys import DEFAULT_NAMESPACE, Keys
+from sensorimotor_services.demos.reach import Constraint, ReachDemo, ReachOptions
 from sensorimotor_services.recorder.system import LocalSystem
 
 NAMESPACE = DEFAULT_NAMESPACE
@@ -47,6 +48,13 @@ class Zenoh:
 
     key: Callable[[Keys], str]
     body: Any = None
+
+
+@dataclass(frozen=True)
+class Demo:
+    """A run of ``sensorimotor demo reach`` with ``options`` (its exchanges are the set)."""
+
+    options: ReachOptions
 
 
 # A reachable PUMA hand position (the one the README's curl uses).
@@ -104,7 +112,25 @@ SETS: dict[str, list[Http | Zenoh]] = {
         Http("DELETE", "/v1/models/golden-square"),
         Http("POST", "/v1/models/golden-square/complete", {"given": {"u": 0.3, "v": 0.8}}),
     ],
+    # The closed loop, short: two toys, each reached by both arms (parks, completions,
+    # moves, the scene and arm queries; camera frames and vision objects ride along).
+    "reach-demo": [
+        Demo(ReachOptions(max_objects=2, constraint=Constraint("joint_variance", 0.0, 0.01))),
+    ],
 }
+
+SYSTEMS: dict[str, tuple[str, dict[str, str]]] = {
+    "psom-http": ("psom,gateway,recorder", {}),
+    "psom-zenoh": ("psom,gateway,recorder", {}),
+    "psom-models-http": ("psom,gateway,recorder", {}),
+    # the default scene (a replay's simulator must hold the same toys); a slow camera and
+    # arm state, no hand camera: a small file
+    "reach-demo": ("psom,gateway,recorder,arm-sim,vision", {
+        "SENSORIMOTOR_ARM_SIM_CAMERA_RATE_HZ": "1", "SENSORIMOTOR_ARM_SIM_STATE_RATE_HZ": "1",
+        "SENSORIMOTOR_ARM_SIM_HAND_RATE_HZ": "0"}),
+}
+"""The services (``up --services``) and environment each set is recorded with; a replay
+needs the same services (:func:`recorded_services`)."""
 
 
 def make_golden(name: str, out_dir: str | Path) -> Path:
@@ -113,20 +139,23 @@ def make_golden(name: str, out_dir: str | Path) -> Path:
     path = Path(out_dir) / f"{name}.mcap"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.unlink(missing_ok=True)
-    with LocalSystem(NAMESPACE, record=path) as system:
+    services, env = SYSTEMS.get(name, (None, {}))
+    with LocalSystem(NAMESPACE, services=services, record=path, extra_env=env) as system:
         _send(steps, system)
     _check_complete(path, steps)
     write_expected(path)
     return path
 
 
-def _send(steps: list[Http | Zenoh], system: LocalSystem) -> None:
+def _send(steps: list[Http | Zenoh | Demo], system: LocalSystem) -> None:
     keys = Keys(NAMESPACE)
     with httpx.Client(base_url=system.gateway_url, timeout=60.0) as http, \
             open_session(remote_settings(system.endpoint, NAMESPACE)) as session:
         for step in steps:
             if isinstance(step, Http):
                 http.request(step.method, step.path, json=step.body)
+            elif isinstance(step, Demo):
+                ReachDemo(session, keys, step.options, progress=None).run()
             else:
                 try:
                     query(session, step.key(keys), step.body, timeout=60.0)
@@ -134,7 +163,7 @@ def _send(steps: list[Http | Zenoh], system: LocalSystem) -> None:
                     pass  # error replies are part of the set; the recording has them
 
 
-def _check_complete(path: Path, steps: list[Http | Zenoh]) -> None:
+def _check_complete(path: Path, steps: list[Http | Zenoh | Demo]) -> None:
     recording = open_recording(path, require_complete=True)
     http = sum(m.topic.endswith("/gateway/http") for m in recording.messages)
     zenoh_direct = sum(isinstance(s, Zenoh) for s in steps)
@@ -163,6 +192,14 @@ def write_expected(path: Path) -> Path:
     target = path.with_suffix(".json")
     target.write_text(json.dumps(expected_records(path), indent=1) + "\n")
     return target
+
+
+def recorded_services(path: str | Path) -> set[str] | None:
+    """The services a recording was made with (``up --services``), None if it does not say
+    (then every service ``up`` starts by default)."""
+    system = open_recording(path).metadata.get("configuration", {}).get("system") or "{}"
+    services = (json.loads(system) if isinstance(system, str) else system).get("services")
+    return {s.strip() for s in services.split(",") if s.strip()} if services else None
 
 
 def golden_files(directory: str | Path) -> Iterator[Path]:

@@ -16,6 +16,14 @@ TOPIC_RULES: tuple[tuple[str, str], ...] = (
     # (key expression under the namespace, schema name in schemas/)
     ("exchange/**", "exchange"),
     ("gateway/http", "http-exchange"),
+    ("arm/*/state", "arm-state"),
+    ("arm/*/joints/cmd", "arm-joint-command"),
+    ("arm/*/joints/rejected", "arm-joint-rejection"),
+    ("camera/*/image", "camera-image"),
+    ("scene/hand", "hand-truth"),
+    ("vision/*/objects", "vision-objects"),
+    ("attention/*/fingertips", "fingertips"),
+    ("attention/*/posture", "hand-posture"),
 )
 
 

@@ -10,6 +10,14 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+TRAINING_CODE = ("sensorimotor.vision.tabletop", "sensorimotor.vision.pipeline",
+                 "sensorimotor.vision.features", "sensorimotor.vision.gabor",
+                 "sensorimotor.vision.segmentation", "sensorimotor.llm.estimators",
+                 "sensorimotor.scenes.layout", "sensorimotor.scenes.toys",
+                 "sensorimotor.scenes.shapes", "sensorimotor.scenes.footprint",
+                 "sensorimotor_services.vision.training")
+"""Modules whose code shapes the trained vision (part of its cache key)."""
+
 
 class VisionSettings(BaseSettings):
     """Everything the vision service can be told (environment prefix ``SENSORIMOTOR_VISION_``)."""
@@ -28,9 +36,13 @@ class VisionSettings(BaseSettings):
     camera_distance: float = Field(0.45, gt=0.05, le=3.0)
 
     def recipe(self) -> dict:
-        """What shapes the trained model (its cache key)."""
-        return self.model_dump(include={"train_views_per_class", "seed", "camera_width",
-                                        "camera_height", "camera_fov_deg", "camera_distance"})
+        """What shapes the trained model (its cache key): these settings and the code."""
+        from sensorimotor_services.trained import code_digest
+
+        return {**self.model_dump(include={"train_views_per_class", "seed", "camera_width",
+                                           "camera_height", "camera_fov_deg",
+                                           "camera_distance"}),
+                "code": code_digest(*TRAINING_CODE)}
 
 
 def load_settings(**overrides) -> VisionSettings:
