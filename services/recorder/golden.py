@@ -112,10 +112,10 @@ SETS: dict[str, list[Http | Zenoh]] = {
         Http("DELETE", "/v1/models/golden-square"),
         Http("POST", "/v1/models/golden-square/complete", {"given": {"u": 0.3, "v": 0.8}}),
     ],
-    # The closed loop, short: two toys, each reached by both arms (parks, completions,
+    # The closed loop, short: one toy, reached by both arms (parks, completions,
     # moves, the scene and arm queries; camera frames and vision objects ride along).
     "reach-demo": [
-        Demo(ReachOptions(max_objects=2, constraint=Constraint("joint_variance", 0.0, 0.01))),
+        Demo(ReachOptions(max_objects=1, constraint=Constraint("joint_variance", 0.0, 0.01))),
     ],
 }
 
