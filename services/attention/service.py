@@ -85,7 +85,7 @@ class AttentionService(Service):
         self._latest: dict[str, dict[str, Any]] = {}
         self._lock = threading.Lock()
         self._subscribers: list[Any] = []
-        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._outputs: dict[str, zenoh.Publisher] = {}
         self._dims: list[str] | None = None
         self._dims_error = ""
         self._dims_checked = -1e9
@@ -109,10 +109,10 @@ class AttentionService(Service):
         self.frames.stop()
 
     def teardown(self) -> None:
-        for entity in (*self._subscribers, *self._publishers.values()):
+        for entity in (*self._subscribers, *self._outputs.values()):
             entity.undeclare()
         self._subscribers.clear()
-        self._publishers.clear()
+        self._outputs.clear()
 
     # -- streams ----------------------------------------------------------------------------
     def _on_image(self, sample: zenoh.Sample) -> None:
@@ -142,12 +142,12 @@ class AttentionService(Service):
         return True
 
     def _put(self, key: str, document: dict[str, Any]) -> None:
-        publisher = self._publishers.get(key)
+        publisher = self._outputs.get(key)
         if publisher is None:
             publisher = self.session.declare_publisher(
                 key, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK,
                 reliability=zenoh.Reliability.RELIABLE)
-            self._publishers[key] = publisher
+            self._outputs[key] = publisher
         publisher.put(messages.dumps(document), encoding=JSON)
 
     # -- the work ---------------------------------------------------------------------------

@@ -63,7 +63,7 @@ class VisionService(Service):
         self._latest: dict[str, dict[str, Any]] = {}
         self._lock = threading.Lock()
         self._subscribers: list[Any] = []
-        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._outputs: dict[str, zenoh.Publisher] = {}
 
     def describe(self) -> str:
         return f"cameras {self.settings.cameras}, table at z = {self.settings.table_height} m"
@@ -85,10 +85,10 @@ class VisionService(Service):
         self.frames.stop()
 
     def teardown(self) -> None:
-        for entity in (*self._subscribers, *self._publishers.values()):
+        for entity in (*self._subscribers, *self._outputs.values()):
             entity.undeclare()
         self._subscribers.clear()
-        self._publishers.clear()
+        self._outputs.clear()
 
     # -- streams ----------------------------------------------------------------------------
     def _on_image(self, sample: zenoh.Sample) -> None:
@@ -119,12 +119,12 @@ class VisionService(Service):
         return True
 
     def _publisher(self, key: str) -> zenoh.Publisher:
-        publisher = self._publishers.get(key)
+        publisher = self._outputs.get(key)
         if publisher is None:
             publisher = self.session.declare_publisher(
                 key, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK,
                 reliability=zenoh.Reliability.RELIABLE)
-            self._publishers[key] = publisher
+            self._outputs[key] = publisher
         return publisher
 
     def _recognise(self, message: dict[str, Any]) -> dict[str, Any]:

@@ -1,0 +1,150 @@
+"""The attention service against real processes: fingertips of the hand camera near the truth,
+the posture from the PSOM server's hand-posture model (or, without it, fingertips and the
+reason), locate and latest, its HTTP routes."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import httpx
+import numpy as np
+import pytest
+
+from sensorimotor.hand import HandRenderer
+from sensorimotor.service import messages
+from sensorimotor.service.client import query
+from sensorimotor.service.errors import InvalidMessageError
+from sensorimotor_services.attention.service import posture_query
+from sensorimotor_services.sensor_messages import image_message
+from sensorimotor_services.trained import CACHE_ENV
+
+TRAIN_ENV = {"SENSORIMOTOR_ATTENTION_TRAIN_IMAGES": "120",
+             "SENSORIMOTOR_ATTENTION_AUGMENT_TO": "360"}
+
+
+class Collect:
+    def __init__(self, session, key: str) -> None:
+        self.items: list[dict] = []
+        self.cond = threading.Condition()
+        self.sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample) -> None:
+        with self.cond:
+            self.items.append(json.loads(sample.payload.to_bytes()))
+            self.cond.notify_all()
+
+    def wait(self, n: int, timeout: float = 120.0) -> list[dict]:
+        with self.cond:
+            assert self.cond.wait_for(lambda: len(self.items) >= n, timeout), len(self.items)
+            return list(self.items)
+
+
+@pytest.fixture(scope="module")
+def att(new_system, tools, tmp_path_factory):
+    system = new_system(tmp_path_factory.mktemp("attention"))
+    env = {CACHE_ENV: str(tmp_path_factory.getbasetemp() / "model-cache"), **TRAIN_ENV}
+    procs = []
+    try:
+        system.start_router()
+        system.start_psom()
+        system.truth = Collect(system.session, system.keys.scene_hand())
+        system.tips = Collect(system.session, system.keys.attention_fingertips("hand"))
+        system.postures = Collect(system.session, system.keys.attention_posture("hand"))
+        procs.append(tools.spawn("serve", "arm-sim", *system.common(), "--camera-rate", "0",
+                                 "--hand-rate", "8", "--state-rate", "0"))
+        procs.append(tools.spawn("serve", "attention", *system.common(), env=env))
+        system.wait_alive("arm-sim", procs[0])
+        system.wait_alive("attention", procs[1])
+        system.start_gateway()
+        system.env_attention = env
+        yield system
+    finally:
+        for process in reversed(procs):
+            tools.stop(process)
+        system.close()
+
+
+def test_fingertips_follow_the_hand_and_the_posture_comes_from_the_psom(att):
+    tips = att.tips.wait(12)
+    truth = {t["sequence"]: t for t in att.truth.wait(12)}
+    errors = []
+    for message in tips:
+        messages.validate("fingertips", message)
+        t = truth.get(message["sequence"])
+        if t is None:
+            continue
+        for found, true in zip(message["fingertips"], t["fingertips"], strict=True):
+            assert found["finger"] == true["finger"]
+            if true["visible"]:
+                errors.append(np.hypot(found["u"] - true["u"], found["v"] - true["v"]))
+    assert len(errors) >= 20 and np.median(errors) < 3.0, np.round(errors, 1)
+    postures = att.postures.wait(12)
+    for p in postures:
+        messages.validate("hand-posture", p)
+    good = [p for p in postures if p["posture"] is not None]
+    assert good, postures[-1]
+    assert set(good[-1]["posture"]) == {"open", "fist", "grip", "roll", "pitch"}
+    frames = tips[-1]["frames"]
+    assert frames["processed"] >= 12 and frames["received"] >= frames["processed"]
+
+
+def hand_image(sequence: int = 0, params=(0.6, 0.2, 0.3, 0.1, -0.1)) -> dict:
+    with HandRenderer() as renderer:
+        image, _, _ = renderer.render(np.asarray(params))
+    return image_message(image, "hand", sequence, time.time_ns())
+
+
+def test_locate_and_latest(att):
+    reply = query(att.session, att.keys.attention_locate(), hand_image(), timeout=30)
+    messages.validate("attention-locate-reply", reply)
+    assert len(reply["fingertips"]["fingertips"]) == 5
+    assert reply["posture"]["posture"]["open"] == pytest.approx(0.6, abs=0.35)
+    latest = query(att.session, att.keys.attention_latest("hand"), timeout=30)
+    assert latest["fingertips"]["camera"] == "hand"
+    wrong = image_message(np.zeros((40, 40), np.uint8), "hand", 0, time.time_ns())
+    with pytest.raises(InvalidMessageError, match="80 x 80"):
+        query(att.session, att.keys.attention_locate(), wrong, timeout=30)
+    rgb = image_message(np.zeros((80, 80, 3), np.uint8), "hand", 0, time.time_ns())
+    with pytest.raises(InvalidMessageError, match="mono8"):
+        query(att.session, att.keys.attention_locate(), rgb, timeout=30)
+
+
+def test_http_routes(att):
+    with httpx.Client(base_url=att.url, timeout=30.0) as http:
+        r = http.get("/v1/attention/hand/latest")
+        assert r.status_code == 200 and len(r.json()["fingertips"]["fingertips"]) == 5
+        assert http.get("/v1/attention/eye/latest").status_code == 404
+        r = http.post("/v1/attention/locate", json=hand_image())
+        assert r.status_code == 200 and r.json()["posture"]["model"] == "hand-posture"
+        r = http.post("/v1/attention/locate", json={**hand_image(), "sequence": -1})
+        assert r.status_code == 422
+
+
+def test_without_the_posture_model_fingertips_still_come_with_the_reason(att, tools):
+    namespace = att.namespace + "-bare"  # same router, no PSOM server in this namespace
+    process = tools.spawn("serve", "attention", "--connect", att.endpoint, "--namespace",
+                          namespace, "--log-level", "WARNING", env=att.env_attention)
+    try:
+        from sensorimotor.service.client import AliveServices
+        from sensorimotor.service.keys import Keys
+
+        with AliveServices(att.session, Keys(namespace)) as alive:
+            assert alive.wait_for(["attention"], 60)
+        reply = query(att.session, Keys(namespace).attention_locate(), hand_image(), timeout=30)
+        assert len(reply["fingertips"]["fingertips"]) == 5
+        assert reply["posture"]["posture"] is None
+        assert "fingertips only" in reply["posture"]["reason"]
+    finally:
+        assert tools.stop(process) == 0
+
+
+def test_posture_query_uses_the_models_fingertip_dimensions():
+    tips = np.arange(10, dtype=float).reshape(5, 2)
+    dims = ["open", "fist", "grip", "roll", "pitch", "thumb_u", "thumb_v", "little_u",
+            "little_v"]
+    assert posture_query(dims, tips) == {"given": {"thumb_u": 0.0, "thumb_v": 1.0,
+                                                   "little_u": 8.0, "little_v": 9.0}}
+    with pytest.raises(InvalidMessageError):
+        posture_query(["a", "b"], tips)

@@ -1,0 +1,215 @@
+"""The vision service against real processes: the table camera's toys named and located, frames
+dropped newest-wins with counters, the detect and latest queryables, its HTTP routes; the
+frame slot and the trained-model holder on their own."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import httpx
+import numpy as np
+import pytest
+
+from sensorimotor.service import messages
+from sensorimotor.service.client import query
+from sensorimotor.service.errors import InvalidMessageError, ServiceUnavailableError
+from sensorimotor_services.frames import Frame, NewestFrames
+from sensorimotor_services.sensor_messages import stamp_ns, vec
+from sensorimotor_services.trained import CACHE_ENV, Trained
+
+TRAIN_ENV = {"SENSORIMOTOR_VISION_TRAIN_VIEWS_PER_CLASS": "10"}
+
+
+def cache_dir(tmp_path_factory):
+    """One cache for the session, so that the small model is trained once."""
+    return str(tmp_path_factory.getbasetemp() / "model-cache")
+
+
+class Latest:
+    def __init__(self, session, key: str) -> None:
+        self.messages: list[dict] = []
+        self.cond = threading.Condition()
+        self.sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample) -> None:
+        with self.cond:
+            self.messages.append(json.loads(sample.payload.to_bytes()))
+            self.cond.notify_all()
+
+    def wait(self, predicate, timeout: float = 120.0) -> dict:
+        with self.cond:
+            found: list[dict] = []
+
+            def ready():
+                found[:] = [m for m in self.messages if predicate(m)]
+                return bool(found)
+            assert self.cond.wait_for(ready, timeout), "no such message in time"
+            return found[-1]
+
+
+@pytest.fixture(scope="module")
+def vis(new_system, tools, tmp_path_factory):
+    system = new_system(tmp_path_factory.mktemp("vision"))
+    env = {CACHE_ENV: cache_dir(tmp_path_factory), **TRAIN_ENV}
+    procs = []
+    try:
+        system.start_router()
+        procs.append(tools.spawn("serve", "arm-sim", *system.common(), "--camera-rate", "5",
+                                 "--hand-rate", "0", "--state-rate", "0"))
+        procs.append(tools.spawn("serve", "vision", *system.common(), "--cameras",
+                                 "table,burst", env=env))
+        system.wait_alive("arm-sim", procs[0])
+        system.wait_alive("vision", procs[1])
+        system.start_gateway()
+        system.objects = Latest(system.session, system.keys.vision_objects("table"))
+        yield system
+    finally:
+        for process in reversed(procs):
+            tools.stop(process)
+        system.close()
+
+
+def test_every_toy_is_named_and_located(vis):
+    truth = query(vis.session, vis.keys.scene_objects())["objects"]
+    message = vis.objects.wait(lambda m: len(m["objects"]) == len(truth))
+    messages.validate("vision-objects", message)
+    for toy in truth:
+        seen = min(message["objects"], key=lambda d: np.linalg.norm(
+            vec(d["position"]) - vec(toy["position"])))
+        assert seen["class"] == toy["class"]
+        assert np.linalg.norm(vec(seen["position"]) - vec(toy["position"])) < 6e-3
+        assert seen["position"]["z"] == pytest.approx(0.625)
+    counters = message["frames"]
+    assert counters["processed"] >= 1 and counters["received"] >= counters["processed"]
+    assert 0 < message["latency_ms"] < 5000
+
+
+def table_frame(vis) -> dict:
+    after = time.time_ns()
+    got = {}
+    done = threading.Event()
+
+    def on(sample):
+        doc = json.loads(sample.payload.to_bytes())
+        if stamp_ns(doc["timestamp"]) > after and not done.is_set():
+            got["image"] = doc
+            done.set()
+    sub = vis.session.declare_subscriber(vis.keys.camera_image("table"), on)
+    try:
+        assert done.wait(30)
+    finally:
+        sub.undeclare()
+    return got["image"]
+
+
+def test_a_burst_is_dropped_newest_wins_and_counted(vis):
+    image = {**table_frame(vis), "camera": "burst"}
+    burst = Latest(vis.session, vis.keys.vision_objects("burst"))
+    key = vis.keys.camera_image("burst")
+    for sequence in range(40):
+        vis.session.put(key, messages.dumps({**image, "sequence": sequence}))
+    last = burst.wait(lambda m: m["sequence"] == 39, timeout=60)
+    frames = last["frames"]
+    assert frames["dropped"] > 0, frames  # 40 frames back to back: most were replaced
+    seen = [m["sequence"] for m in burst.messages]
+    assert seen == sorted(seen) and len(seen) < 40
+    counted = frames["processed"] + frames["dropped"] + frames["failed"]
+    assert counted <= frames["received"]  # the rest is still in its slot or being processed
+    burst.sub.undeclare()
+
+
+def test_detect_answers_what_the_stream_publishes(vis):
+    image = table_frame(vis)
+    reply = query(vis.session, vis.keys.vision_detect(), image, timeout=30)
+    streamed = vis.objects.wait(lambda m: m["sequence"] == image["sequence"], timeout=30)
+    assert reply["objects"] == streamed["objects"]
+    for bad, where in (({**image, "data": image["data"][:-8]}, "data"),
+                       ({**image, "encoding": "mono8", "step": 160}, "encoding"),
+                       ({**image, "step": 100}, "step")):
+        with pytest.raises(InvalidMessageError) as info:
+            query(vis.session, vis.keys.vision_detect(), bad, timeout=30)
+        assert info.value.where == where
+    no_pose = {k: v for k, v in image.items() if k != "pose"}
+    with pytest.raises(InvalidMessageError, match="intrinsics and pose"):
+        query(vis.session, vis.keys.vision_detect(), no_pose, timeout=30)
+
+
+def test_http_routes(vis):
+    image = table_frame(vis)
+    with httpx.Client(base_url=vis.url, timeout=30.0) as http:
+        r = http.get("/v1/vision/table/objects")
+        assert r.status_code == 200 and r.json()["camera"] == "table"
+        r = http.get("/v1/vision/attic/objects")
+        assert r.status_code == 404 and "attic" in r.json()["error"]["message"]
+        r = http.post("/v1/vision/detect", json=image)
+        assert r.status_code == 200 and len(r.json()["objects"]) == 4
+        r = http.post("/v1/vision/detect", json={**image, "width": "160"})
+        assert r.status_code == 422 and r.json()["error"]["where"] == "width"
+        r = http.post("/v1/vision/detect", json={**image, "data": "!!"})
+        assert r.status_code == 422
+
+
+def test_newest_frames_drop_what_waits_and_count_everything():
+    taken, release = threading.Event(), threading.Event()
+    seen: list[str] = []
+
+    def process(frame: Frame) -> bool:
+        if frame.payload == b"0":
+            taken.set()
+            release.wait(10)
+        seen.append(frame.payload.decode())
+        return frame.payload != b"bad"
+
+    frames = NewestFrames(process)
+    frames.start(paused=True)
+    frames.offer(Frame("a", b"early", 0))  # paused (e.g. untrained): dropped
+    frames.resume()
+    frames.offer(Frame("a", b"0", 0))
+    assert taken.wait(5)  # the worker holds "0"
+    for i in range(1, 6):
+        frames.offer(Frame("a", str(i).encode(), 0))  # 1..4 are replaced by the next
+    frames.offer(Frame("b", b"bad", 0))
+    release.set()
+    deadline = time.monotonic() + 5
+    while sum(frames.counters()[k] for k in ("processed", "failed")) < 3:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    frames.stop()
+    assert seen == ["0", "5", "bad"]
+    assert frames.counters() == {"received": 8, "processed": 2, "dropped": 5, "failed": 1}
+
+
+def test_trained_model_is_unavailable_until_ready_then_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    gate = threading.Event()
+    calls = []
+
+    def train():
+        gate.wait(10)
+        calls.append(1)
+        return {"weights": [1, 2]}
+
+    def save(model, folder):
+        (folder / "m.json").write_text(json.dumps(model))
+
+    def load(folder):
+        return json.loads((folder / "m.json").read_text())
+
+    first = Trained("test", {"n": 1}, train, save, load)
+    first.start()
+    with pytest.raises(ServiceUnavailableError, match="still training"):
+        first.get()
+    gate.set()
+    assert first.ready.wait(10) and first.get() == {"weights": [1, 2]}
+    second = Trained("test", {"n": 1}, train, save, load)
+    second.start()
+    assert second.ready.wait(10) and second.get() == {"weights": [1, 2]}
+    assert calls == [1] and second.source.startswith("cache")
+    other = Trained("test", {"n": 2}, lambda: (_ for _ in ()).throw(ValueError("no data")),
+                    save, load)
+    other.start()
+    assert other.ready.wait(10)
+    with pytest.raises(ServiceUnavailableError, match="no data"):
+        other.get()
