@@ -34,6 +34,7 @@ from sensorimotor.service.errors import (
     error_from_body,
 )
 from sensorimotor_services.psom_server import queries
+from sensorimotor_services.psom_server.settings import ModelLimits
 from sensorimotor_services.psom_server.store import ServedModel
 
 log = logging.getLogger("sensorimotor.service.psom.batch")
@@ -46,10 +47,11 @@ class BatchOutcome:
     parsed: bool
 
 
-def _answer_batch(model: ServedModel, body: Any, validate_replies: bool) -> bytes:
+def _answer_batch(model: ServedModel, body: Any, validate_replies: bool,
+                  limits: ModelLimits | None = None) -> bytes:
     """Everything a parsed batch needs, in the batch process: returns the reply bytes."""
     messages.validate("completion-batch-request", body)
-    prepared = queries.prepare(model, body["queries"], where="queries")
+    prepared = queries.prepare(model, body["queries"], where="queries", limits=limits)
     reply = {"results": queries.replies(model, queries.complete(model, prepared,
                                                                   where="queries"))}
     if validate_replies:
@@ -65,6 +67,7 @@ def _worker_main(conn) -> None:
     """Loop of a batch process: receive jobs until the pipe closes or ``None`` comes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
     cache: dict[str, ServedModel] = {}
+    limits = ModelLimits()  # from the environment, as in the server
     while True:
         try:
             job = conn.recv()
@@ -84,7 +87,8 @@ def _worker_main(conn) -> None:
                     cache.pop(next(iter(cache)))
             body = messages.loads(raw)
             parsed = True
-            conn.send(("ok", _answer_batch(cache[content_hash], body, validate_replies), True))
+            conn.send(("ok", _answer_batch(cache[content_hash], body, validate_replies,
+                                                limits), True))
         except ServiceError as exc:
             conn.send(("err", exc.to_body(), parsed))
         except SensorimotorError as exc:

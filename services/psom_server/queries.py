@@ -18,7 +18,8 @@ import numpy as np
 
 from sensorimotor.psom import BatchCompletion
 from sensorimotor_services.psom_server.errors import InvalidQueryError
-from sensorimotor_services.psom_server.store import ServedModel
+from sensorimotor_services.psom_server.settings import ModelLimits
+from sensorimotor_services.psom_server.store import ServedModel, model_work
 
 
 @dataclass
@@ -31,8 +32,13 @@ class Prepared:
     n_starts: np.ndarray  # (B,), 0 = the model's default
 
 
-def prepare(model: ServedModel, queries: list[dict[str, Any]], where: str = "") -> Prepared:
-    """Check each query against ``model`` and stack them; ``where`` prefixes locations."""
+def prepare(model: ServedModel, queries: list[dict[str, Any]], where: str = "",
+            limits: ModelLimits | None = None) -> Prepared:
+    """Check each query against ``model`` and stack them; ``where`` prefixes locations.
+
+    With ``limits``, a query whose ``n_starts`` would make its worst-case work exceed
+    ``max_work``, or a batch whose total would exceed ``max_batch_work``, is refused.
+    """
     D, d = model.psom.D, model.psom.d
     B = len(queries)
     X = np.full((B, D), np.nan)
@@ -52,7 +58,28 @@ def prepare(model: ServedModel, queries: list[dict[str, Any]], where: str = "") 
                                         f"{model.name}), got {len(s0)}", where=f"{at}s0")
             S0[i] = s0
         n_starts[i] = query.get("n_starts", 0)
+    if limits is not None:
+        _check_work(model, n_starts, limits, where)
     return Prepared(X, C, S0, n_starts)
+
+
+def _check_work(model: ServedModel, n_starts: np.ndarray, limits: ModelLimits,
+                where: str) -> None:
+    per_start = model_work(model.psom, 1)
+    starts = np.where(n_starts > 0, n_starts, model.psom.n_starts)
+    most = int(limits.max_work // per_start)
+    too_many = np.flatnonzero(starts > most)
+    if too_many.size:
+        i = int(too_many[0])
+        at = f"{where}[{i}]." if where else ""
+        raise InvalidQueryError(f"n_starts={int(starts[i])} could take too long on "
+                                f"{model.name}: at most {max(most, 1)} starts",
+                                where=f"{at}n_starts")
+    total = float(per_start * starts.sum())
+    if total > limits.max_batch_work:
+        raise InvalidQueryError(f"this batch could take {total:.3g} work units, over the limit "
+                                f"of {limits.max_batch_work:.3g}: split it or ask fewer starts",
+                                where=where or None)
 
 
 def _positional(model: ServedModel, query: dict, x: np.ndarray, c: np.ndarray, at: str) -> None:

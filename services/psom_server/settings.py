@@ -26,6 +26,12 @@ class ModelLimits(BaseSettings):
     max_values: int = Field(5_000_000, ge=4, description="largest N * D")
     max_iter: int = Field(1000, ge=1, description="largest Levenberg-Marquardt iteration limit")
     max_n_starts: int = Field(64, ge=1, description="largest number of starts")
+    max_work: float = Field(2e9, gt=0, description=(
+        "largest worst-case work of one completion, nodes x D x (d + 1) x max_iter x "
+        "n_starts (about 3 ns a unit here: 2e9 is some 6 s); larger models, or queries "
+        "asking more starts, are refused"))
+    max_batch_work: float = Field(1e12, gt=0, description="largest worst-case work of a "
+                                  "batch (the sum over its queries)")
 
 
 class PsomServerSettings(BaseSettings):

@@ -39,6 +39,8 @@ log = logging.getLogger("sensorimotor.service.psom.store")
 
 BUILTIN_MODULE = "sensorimotor.models.builtin"
 MODEL_SUFFIX = ".psom.json"
+MAX_PROTOTYPE_MAGNITUDE = 1e100
+"""Largest prototype value: squared distances of larger ones overflow a float."""
 DELETED_SUFFIX = ".deleted"
 
 
@@ -134,6 +136,11 @@ def build_model(document: Any, limits: ModelLimits) -> PSOM:
         raise ModelRejectedError(f"n_starts at most {limits.max_n_starts}",
                                  where="options.n_starts")
     W = np.asarray(prototypes, dtype=float)
+    if np.abs(W).max() > MAX_PROTOTYPE_MAGNITUDE:
+        row = int(np.flatnonzero(np.abs(W).max(axis=1) > MAX_PROTOTYPE_MAGNITUDE)[0])
+        raise ModelRejectedError(
+            f"prototype values must lie within +-{MAX_PROTOTYPE_MAGNITUDE:g}: larger ones "
+            "overflow every completion (rescale the dimension)", where=f"prototypes[{row}]")
     if np.ptp(W, axis=0).max() == 0.0:
         raise ModelRejectedError("degenerate model: every prototype is the same vector",
                                  where="prototypes")
@@ -146,7 +153,26 @@ def build_model(document: Any, limits: ModelLimits) -> PSOM:
         raise ModelRejectedError(str(exc)) from None
     except (TypeError, ValueError) as exc:
         raise ModelRejectedError(f"not a usable PSOM document: {exc}") from None
+    work = model_work(psom)
+    if work > limits.max_work:
+        raise ModelRejectedError(
+            f"a completion on this model could take {work:.3g} work units (nodes x D x (d+1) x "
+            f"max_iter x n_starts), over the limit of {limits.max_work:.3g} (some seconds): "
+            "use a smaller grid, fewer dimensions, a lower max_iter or fewer n_starts",
+            where="options" if options else "nodes")
     return psom
+
+
+def completion_work(n_nodes: int, D: int, d: int, max_iter: int, n_starts: int) -> float:
+    """Worst-case work of one completion: every start runs ``max_iter`` Levenberg-Marquardt
+    iterations, each touching every prototype value and its ``d`` derivatives."""
+    return float(n_nodes) * D * (d + 1) * max_iter * n_starts
+
+
+def model_work(psom: PSOM, n_starts: int | None = None) -> float:
+    """:func:`completion_work` of a fitted PSOM (its own ``n_starts`` unless given)."""
+    return completion_work(int(np.prod(psom.grid_shape)), psom.D, psom.d, psom.max_iter,
+                           psom.n_starts if not n_starts else n_starts)
 
 
 class ModelStore:
