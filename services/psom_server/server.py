@@ -93,7 +93,7 @@ class PsomServer(Service):
 
     def complete(self, request: Request) -> dict[str, Any]:
         model = self._model(request)
-        prepared = queries.prepare(model, [request.body])
+        prepared = queries.prepare(model, [request.body], limits=self.store.limits)
         return queries.replies(model, queries.complete(model, prepared))[0]
 
     def complete_batch(self, request: Request) -> bytes:
