@@ -17,7 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera-rate", type=float, metavar="HZ",
                         help="table camera images per second (default 5; 0: none)")
     parser.add_argument("--hand-rate", type=float, metavar="HZ",
-                        help="hand camera images per second (default 2; 0: none)")
+                        help="hand camera images per second for the attention service "
+                        "(default 0: none)")
     parser.add_argument("--state-rate", type=float, metavar="HZ",
                         help="arm states per second and arm (default 10; 0: none)")
     parser.add_argument("--max-speed", type=float, metavar="RAD_S",
@@ -30,7 +31,8 @@ def add_up_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera-rate", type=float, metavar="HZ",
                         help="table camera images per second (default 5)")
     parser.add_argument("--hand-rate", type=float, metavar="HZ",
-                        help="hand camera images per second (default 2)")
+                        help="hand camera images per second for the attention service "
+                        "(default 0: none; e.g. 2)")
 
 
 def up_argv(args: argparse.Namespace) -> list[str]:

@@ -25,7 +25,9 @@ class ArmSimSettings(BaseSettings):
     camera_distance: float = Field(0.45, gt=0.05, le=3.0, description="height above the table "
                                    "(m); the camera looks straight down at its centre")
     hand_camera: str = Field("hand", description="name of the hand camera")
-    hand_rate_hz: float = Field(2.0, ge=0, le=60, description="hand images per second (0: none)")
+    hand_rate_hz: float = Field(0.0, ge=0, le=60, description="hand images per second (0, the "
+                                "default: none; each image makes the attention service ask the "
+                                "PSOM server for a posture, so it is off unless asked for)")
     hand_seed: int = Field(0, description="seed of the hand's random posture walk")
     scene_seed: int = Field(0, description="seed of the toy layout")
     objects: str = Field("", description="comma-separated toy classes on the table (default: "

@@ -20,13 +20,21 @@ from sensorimotor.recording.compare import Tolerance
 from sensorimotor.service.base import Service
 from sensorimotor.service.client import query
 from sensorimotor.service.config import ZenohSettings, open_session, remote_settings
-from sensorimotor_services.recorder.golden import expected_records, golden_files
+from sensorimotor_services.recorder.golden import (
+    expected_records,
+    golden_files,
+    recorded_services,
+)
 from sensorimotor_services.recorder.plan import make_plan
 from sensorimotor_services.recorder.replay import ReplayOptions, replay
 from sensorimotor_services.recorder.system import LocalSystem
 
 ROOT = Path(__file__).resolve().parents[2]
 GOLDEN = sorted(golden_files(ROOT / "recordings"))
+# Goldens recorded with more services than the fresh system below runs (the reach demo's)
+# replay in tests/services/test_reach_demo.py against a system that has them.
+FRESH_SERVICES = {"psom", "gateway", "recorder"}
+GOLDEN_FRESH = [p for p in GOLDEN if (recorded_services(p) or FRESH_SERVICES) <= FRESH_SERVICES]
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +77,7 @@ def test_there_are_golden_recordings_with_their_records():
         assert expected_records(path)["messages"] == listed
 
 
-@pytest.mark.parametrize("path", GOLDEN, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", GOLDEN_FRESH, ids=lambda p: p.stem)
 def test_golden_recording_replays_clean(fresh, path):
     report = run_replay(fresh, path)
     assert report.exit_code() == 0, report.format()
