@@ -6,7 +6,13 @@
 """
 
 from sensorimotor.zoom.cascade import RegressorFactory, ZoomCascade, llm_regressor
-from sensorimotor.zoom.config import AugmentConfig, FeatureConfig, StageConfig, ZoomConfig
+from sensorimotor.zoom.config import (
+    AugmentConfig,
+    FeatureConfig,
+    StageConfig,
+    ZoomConfig,
+    paper_config,
+)
 from sensorimotor.zoom.errors import (
     CascadeNotFittedError,
     ImageBatchError,
@@ -19,5 +25,6 @@ from sensorimotor.zoom.features import crop_windows, window_features
 __all__ = [
     "AugmentConfig", "CascadeNotFittedError", "FeatureConfig", "ImageBatchError",
     "LandmarkShapeError", "RegressorFactory", "StageConfig", "ZoomCascade", "ZoomConfig",
-    "ZoomConfigError", "ZoomError", "crop_windows", "llm_regressor", "window_features",
+    "ZoomConfigError", "ZoomError", "crop_windows", "llm_regressor", "paper_config",
+    "window_features",
 ]

@@ -189,12 +189,38 @@ class ZoomCascade:
             for j in range(k_land):
                 centre = np.rint(est[:, j])
                 path[:, j, k] = centre
-                x = window_features(imgs, centre, stages[k].size, self.config.features)
-                est[:, j] = centre + self.regressors_[k][j].predict(x) * stages[k].size
+                est[:, j] = self._stage_step(k, j, imgs, centre)
+        if len(stages) > 1:
+            for j in range(k_land):
+                est[:, j] = self._refine(imgs, est[:, j], j)
         result = est[:, 0] if self._single else est
         if return_path:
             return result, path
         return result
+
+    def _stage_step(self, k: int, j: int, imgs: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        """Stage ``k``'s estimate for landmark ``j`` from windows at integer ``centre`` (n, 2)."""
+        size = self.config.stages[k].size
+        x = window_features(imgs, centre, size, self.config.features)
+        return centre + self.regressors_[k][j].predict(x) * size
+
+    def _refine(self, imgs: np.ndarray, est: np.ndarray, j: int) -> np.ndarray:
+        """Re-centre the last window on its own estimate, up to ``refine_iterations`` times.
+
+        Only estimates that moved by at least ``refine_tolerance`` px in the previous
+        application are applied again (a fixed-point iteration per image).
+        """
+        cfg = self.config
+        est = est.copy()
+        active = np.arange(len(est))
+        for _ in range(cfg.refine_iterations):
+            if active.size == 0:
+                break
+            new = self._stage_step(len(cfg.stages) - 1, j, imgs[active], np.rint(est[active]))
+            moved = np.linalg.norm(new - est[active], axis=1)
+            est[active] = new
+            active = active[moved >= cfg.refine_tolerance]
+        return est
 
 
 def _with_nodes(stage: StageConfig, n_nodes: int) -> StageConfig:

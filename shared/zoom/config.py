@@ -1,10 +1,17 @@
 """Configuration of the zoom cascade: stages, features and training augmentation.
 
-Defaults follow section 4 of the paper: three stages, a coarse view of the whole
-80 x 80 image, then 40 x 40 and 20 x 20 windows; per stage 36 Gabor wavelets (a 3 x 3
-lattice over the central half of the window, 4 orientations 45 deg apart) whose
-wavelength shrinks with the window. The LLM sizes, ridge, jitter and augmentation were
-chosen on a validation set of hand images (seeds disjoint from the experiment's).
+The paper's configuration (section 4), :func:`paper_config`: three stages, a coarse view
+of the whole 80 x 80 image, then 40 x 40 and 20 x 20 windows; per stage 36 Gabor
+wavelets (a 3 x 3 lattice over the central half of the window, 4 orientations 45 deg
+apart) whose wavelength shrinks with the window. The LLM sizes, ridge, jitter and
+augmentation were chosen on a validation set of hand images (seeds disjoint from the
+experiment's).
+
+The default :class:`ZoomConfig` deviates from it in two measured ways (50 training
+images, validation seeds, median / within 3 px): each lattice point also carries the
+4 jets of a second, twice as long wavelength (72 features per stage; 1.94 -> 1.59 px,
+0.65 -> 0.73), and the augmentation also rotates by up to 10 deg in the image plane
+with 2000 instead of 1000 copies (then 1.35 px, 0.76).
 """
 
 from __future__ import annotations
@@ -31,6 +38,9 @@ class FeatureConfig:
         (0.25: the 3 x 3 lattice spans the central half of the window).
     mode : ``"magnitude"`` (one value per wavelet) or ``"real"`` (even and odd parts).
     sigma_per_wavelength : Gabor envelope sigma / wavelength.
+    extra_wavelengths : further wavelengths (px at ``reference_size``, scaled like
+        ``wavelength``) whose jets are appended at the same lattice points: ``(32.0,)``
+        doubles the 36 features to 72 (two scales). ``()`` is the paper's single scale.
     """
 
     wavelength: float = 16.0
@@ -40,14 +50,26 @@ class FeatureConfig:
     lattice_fraction: float = 0.25
     mode: str = "magnitude"
     sigma_per_wavelength: float = 0.56
+    extra_wavelengths: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        # JSON round trips give lists; the feature caches need hashable tuples.
+        object.__setattr__(self, "lattice", tuple(int(v) for v in self.lattice))
+        object.__setattr__(self, "extra_wavelengths",
+                           tuple(float(v) for v in self.extra_wavelengths))
+
+    @property
+    def wavelengths(self) -> tuple[float, ...]:
+        """All wavelengths, the main one first."""
+        return (self.wavelength, *self.extra_wavelengths)
 
     @property
     def n_features(self) -> int:
         per = self.n_orientations * (2 if self.mode == "real" else 1)
-        return self.lattice[0] * self.lattice[1] * per
+        return self.lattice[0] * self.lattice[1] * per * len(self.wavelengths)
 
     def validate(self) -> None:
-        if not self.wavelength > 0 or self.reference_size < 1:
+        if not min(self.wavelengths) > 0 or self.reference_size < 1:
             raise ZoomConfigError("features: wavelength and reference_size must be positive")
         if self.n_orientations < 1 or min(self.lattice) < 1:
             raise ZoomConfigError("features: n_orientations and lattice sizes must be >= 1")
@@ -101,10 +123,18 @@ class AugmentConfig:
     rotation_deg : maximal in-plane rotation (deg), uniform.
     """
 
-    target_images: int = 1000
+    target_images: int = 2000
     shift: float = 6.0
     log_scale: float = 0.1
-    rotation_deg: float = 0.0
+    rotation_deg: float = 10.0
+
+
+SECOND_SCALE = 32.0
+"""Default extra wavelength (px at the 80 px reference): twice the paper's 16 px."""
+
+
+def _default_features() -> FeatureConfig:
+    return FeatureConfig(extra_wavelengths=(SECOND_SCALE,))
 
 
 def _default_stages() -> tuple[StageConfig, ...]:
@@ -118,18 +148,24 @@ class ZoomConfig:
     Attributes
     ----------
     stages : the stages, coarse to fine (at least one).
-    features : :class:`FeatureConfig` shared by all stages (scaled per window).
+    features : :class:`FeatureConfig` shared by all stages (scaled per window); the
+        default adds a second scale (72 features), see the module docstring.
     augment : :class:`AugmentConfig`, or ``None`` for none.
     jitter_copies : windows per training image and stage (the first unjittered).
     share_first_stage : with several landmarks, one first-stage LLM predicts all of
         them (its input, the whole image, is the same); otherwise one per landmark.
+    refine_iterations : at recall, re-centre the last window on its own estimate and
+        apply the last stage again, at most this many times (0: the paper's single pass).
+    refine_tolerance : stop refining an estimate once it moves less than this (px).
     """
 
     stages: tuple[StageConfig, ...] = field(default_factory=_default_stages)
-    features: FeatureConfig = field(default_factory=FeatureConfig)
+    features: FeatureConfig = field(default_factory=_default_features)
     augment: AugmentConfig | None = field(default_factory=AugmentConfig)
     jitter_copies: int = 3
     share_first_stage: bool = True
+    refine_iterations: int = 0
+    refine_tolerance: float = 0.5
 
     def validate(self, image_shape: tuple[int, int] | None = None) -> None:
         """Raise :class:`ZoomConfigError` unless the configuration is usable."""
@@ -142,6 +178,8 @@ class ZoomConfig:
                 raise ZoomConfigError(f"stage {i}: need n_nodes >= 1, ridge >= 0, jitter >= 0")
         if self.stages[-1].interpolation != 1.0:
             raise ZoomConfigError("the last stage must predict the landmark (interpolation 1)")
+        if self.refine_iterations < 0 or not self.refine_tolerance >= 0:
+            raise ZoomConfigError("refine_iterations and refine_tolerance must be >= 0")
         if self.jitter_copies < 1:
             raise ZoomConfigError(f"jitter_copies must be >= 1, got {self.jitter_copies}")
         self.features.validate()
@@ -149,3 +187,10 @@ class ZoomConfig:
             raise ZoomConfigError(
                 f"the first window ({self.stages[0].size} px) is larger than the image "
                 f"{image_shape}")
+
+
+def paper_config() -> ZoomConfig:
+    """The paper's cascade: 36 single-scale Gabor features per stage, placement-only
+    augmentation to 1000 images (as before the two measured deviations of the default)."""
+    return ZoomConfig(features=FeatureConfig(),
+                      augment=AugmentConfig(target_images=1000, rotation_deg=0.0))

@@ -12,6 +12,7 @@ windows in one step (``tests/shared/test_zoom.py`` checks the equality).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -103,11 +104,20 @@ def window_features(images: np.ndarray, centres: np.ndarray, size: int,
 
     Returns
     -------
-    features : array, shape (n, config.n_features), ordered point-major
-        (point p, then orientation; for ``mode="real"`` even parts, then odd parts).
+    features : array, shape (n, config.n_features), ordered point-major (point p, then
+        wavelength, then orientation; for ``mode="real"`` even parts, then odd parts,
+        per wavelength).
     """
     centres = np.rint(np.asarray(centres, dtype=float)).astype(int)
     windows = crop_windows(images, centres, size)
+    blocks = [_single_scale(windows, size, replace(config, wavelength=wl, extra_wavelengths=()))
+              for wl in config.wavelengths]
+    out = blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=2)
+    return out.reshape(len(windows), -1).astype(np.float64)
+
+
+def _single_scale(windows: np.ndarray, size: int, config: FeatureConfig) -> np.ndarray:
+    """Jets of one wavelength at the lattice points of every window, shape (n, P, F')."""
     half, stack = _kernel_stack(config, size)
     padded = np.pad(windows, ((0, 0), (half, half), (half, half)))
     pts = lattice_offsets(config, size) + half
@@ -125,4 +135,4 @@ def window_features(images: np.ndarray, centres: np.ndarray, size: int,
         out = np.hypot(even, odd)
     else:
         out = np.concatenate([even, odd], axis=1)
-    return out.reshape(n, -1).astype(np.float64)
+    return out.reshape(n, p, -1)

@@ -22,10 +22,11 @@ from sensorimotor.zoom import (
     ZoomConfig,
     ZoomConfigError,
     crop_windows,
+    paper_config,
     window_features,
 )
 from sensorimotor.zoom.augment import augment, copies_for
-from sensorimotor.zoom.features import _bank, gabor_scale, lattice_offsets
+from sensorimotor.zoom.features import _bank, as_image_batch, gabor_scale, lattice_offsets
 
 
 def blob_images(n: int, rng: np.random.Generator, size: int = 80, k: int = 1):
@@ -203,3 +204,50 @@ def test_errors_say_what_is_wrong():
     fitted = ZoomCascade(small_config()).fit(train, pts[:, 0])
     with pytest.raises(ImageBatchError):
         fitted.predict(np.zeros((2, 64, 64)))
+
+
+# ----------------------------------------------------------------- second scale, refinement
+def test_extra_wavelengths_append_the_single_scale_jets_per_point():
+    rng = np.random.default_rng(3)
+    images = rng.random((5, 80, 80)).astype(np.float32)
+    centres = rng.integers(10, 70, (5, 2))
+    base = FeatureConfig()
+    two = replace(base, extra_wavelengths=(32.0,))
+    got = window_features(images, centres, 40, two).reshape(5, 9, 8)
+    first = window_features(images, centres, 40, base).reshape(5, 9, 4)
+    second = window_features(images, centres, 40, replace(base, wavelength=32.0)).reshape(5, 9, 4)
+    assert two.n_features == 72 == got.shape[1] * got.shape[2]
+    np.testing.assert_allclose(got[:, :, :4], first)
+    np.testing.assert_allclose(got[:, :, 4:], second)
+
+
+def test_feature_config_normalises_json_lists_and_rejects_bad_wavelengths():
+    cfg = FeatureConfig(lattice=[3, 3], extra_wavelengths=[32])
+    assert cfg == FeatureConfig(extra_wavelengths=(32.0,)) and hash(cfg) == hash(
+        FeatureConfig(extra_wavelengths=(32.0,)))
+    with pytest.raises(ZoomConfigError, match="wavelength"):
+        FeatureConfig(extra_wavelengths=(0.0,)).validate()
+
+
+def test_paper_config_keeps_36_single_scale_features_and_the_default_deviates():
+    paper = paper_config()
+    assert paper.features.n_features == 36 and paper.augment.rotation_deg == 0.0
+    assert ZoomConfig().features.n_features == 72
+    assert [s.size for s in paper.stages] == [80, 40, 20]
+
+
+def test_refinement_is_a_fixed_point_iteration_of_the_last_stage():
+    rng = np.random.default_rng(4)
+    images, pts = blob_images(60, rng)
+    cascade = ZoomCascade(small_config(), random_state=0).fit(images, pts[:, 0])
+    plain = cascade.predict(images[:20])
+    refined = replace(cascade.config, refine_iterations=1)
+    cascade.config = refined
+    once = cascade.predict(images[:20])
+    last = len(refined.stages) - 1
+    expected = cascade._stage_step(last, 0, as_image_batch(images[:20]), np.rint(plain))
+    np.testing.assert_allclose(once, expected)
+    cascade.config = replace(refined, refine_iterations=5, refine_tolerance=1e9)
+    np.testing.assert_allclose(cascade.predict(images[:20]), once)  # tolerance: one pass only
+    with pytest.raises(ZoomConfigError, match="refine"):
+        ZoomConfig(refine_iterations=-1).validate()
