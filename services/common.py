@@ -29,6 +29,8 @@ class CommonSettings(BaseSettings):
     namespace: str = Field(DEFAULT_NAMESPACE, description="key expression prefix")
     zenoh_endpoint: str = Field(DEFAULT_ROUTER_ENDPOINT, description="the router's endpoint")
     zenoh_mode: str | None = Field(None, description="peer or client (default: by endpoint)")
+    zenoh_config: str | None = Field(None, description="a Zenoh JSON5 configuration file "
+                                     "(TLS, lease, access control) every session starts from")
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,6 +43,9 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--mode", choices=("peer", "client"),
                        help="peer (default for a loopback router) or client (default for a "
                        "router on another host)")
+    group.add_argument("--zenoh-config", metavar="FILE",
+                       help="Zenoh JSON5 configuration to start from: TLS certificates, "
+                       "lease, access control (default $SENSORIMOTOR_ZENOH_CONFIG)")
     group.add_argument("--log-level", default="INFO",
                        choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="default INFO")
 
@@ -61,7 +66,9 @@ def zenoh_settings_from(args: argparse.Namespace) -> ZenohSettings:
     mode = getattr(args, "mode", None) or env.zenoh_mode or (
         "peer" if is_loopback_endpoint(endpoint) else "client")
     namespace = getattr(args, "namespace", None) or env.namespace
-    return ZenohSettings(mode=mode, connect=(endpoint,), namespace=namespace)  # type: ignore
+    config_file = getattr(args, "zenoh_config", None) or env.zenoh_config
+    return ZenohSettings(mode=mode, connect=(endpoint,), namespace=namespace,  # type: ignore
+                         config_file=config_file)
 
 
 def setup_logging(level: str = "INFO") -> None:

@@ -25,7 +25,8 @@ def run(args: argparse.Namespace, zenoh_settings) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    session = open_session(router_settings(endpoint, zenoh_settings.namespace))
+    session = open_session(router_settings(endpoint, zenoh_settings.namespace,
+                                           zenoh_settings.config_file))
     log.info("router started (pid %d): listening on %s", os.getpid(), endpoint)
     try:
         stop.wait()

@@ -76,6 +76,9 @@ class ZenohSettings:
     timestamping: bool = True
     extra: tuple[tuple[str, str], ...] = field(default=())
     """Further ``(key, json5 value)`` pairs inserted into the Zenoh configuration."""
+    config_file: str | None = None
+    """A Zenoh JSON5 configuration file to start from (TLS certificates, lease, access
+    control...); mode, endpoints, scouting and timestamping above are set over it."""
 
     def __post_init__(self) -> None:
         if self.mode not in ("peer", "client", "router"):
@@ -104,9 +107,11 @@ class ZenohSettings:
 
 
 def router_settings(endpoint: str = DEFAULT_ROUTER_ENDPOINT,
-                    namespace: str = DEFAULT_NAMESPACE) -> ZenohSettings:
+                    namespace: str = DEFAULT_NAMESPACE,
+                    config_file: str | None = None) -> ZenohSettings:
     """The router of one installation, listening on ``endpoint``."""
-    return ZenohSettings(mode="router", connect=(), listen=(endpoint,), namespace=namespace)
+    return ZenohSettings(mode="router", connect=(), listen=(endpoint,), namespace=namespace,
+                         config_file=config_file)
 
 
 def local_settings(endpoint: str = DEFAULT_ROUTER_ENDPOINT,
@@ -122,7 +127,7 @@ def remote_settings(endpoint: str, namespace: str = DEFAULT_NAMESPACE) -> ZenohS
 
 def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
     """Build the :class:`zenoh.Config` for ``settings``."""
-    config = zenoh.Config()
+    config = zenoh.Config() if settings.config_file is None else _config_file(settings.config_file)
     config.insert_json5("mode", json.dumps(settings.mode))
     config.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
     config.insert_json5("listen/endpoints", json.dumps(list(settings.listen_endpoints())))
@@ -131,6 +136,13 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
     for key, value in settings.extra:
         config.insert_json5(key, value)
     return config
+
+
+def _config_file(path: str) -> zenoh.Config:
+    try:
+        return zenoh.Config.from_file(path)
+    except (zenoh.ZError, OSError) as exc:
+        raise ConfigError(f"cannot read the Zenoh configuration file {path}: {exc}") from exc
 
 
 def open_session(settings: ZenohSettings) -> zenoh.Session:
