@@ -47,7 +47,8 @@ class NewestFrames:
         self.received = self.processed = self.dropped = self.failed = 0
 
     def start(self, paused: bool = False) -> None:
-        """Start the worker; while paused, offered frames are dropped (e.g. untrained)."""
+        """Start the worker; while paused (e.g. untrained) frames wait in their slots, the
+        newest replacing the older (dropped), and are processed once resumed."""
         self._paused = paused
         self._thread.start()
 
@@ -60,9 +61,6 @@ class NewestFrames:
         """Put ``frame`` in its key's slot (on Zenoh's thread: no work here)."""
         with self._cond:
             self.received += 1
-            if self._paused:
-                self.dropped += 1
-                return
             if frame.key in self._slots:
                 self.dropped += 1
             else:

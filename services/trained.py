@@ -87,19 +87,29 @@ class Trained(Generic[M]):
         self.ready = threading.Event()
         self._started = time.monotonic()
         self._thread: threading.Thread | None = None
+        self._start_lock = threading.Lock()
 
     def start(self, on_ready: Callable[[M], None] | None = None) -> None:
-        def work() -> None:
-            self._obtain()
-            if self.model is not None and on_ready is not None:
-                on_ready(self.model)
-        self._thread = threading.Thread(target=work, name=f"{self.kind}-training", daemon=True)
-        self._thread.start()
+        """Obtain the model on a background thread (once; later calls do nothing)."""
+        with self._start_lock:
+            if self._thread is not None:
+                return
+
+            def work() -> None:
+                self._obtain()
+                if self.model is not None and on_ready is not None:
+                    on_ready(self.model)
+            self._thread = threading.Thread(target=work, name=f"{self.kind}-training",
+                                            daemon=True)
+            self._thread.start()
 
     def get(self) -> M:
         """The model, or :class:`ServiceUnavailableError` while training (or if it failed)."""
         if self.model is not None:
             return self.model
+        if self._thread is None:
+            raise ServiceUnavailableError(f"the {self.kind} model is made on the first "
+                                          "request or frame; it has just begun: retry shortly")
         if self.error is not None:
             raise ServiceUnavailableError(f"the {self.kind} model could not be made: "
                                           f"{self.error}")

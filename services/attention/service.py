@@ -12,7 +12,9 @@ key                                 what (schemas)                              
 ``<ns>/attention/locate``           camera-image -> attention-locate-reply      queryable
 ==================================  ==========================================  ==========
 
-The posture comes from a completion query to the PSOM server's ``hand-posture`` model
+The zoom cascade is trained (or loaded from the cache) when the first hand image or
+``locate`` query arrives, not at start: a system whose hand camera is off never pays for
+it. The posture comes from a completion query to the PSOM server's ``hand-posture`` model
 with the fingertips it embeds (found from the model's dimension names,
 ``<finger>_u``/``<finger>_v``). When that model is not served (or the PSOM server is
 absent) the fingertips are still published and the posture message says why it has none.
@@ -103,6 +105,9 @@ class AttentionService(Service):
             self._subscribers.append(self.session.declare_subscriber(
                 k.camera_image(camera), self._on_image))
         self.frames.start(paused=True)
+
+    def _begin(self) -> None:
+        """Start obtaining the cascade (once): on the first frame or query."""
         self.model.start(on_ready=lambda _model: self.frames.resume())
 
     def interrupt(self) -> None:
@@ -116,6 +121,7 @@ class AttentionService(Service):
 
     # -- streams ----------------------------------------------------------------------------
     def _on_image(self, sample: zenoh.Sample) -> None:
+        self._begin()
         self.frames.offer(Frame(str(sample.key_expr), sample.payload.to_bytes(),
                                 time.time_ns()))
 
@@ -208,6 +214,7 @@ class AttentionService(Service):
     # -- queryables -------------------------------------------------------------------------
     def locate(self, request: Request) -> dict[str, Any]:
         """Fingertips and posture of the hand image sent with the query."""
+        self._begin()
         return self._locate(request.body)
 
     def latest(self, request: Request) -> dict[str, Any]:
@@ -215,7 +222,8 @@ class AttentionService(Service):
         with self._lock:
             reply = self._latest.get(camera)
         if reply is None:
-            self.model.get()
+            if self.model.ready.is_set():
+                self.model.get()  # 503 if it could not be made
             raise NotFoundError(f"no hand image of camera {camera!r} processed yet (frames: "
                                 f"{self.frames.counters()})", where="camera")
         return reply

@@ -130,9 +130,19 @@ def test_without_the_posture_model_fingertips_still_come_with_the_reason(att, to
         from sensorimotor.service.client import AliveServices
         from sensorimotor.service.keys import Keys
 
-        with AliveServices(att.session, Keys(namespace)) as alive:
+        keys = Keys(namespace)
+        with AliveServices(att.session, keys) as alive:
             assert alive.wait_for(["attention"], 60)
-        reply = query(att.session, Keys(namespace).attention_locate(), hand_image(), timeout=30)
+        tips = Collect(att.session, keys.attention_fingertips("hand"))
+        postures = Collect(att.session, keys.attention_posture("hand"))
+        image = hand_image()
+        for sequence in range(3):  # the first frame starts the (cached) cascade's loading
+            att.session.put(keys.camera_image("hand"), messages.dumps(
+                {**image, "sequence": sequence}))
+        streamed = postures.wait(1, timeout=60)[0]
+        assert streamed["posture"] is None and "fingertips only" in streamed["reason"]
+        assert len(tips.wait(1)[0]["fingertips"]) == 5
+        reply = query(att.session, keys.attention_locate(), image, timeout=30)
         assert len(reply["fingertips"]["fingertips"]) == 5
         assert reply["posture"]["posture"] is None
         assert "fingertips only" in reply["posture"]["reason"]

@@ -164,9 +164,9 @@ def test_newest_frames_drop_what_waits_and_count_everything():
 
     frames = NewestFrames(process)
     frames.start(paused=True)
-    frames.offer(Frame("a", b"early", 0))  # paused (e.g. untrained): dropped
+    frames.offer(Frame("a", b"early", 0))  # paused (e.g. untrained): waits in the slot...
+    frames.offer(Frame("a", b"0", 0))  # ... and is replaced by the newer frame (dropped)
     frames.resume()
-    frames.offer(Frame("a", b"0", 0))
     assert taken.wait(5)  # the worker holds "0"
     for i in range(1, 6):
         frames.offer(Frame("a", str(i).encode(), 0))  # 1..4 are replaced by the next
@@ -198,7 +198,10 @@ def test_trained_model_is_unavailable_until_ready_then_cached(tmp_path, monkeypa
         return json.loads((folder / "m.json").read_text())
 
     first = Trained("test", {"n": 1}, train, save, load)
+    with pytest.raises(ServiceUnavailableError, match="first request"):
+        first.get()
     first.start()
+    first.start()  # once only
     with pytest.raises(ServiceUnavailableError, match="still training"):
         first.get()
     gate.set()
