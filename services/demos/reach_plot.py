@@ -99,4 +99,4 @@ def _top_view(ax, result: dict[str, Any], demo: Any) -> None:
     ax.set_xlabel("y (m)")
     ax.set_ylabel("x (m)")
     ax.set_title("table from above: truth, estimates, tools (+) and links")
-    ax.legend(loc="lower left", fontsize=7)
+    ax.legend(loc="upper left", fontsize=7)
