@@ -15,6 +15,7 @@ import json
 import logging
 import signal
 import threading
+import time
 
 import pytest
 import zenoh
@@ -305,3 +306,116 @@ def test_the_garbage_strategy_draws_every_kind():
                  lambda b: b"NaN" in b or b"Infinity" in b, lambda b: b == b"",
                  lambda b: b.startswith(b'{"x": [0.5, 0.5'), lambda b: b'"queries"' in b):
         find(GARBAGE, kind, settings=settings(database=None, max_examples=2000))
+
+
+# -- the arm simulator, vision and attention services ----------------------------------------
+SENSORS = {"arm-sim": ("--camera-rate", "0", "--hand-rate", "0", "--state-rate", "2"),
+           "vision": (), "attention": ()}
+SENSOR_REPLY_SCHEMA = {"arms": "arm-list", "info": "arm-info", "current": "arm-state",
+                       "fk": "arm-fk-reply", "move": "arm-move-reply",
+                       "objects": "scene-objects", "detect": "vision-objects",
+                       "vision-latest": "vision-objects", "locate": "attention-locate-reply",
+                       "attention-latest": "attention-locate-reply"}
+HOME = [0.0, 0.7853981633974483, -3.141592653589793, 0.0, 0.7853981633974483, 0.0]
+
+
+@pytest.fixture(scope="module")
+def sensors(served, tools, tmp_path_factory):
+    """The sensor services beside the PSOM server, their logs kept to look for tracebacks."""
+    from sensorimotor_services import registry
+
+    system, _ = served
+    logs = tmp_path_factory.mktemp("sensor-logs")
+    names = [n for n in SENSORS if n in registry.available()]
+    if len(names) < len(SENSORS):
+        pytest.skip(f"not installed yet: {sorted(set(SENSORS) - set(names))}")
+    files = {}
+    try:
+        for name in names:
+            files[name] = open(logs / f"{name}.log", "w")  # noqa: SIM115 - closed below
+            process = tools.spawn("serve", name, *SENSORS[name], *system.common(),
+                                  stderr=files[name])
+            system.processes[name] = process
+            system.wait_alive(name, process)
+        yield system, {n: logs / f"{n}.log" for n in names}
+    finally:
+        for name in names:
+            if name in system.processes:
+                system.stop(name)
+        for handle in files.values():
+            handle.close()
+
+
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(garbage=GARBAGE, parameters=PARAMETERS, target=st.sampled_from(list(SENSOR_REPLY_SCHEMA)
+                                                                       + ["unknown-arm"]))
+def test_every_sensor_queryable_answers_garbage_with_an_error(sensors, garbage, parameters,
+                                                              target):
+    system, _ = sensors
+    k = system.keys
+    key = {"arms": k.arms(), "info": k.arm_op("puma", "info"),
+           "current": k.arm_op("puma", "current"), "fk": k.arm_op("puma", "fk"),
+           "move": k.arm_op("puma", "move"), "objects": k.scene_objects(),
+           "detect": k.vision_detect(), "vision-latest": k.vision_latest("table"),
+           "locate": k.attention_locate(), "attention-latest": k.attention_latest("hand"),
+           "unknown-arm": k.arm_op("no-such-arm", "fk")}[target]
+    selector = f"{key}?{parameters}" if parameters else key
+    kind, payload = ask(system.session, selector, garbage, timeout=30)
+    document = json.loads(payload)
+    if kind == "ok":
+        messages.validate(SENSOR_REPLY_SCHEMA[target], document)
+        return
+    messages.validate("error", document)
+    error = document["error"]
+    assert 400 <= error["status"] < 500 and error["code"] != "internal_error", error
+    assert len(payload) <= MAX_ERROR_BYTES
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(garbage=GARBAGE, where=st.sampled_from(["arm/puma/joints/cmd", "arm/redundant/joints/cmd",
+                                               "camera/table/image", "camera/hand/image"]))
+def test_sensor_subscribers_take_garbage(sensors, garbage, where):
+    system, _ = sensors
+    system.session.put(f"{system.namespace}/{where}", garbage)
+
+
+def test_the_sensor_services_still_serve(sensors):
+    system, _ = sensors
+    kind, payload = ask(system.session, system.keys.arm_op("puma", "fk"),
+                        json_bytes({"joints": HOME}))
+    assert kind == "ok", payload
+    messages.validate("arm-fk-reply", json.loads(payload))
+    kind, payload = ask(system.session, system.keys.arms(), None)
+    assert kind == "ok" and json.loads(payload)["arms"]
+    for target, key in (("detect", system.keys.vision_detect()),
+                        ("locate", system.keys.attention_locate())):
+        kind, payload = ask(system.session, key, b"{}")
+        assert kind == "err" and json.loads(payload)["error"]["status"] == 422, (target, payload)
+    for name in SENSORS:
+        assert system.processes[name].poll() is None, f"{name} died"
+
+
+ARM_SIM_BUG = ("arm-sim: a joint command nested too deeply raises RecursionError in _reject "
+               "(_jsonable of the command), which ends its command thread: later joint "
+               "commands are never applied (reported to the lead; services/arm_sim is not ours)")
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param("arm-sim", marks=pytest.mark.xfail(strict=True, reason=ARM_SIM_BUG)),
+    "vision", "attention"])
+def test_no_sensor_service_logged_a_traceback_and_joint_commands_still_apply(sensors, name):
+    system, logs = sensors
+    if name == "arm-sim":
+        target = [round(j + 0.05, 6) for j in HOME]
+        system.session.put(system.keys.arm_joint_command("puma"), json_bytes({"joints": target}))
+        deadline = time.monotonic() + 10
+        while True:
+            kind, payload = ask(system.session, system.keys.arm_op("puma", "current"), None)
+            state = json.loads(payload)
+            if kind == "ok" and state.get("target") == pytest.approx(target, abs=1e-6):
+                break
+            assert time.monotonic() < deadline, f"the joint command was never applied: {state}"
+            time.sleep(0.05)
+    assert "Traceback" not in logs[name].read_text(), f"{name} logged a traceback"
