@@ -3,10 +3,13 @@
 The paper's protocol on rendered hands (:mod:`sensorimotor.hand`, 80 x 80 monochrome,
 black background, random posture, rotation, position and size): 50 training images and
 an independent test set of 50 further images, the index fingertip (its tip must be
-visible), a three-stage cascade (whole image, 40 x 40, 20 x 20) with 36 Gabor wavelets
-per stage. Then the same with 200 and 1000 training images. Every figure is also given
-on a larger test set of 500 images (50 images make a noisy p90), and split into tips on
-the hand's silhouette (background around the tip) and tips seen in front of the hand.
+visible), a three-stage cascade (whole image, 40 x 40, 20 x 20). The paper's 36 Gabor
+wavelets per stage (:func:`~sensorimotor.zoom.paper_config`) run as a peer; the cascade
+itself uses the measured default (a second wavelength at every lattice point, 72
+features, and rotation augmentation; see :mod:`sensorimotor.zoom.config`). Then the
+same with 200 and 1000 training images. Every figure is also given on a larger test set
+of 500 images (50 images make a noisy p90), and split into tips on the hand's
+silhouette (background around the tip) and tips seen in front of the hand.
 
 Peers on the same images: a single LLM on the whole image (no zooming), OpenCV template
 matching (the best normalised correlation with any training tip patch), and the same
@@ -27,7 +30,7 @@ from sklearn.preprocessing import StandardScaler
 from threadpoolctl import threadpool_limits
 
 from sensorimotor.hand import FINGERS, HandRenderer, RenderedBatch, render_dataset
-from sensorimotor.zoom import StageConfig, ZoomCascade, ZoomConfig
+from sensorimotor.zoom import StageConfig, ZoomCascade, ZoomConfig, paper_config
 
 DESCRIPTION = ("neural zooming: a 3-stage LLM cascade locates fingertips in rendered 80x80 "
                "hand images, beside no-zoom LLM, template matching and kNN (paper sec. 4, Fig. 6)")
@@ -268,6 +271,8 @@ def _run(seed: int, progress: bool, cfg: ZoomExperimentConfig) -> dict:
     zc = cfg.cascade
     methods = {
         "zoom cascade (LLM)": lambda X, y: ZoomCascade(zc, random_state=seed).fit(X, y),
+        "zoom cascade, paper's 36 feat.": lambda X, y: ZoomCascade(
+            paper_config(), random_state=seed).fit(X, y),
         "single LLM, whole image": lambda X, y: ZoomCascade(
             single_llm_config(zc), random_state=seed).fit(X, y),
         "template matching (OpenCV)": lambda X, y: TemplateMatcher(
