@@ -10,24 +10,29 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import Field
+from pydantic import ConfigDict, Field
 
 from sensorimotor_services.gateway.models import Bool, Integer, Number, Text, _Message
 
 Joints = Annotated[list[Number], Field(min_length=1, max_length=16,
                                        description="joint angles (rad), base joint first")]
 Positive = Annotated[Number, Field(gt=0)]
+HOME = [0.0, 0.7853981633974483, -3.141592653589793, 0.0, 0.7853981633974483, 0.0]
+"""The PUMA's home pose (the docs' example; arm names go in the path, e.g. puma)."""
 
 
 class FkRequest(_Message):
     """Joint angles whose tool pose is wanted (the arm does not move)."""
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"joints": HOME}]})
     joints: Joints
 
 
 class MoveRequest(_Message):
     """Move there at bounded speed; the answer comes once the arm has settled."""
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"joints": HOME, "speed": 1.0}]})
     joints: Joints
     speed: Positive = Field(None, description="joint speed (rad/s), at most the arm's "  # type: ignore[assignment]
                             "max_speed")

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Body, Request
+from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
 from sensorimotor.service.keys import (
@@ -28,10 +26,6 @@ from sensorimotor_services.gateway.sensor_models import (
 
 router = APIRouter(prefix="/v1/arms", tags=["arms"])
 DEFAULT_MOVE_TIMEOUT_S = 30.0
-HOME = [0.0, 0.7853981633974483, -3.141592653589793, 0.0, 0.7853981633974483, 0.0]
-FK_EXAMPLES = {"home": {"summary": "the PUMA's home pose", "value": {"joints": HOME}}}
-MOVE_EXAMPLES = {"home": {"summary": "move the PUMA home at 1 rad/s",
-                          "value": {"joints": HOME, "speed": 1.0}}}
 
 
 @router.get("", response_model=ArmList, responses=sensor_errors(401, 503, 504))
@@ -56,8 +50,8 @@ async def arm_state(arm: ArmName, link: LinkDep, settings: SettingsDep) -> Respo
 
 @router.post("/{arm}/fk", response_model=FkReply,
              responses=sensor_errors(401, 404, 413, 422, 503, 504))
-async def arm_fk(arm: ArmName, body: Annotated[FkRequest, Body(openapi_examples=FK_EXAMPLES)],
-                 request: Request, link: LinkDep, settings: SettingsDep) -> Response:
+async def arm_fk(arm: ArmName, body: FkRequest, request: Request, link: LinkDep,
+                 settings: SettingsDep) -> Response:
     """Where these joints would put the tool (world frame); the arm does not move."""
     return await ask(link, settings, link.keys.arm_op(arm, OP_ARM_FK), await request.body(),
                      ARM_SIM_SERVICE)
@@ -65,9 +59,8 @@ async def arm_fk(arm: ArmName, body: Annotated[FkRequest, Body(openapi_examples=
 
 @router.post("/{arm}/move", response_model=MoveReply,
              responses=sensor_errors(401, 404, 413, 422, 503, 504))
-async def arm_move(arm: ArmName,
-                   body: Annotated[MoveRequest, Body(openapi_examples=MOVE_EXAMPLES)],
-                   request: Request, link: LinkDep, settings: SettingsDep) -> Response:
+async def arm_move(arm: ArmName, body: MoveRequest, request: Request, link: LinkDep,
+                   settings: SettingsDep) -> Response:
     """Move at bounded joint speed and answer once settled, with the pose reached (or
     ``preempted`` by a newer command, or ``timeout``). Joints outside the limits, NaN or
     the wrong number of them: 422 and nothing moves."""
