@@ -424,8 +424,8 @@ def main(args) -> int:
                            timeout=args.timeout, snapshots=bool(args.plot))
     if args.start:
         namespace = args.namespace or "sensorimotor"
-        with LocalSystem(namespace, services="psom,arm-sim,vision",
-                         record=args.record) as system:
+        services = "psom,arm-sim,vision" + (",recorder" if args.record else "")
+        with LocalSystem(namespace, services=services, record=args.record) as system:
             with open_session(remote_settings(system.endpoint, namespace)) as session:
                 result, demo = _run(session, Keys(namespace), options)
     else:
