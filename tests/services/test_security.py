@@ -27,7 +27,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from sensorimotor.service.client import AliveServices, query
 from sensorimotor.service.config import ZenohSettings, open_session, zenoh_config
-from sensorimotor.service.errors import ConfigError
+from sensorimotor.service.errors import ConfigError, ServiceError
 
 TOKEN = "a-security-token-of-32-characters"
 QUERY = {"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}
@@ -121,8 +121,10 @@ def _write_cert(cert: x509.Certificate, path: Path) -> str:
     return str(path)
 
 
-def make_certificates(folder: Path) -> dict[str, str]:
-    """A CA, and a certificate for ``localhost`` signed by it (server and client use)."""
+def make_certificates(folder: Path, names: tuple[str, ...] = ("router", "service", "intruder")
+                      ) -> dict[str, str]:
+    """A CA, and certificates for ``localhost`` signed by it (server and client use), with
+    the common names ``names``."""
     now = datetime.datetime.now(datetime.UTC)
     ca_key = _key()
     ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "sensorimotor test CA")])
@@ -135,7 +137,7 @@ def make_certificates(folder: Path) -> dict[str, str]:
                                        False), critical=True)
           .sign(ca_key, hashes.SHA256()))
     out = {"ca": _write_cert(ca, folder / "ca.pem")}
-    for who in ("router", "service"):
+    for who in names:
         key = _key()
         cert = (x509.CertificateBuilder()
                 .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, who)]))
@@ -155,6 +157,19 @@ def make_certificates(folder: Path) -> dict[str, str]:
     return out
 
 
+def access_control(namespace: str, common_names: list[str]) -> dict:
+    """The router's access control: only these certificate common names may do anything,
+    and only under the namespace (the README's configuration)."""
+    return {"enabled": True, "default_permission": "deny",
+            "rules": [{"id": "namespace", "permission": "allow", "flows": ["ingress", "egress"],
+                       "messages": ["put", "delete", "declare_subscriber", "query", "reply",
+                                    "declare_queryable", "liveliness_token",
+                                    "declare_liveliness_subscriber", "liveliness_query"],
+                       "key_exprs": [f"{namespace}/**"]}],
+            "subjects": [{"id": "services", "cert_common_names": common_names}],
+            "policies": [{"rules": ["namespace"], "subjects": ["services"]}]}
+
+
 def tls_config(certs: dict[str, str], who: str) -> dict:
     """Zenoh configuration: mutual TLS, everyone trusting the test CA only."""
     return {"transport": {"link": {"tls": {
@@ -169,9 +184,12 @@ def tls_system(tmp_path_factory, new_system, tools):
     """Router on a TLS endpoint; PSOM server and gateway as its clients over TLS only."""
     tmp = tmp_path_factory.mktemp("tls")
     certs = make_certificates(tmp)
-    for who in ("router", "service"):
-        (tmp / f"{who}.json5").write_text(json.dumps(tls_config(certs, who)))
     system = new_system(tmp)
+    for who in ("router", "service"):
+        config = tls_config(certs, who)
+        if who == "router":
+            config["access_control"] = access_control(system.namespace, ["service"])
+        (tmp / f"{who}.json5").write_text(json.dumps(config))
     port = tools.free_port()
     system.endpoint = f"tls/localhost:{port}"
     service_config = ["--mode", "client", "--zenoh-config", str(tmp / "service.json5")]
@@ -245,7 +263,7 @@ def test_plain_tcp_and_clients_without_a_certificate_are_refused(tls_system, tmp
                                           config_file=str(anonymous), **base))
     stranger = tmp_path / "stranger"  # a certificate from another CA
     stranger.mkdir()
-    other = make_certificates(stranger)
+    other = make_certificates(stranger, ("service",))
     wrong = tmp_path / "wrong.json5"
     wrong.write_text(json.dumps(tls_config({**other, "ca": certs["ca"]}, "service")))
     assert not _try_session(ZenohSettings(connect=(system.endpoint,), config_file=str(wrong),
@@ -254,6 +272,23 @@ def test_plain_tcp_and_clients_without_a_certificate_are_refused(tls_system, tmp
     good.write_text(json.dumps(tls_config(certs, "service")))
     assert _try_session(ZenohSettings(connect=(system.endpoint,), config_file=str(good),
                                       **base))
+
+
+def test_access_control_shuts_out_a_certificate_it_does_not_name(tls_system, tmp_path):
+    """The intruder's certificate is from the right CA, so TLS lets it in; the router's
+    access control names only the services' certificate, so it can ask nothing."""
+    system, certs, _, _ = tls_system
+    intruder = tmp_path / "intruder.json5"
+    intruder.write_text(json.dumps(tls_config(certs, "intruder")))
+    settings = ZenohSettings(mode="client", connect=(system.endpoint,),
+                             namespace=system.namespace, config_file=str(intruder))
+    with open_session(settings) as session:
+        with pytest.raises(ServiceError):
+            query(session, system.keys.psom_models(), timeout=2.0)
+    member = tmp_path / "member.json5"
+    member.write_text(json.dumps(tls_config(certs, "service")))
+    with open_session(settings.with_changes(config_file=str(member))) as session:
+        assert query(session, system.keys.psom_models(), timeout=10.0)["models"]
 
 
 # -- the gateway off loopback ------------------------------------------------------------------
