@@ -44,7 +44,12 @@ from sensorimotor.service import keys as K
 from sensorimotor.service import messages
 from sensorimotor.service.base import FAST, Request, Service, ServiceOptions
 from sensorimotor.service.config import ZenohSettings
-from sensorimotor.service.errors import InvalidMessageError, NotFoundError, ServiceError
+from sensorimotor.service.errors import (
+    InternalServiceError,
+    InvalidMessageError,
+    NotFoundError,
+    ServiceError,
+)
 from sensorimotor.sim import JointCommandError, SimWorld, UnknownSimArmError
 from sensorimotor.sim.arms import default_arms
 from sensorimotor_services.arm_sim.hand_camera import HandCamera
@@ -241,7 +246,13 @@ class ArmSimulator(Service):
                 key, raw = self._commands.get(timeout=0.1)
             except queue.Empty:
                 continue
-            self._apply_command(self.keys.arm_of_key(key), raw)
+            arm = self.keys.arm_of_key(key)
+            try:
+                self._apply_command(arm, raw)
+            except Exception as exc:  # a bug: refuse the command, keep the thread alive
+                self.log.exception("a joint command for %s failed", arm)
+                self._reject(arm, raw, None, InternalServiceError(
+                    f"{type(exc).__name__} while applying the command"))
 
     def _apply_command(self, arm: str, raw: bytes) -> None:
         body: Any = None
@@ -257,13 +268,13 @@ class ArmSimulator(Service):
             self._reject(arm, raw, body, exc)
         except (ValueError, UnicodeDecodeError) as exc:
             self._reject(arm, raw, None, InvalidMessageError(f"not JSON: {exc}"))
+        except RecursionError:
+            self._reject(arm, raw, None, InvalidMessageError("the command is nested too deeply"))
 
     def _reject(self, arm: str, raw: bytes, body: Any, error: ServiceError) -> None:
         self.log.warning("refused a joint command for %s: %s", arm, error)
-        command = body if body is not None else raw.decode("utf-8", "replace")
-        message = {"arm": arm, "timestamp": now_stamp(), "command": _jsonable(command),
-                   "id": body.get("id") if isinstance(body, dict) else None,
-                   "error": error.to_body()}
+        message = {"arm": arm, "timestamp": now_stamp(), "command": _echo(body, raw),
+                   "id": _command_id(body), "error": error.to_body()}
         try:
             self.publish(self.keys.arm_joint_rejected(arm), message,
                          schema="arm-joint-rejection")
@@ -360,6 +371,29 @@ def _finite_only(body: Any) -> Any:
                 raise InvalidJointsError(f"joints[{i}] is {v}: joint angles must be finite",
                                          where=f"joints[{i}]")
     return body
+
+
+ECHO_BYTES = 2048
+"""Largest command echoed in a refusal as it came; a larger one is echoed as cut text."""
+
+
+def _echo(body: Any, raw: bytes) -> Any:
+    """The refused command for the refusal message: the parsed command when it is a small
+    object of the expected shape, else (also for one nested too deeply to walk) its first
+    characters as text."""
+    if (len(raw) <= ECHO_BYTES and isinstance(body, dict)
+            and all(isinstance(v, (int, float, str, type(None))) for k, v in body.items()
+                    if k != "joints")
+            and isinstance(body.get("joints", []), list)
+            and all(isinstance(v, (int, float)) for v in body.get("joints", []))):
+        return _jsonable(body)
+    text = raw[:ECHO_BYTES].decode("utf-8", "replace")
+    return text + ("..." if len(raw) > ECHO_BYTES else "")
+
+
+def _command_id(body: Any) -> str | None:
+    ident = body.get("id") if isinstance(body, dict) else None
+    return ident[:128] if isinstance(ident, str) else None
 
 
 def _jsonable(value: Any) -> Any:

@@ -397,14 +397,9 @@ def test_the_sensor_services_still_serve(sensors):
         assert system.processes[name].poll() is None, f"{name} died"
 
 
-ARM_SIM_BUG = ("arm-sim: a joint command nested too deeply raises RecursionError in _reject "
-               "(_jsonable of the command), which ends its command thread: later joint "
-               "commands are never applied (reported to the lead; services/arm_sim is not ours)")
-
-
-@pytest.mark.parametrize("name", [
-    pytest.param("arm-sim", marks=pytest.mark.xfail(strict=True, reason=ARM_SIM_BUG)),
-    "vision", "attention"])
+# (arm-sim: a joint command nested too deeply used to end its command thread; fixed in
+# services/arm_sim/service.py, which now echoes such a command as cut text)
+@pytest.mark.parametrize("name", ["arm-sim", "vision", "attention"])
 def test_no_sensor_service_logged_a_traceback_and_joint_commands_still_apply(sensors, name):
     system, logs = sensors
     if name == "arm-sim":
