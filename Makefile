@@ -18,7 +18,7 @@ install-test: $(BIN)/python
 	$(BIN)/pip install -e '.[test]' >/dev/null
 
 run: install
-	$(BIN)/sensorimotor demo completion
+	$(BIN)/sensorimotor up --demo reach
 
 lint: install-test
 	$(BIN)/ruff check shared services tests

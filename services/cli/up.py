@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import signal
 import socket
 import subprocess
@@ -53,6 +54,11 @@ def register(subparsers) -> None:
                         help=f"key expression prefix (default {DEFAULT_NAMESPACE})")
     parser.add_argument("--log-level", default="INFO",
                         choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    parser.add_argument("--demo", choices=("reach",),
+                        help="once everything is up, run this demo against it (printing its "
+                        "table), then keep serving until Ctrl-C")
+    parser.add_argument("--demo-args", default="", metavar="ARGS",
+                        help="extra arguments for the demo, e.g. '--plot out/reach.png'")
     for name in names:
         module = registry.load(name)
         if hasattr(module, "add_up_arguments"):
@@ -80,6 +86,10 @@ def _chosen(args: argparse.Namespace) -> list[str]:
 
 def _spawn(argv: list[str]) -> subprocess.Popen:
     env = {**os.environ, PARENT_ENV: str(os.getpid())}
+    # Six processes share the cores: BLAS threads would only wait on each other (measured
+    # 3-40x slower small solves on 2 busy cores). An explicit setting still wins.
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        env.setdefault(var, "1")
     return subprocess.Popen([sys.executable, "-m", "sensorimotor_services.cli.main", *argv],
                             env=env)
 
@@ -123,6 +133,8 @@ def run(args: argparse.Namespace) -> int:
             _wait_started(children, alive, names, stop)
             if not stop.is_set():
                 _banner(args, endpoint, namespace, names, children)
+                if args.demo:
+                    _run_demo(args, endpoint, namespace, stop)
                 _watch(children, stop)
         return 0 if all(c.process.returncode in (None, 0) for c in children) else 1
     except ServiceError as exc:
@@ -162,6 +174,19 @@ def _banner(args, endpoint: str, namespace: str, names: list[str], children) -> 
                   f"      '{json.dumps({'given': POSE}, separators=(',', ':'))}'"]
     lines += ["Ctrl-C stops everything.", ""]
     print("\n".join(lines), flush=True)
+
+
+def _run_demo(args, endpoint: str, namespace: str, stop: threading.Event) -> None:
+    """``sensorimotor demo NAME`` against this system; the system stays up whatever it says."""
+    demo = _spawn(["demo", args.demo, "--connect", endpoint, "--namespace", namespace,
+                   *shlex.split(args.demo_args)])
+    while demo.poll() is None:
+        if stop.wait(0.2):
+            demo.terminate()
+            demo.wait(STOP_TIMEOUT)
+            return
+    print(f"sensorimotor up: demo {args.demo} finished with code {demo.returncode}; "
+          "the system stays up, Ctrl-C stops everything.", flush=True)
 
 
 def _watch(children: list[Child], stop: threading.Event) -> None:
