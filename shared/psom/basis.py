@@ -87,8 +87,8 @@ class LagrangeBasis:
         -------
         H : array, shape (B, N)
             Basis values in C order of the grid.
-        dH : array, shape (B, d, N), or None
-            ``dH[b, i, r] = dH(r, s_b) / ds_i``.
+        dH : array, shape (d, B, N), or None
+            ``dH[i, b, r] = dH(r, s_b) / ds_i`` (axis-major).
         """
         values, derivs = self.axis_values(s)
         B = s.shape[0]
@@ -105,12 +105,12 @@ class LagrangeBasis:
         for i in reversed(range(self.d)):
             suffix.append((L[i][:, :, None] * suffix[-1][:, None, :]).reshape(B, -1))
         suffix.reverse()  # suffix[i] = L_i x ... x L_{d-1}; suffix[d] = ones
-        dH = np.empty((B, self.d, H.shape[1]))
+        # Axis-major layout: each dH[i] is contiguous, so the N-sized product is written in
+        # place in one pass (half the time of forming it and copying it in, measured).
+        dH = np.empty((self.d, B, H.shape[1]))
         for i, n in enumerate(self.shape):
-            dL = derivs[:, i, :n]
-            outer = (prefix[i][:, :, None, None] * dL[:, None, :, None]
-                     * suffix[i + 1][:, None, None, :])
-            dH[:, i, :] = outer.reshape(B, -1)
+            head = (prefix[i][:, :, None] * derivs[:, i, None, :n]).reshape(B, -1, 1)
+            np.multiply(head, suffix[i + 1][:, None, :], out=dH[i].reshape(B, head.shape[1], -1))
         return H, dH
 
     def _evaluate_gathered(self, values: np.ndarray, derivs: np.ndarray, gradient: bool):
@@ -123,4 +123,4 @@ class LagrangeBasis:
         stack = np.repeat(factors[:, None], self.d, axis=1)  # (B, d, d, N)
         diag = np.arange(self.d)
         stack[:, diag, diag] = derivs.reshape(B, -1)[:, self._gather]
-        return H, stack.prod(axis=2)
+        return H, stack.prod(axis=2).transpose(1, 0, 2)

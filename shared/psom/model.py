@@ -170,7 +170,8 @@ class PSOM:
             H, dH = self.basis_.evaluate(s[a:a + CHUNK])
             b = H.shape[0]
             w[a:a + b] = (Wt @ H.T).T
-            Jt[a:a + b] = (Wt @ dH.reshape(b * self.d, -1).T).T.reshape(b, self.d, D)
+            Jt[a:a + b] = (Wt @ dH.reshape(self.d * b, -1).T).reshape(D, self.d, b).transpose(
+                2, 1, 0)
         return w, Jt
 
     def value(self, s) -> np.ndarray:
