@@ -111,11 +111,27 @@ def _payloads(seed: int, batch_size: int) -> dict[str, list[bytes]]:
 
 # -- HTTP: a minimal keep-alive client (cheap beside the servers on a small machine) -----------
 class _Http:
-    def __init__(self, host: str, port: int) -> None:
+    """Keep-alive connections, at most ``size`` at once (a request waits for a free one)."""
+
+    def __init__(self, host: str, port: int, size: int = 32) -> None:
         self.host, self.port = host, port
         self._idle: list[tuple[asyncio.StreamReader, asyncio.StreamWriter]] = []
+        self._slots = asyncio.Semaphore(size)
 
     async def request(self, method: str, path: str, body: bytes | None = None) -> int:
+        async with self._slots:
+            reused = bool(self._idle)
+            try:
+                return await self._request(method, path, body)
+            except _ClosedByServer:
+                if not reused:
+                    raise ConnectionResetError("the gateway closed a new connection") from None
+                return await self._request(method, path, body, fresh=True)
+
+    async def _request(self, method: str, path: str, body: bytes | None,
+                       fresh: bool = False) -> int:
+        if fresh:
+            self.close()
         reader, writer = (self._idle.pop() if self._idle
                           else await asyncio.open_connection(self.host, self.port))
         try:
@@ -124,6 +140,8 @@ class _Http:
                 head += f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n"
             writer.write(head.encode() + b"\r\n" + (body or b""))
             status_line = await reader.readline()
+            if not status_line:  # an idle keep-alive connection the server had closed
+                raise _ClosedByServer
             length, close = 0, False
             while True:
                 line = await reader.readline()
@@ -152,6 +170,10 @@ class _Http:
         self._idle.clear()
 
 
+class _ClosedByServer(ConnectionError):
+    """The server closed the connection before answering (keep-alive timeout)."""
+
+
 # -- the load ----------------------------------------------------------------------------------
 class _Load:
     """Sends the mix at a fixed rate and keeps every outcome."""
@@ -167,6 +189,8 @@ class _Load:
         self.error_examples: list[str] = []
         self.sent = self.answered = self.commands = self.refused = 0
         self.in_flight = 0
+        self.timeline: list[tuple[float, float]] = []  # (due, latency) of each success
+        self.started = 0.0
 
     async def _one(self, kind: str, i: int, due: float) -> None:
         loop = asyncio.get_running_loop()
@@ -184,6 +208,7 @@ class _Load:
             self.in_flight -= 1
         if ok:
             self.latency[kind].append(loop.time() - due)
+            self.timeline.append((due, loop.time() - due))
         else:
             self.errors[kind] += 1
             if len(self.error_examples) < 10:
@@ -218,7 +243,7 @@ class _Load:
         schedule = rng.choice(len(self.kinds), size=n, p=self.weights)
         tasks: set[asyncio.Task] = set()
         commands = asyncio.create_task(self._commands(seconds)) if self.arm else None
-        started = loop.time()
+        started = self.started = loop.time()
         wall = time.time_ns()
         lateness = 0.0
         for i in range(n):
@@ -269,7 +294,18 @@ class _Load:
             "by_kind": {k: {"n": len(t), **_stats(t), "errors": self.errors.get(k, 0)}
                         for k, t in self.latency.items()},
             "arm_commands_published": self.commands,
+            "seconds_over_20ms_p99": self._slow_seconds(),
         }
+
+    def _slow_seconds(self) -> dict[str, Any]:
+        """Per second of the run: how many had p99 over 20 ms, and the worst few."""
+        buckets: dict[int, list[float]] = {}
+        for due, took in self.timeline:
+            buckets.setdefault(int(due - self.started), []).append(took)
+        p99 = {s: float(np.percentile(v, 99)) * 1e3 for s, v in buckets.items()}
+        worst = sorted(p99, key=p99.get, reverse=True)[:5]
+        return {"count": sum(v > TARGETS["p99_ms"] for v in p99.values()),
+                "of": len(p99), "worst": {str(s): round(p99[s], 1) for s in sorted(worst)}}
 
 
 def _stats(seconds: list[float]) -> dict[str, float | None]:
