@@ -194,5 +194,14 @@ class BatchProcesses:
             return {"processes": len(self._all), "alive": sum(p.alive() for p in self._all)}
 
 
+def _end_with_server() -> None:
+    """End when the server process ends, however it ends (Linux); elsewhere the pipe's EOF."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
 if __name__ == "__main__":
+    _end_with_server()
     _worker_main(Connection(int(sys.argv[1])))

@@ -16,8 +16,10 @@ DESCRIPTION = "the recorder: every message and exchange of the namespace into an
 
 def add_recorder_options(parser) -> None:
     """The recorder's own options (``record``, ``serve recorder`` and ``up --record``)."""
-    parser.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
-                        help="longest time a message stays in memory (default 1 s)")
+    parser.add_argument("--flush-interval", type=float, default=0.5, metavar="S",
+                        help="longest time a message stays in memory (default 0.5 s: with the "
+                        "queue and scheduling delays of a busy machine a kill then loses at "
+                        "most the last second)")
     parser.add_argument("--rotate-size", type=float, metavar="MB",
                         help="start a new part FILE_NNNN.mcap at this size")
     parser.add_argument("--rotate-duration", type=float, metavar="S",

@@ -63,7 +63,7 @@ class RecorderSettings:
     """
 
     path: Path
-    flush_interval: float = 1.0
+    flush_interval: float = 0.5
     rotate_bytes: int | None = None
     rotate_seconds: float | None = None
     compression: str = "zstd"

@@ -68,7 +68,9 @@ def start_up(tools, tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, str,
     return process, endpoint, port, namespace
 
 
-def assert_all_gone(pids: set[int], timeout: float = 15.0) -> None:
+def assert_all_gone(pids: set[int], timeout: float = 30.0) -> None:
+    # Generous: a service's orderly stop (undeclare, close its Zenoh session, end its batch
+    # processes) took 15 s once on a loaded 2-core CI machine.
     deadline = time.monotonic() + timeout
     while any(running(p) for p in pids):
         assert time.monotonic() < deadline, f"left running: {[p for p in pids if running(p)]}"

@@ -11,6 +11,7 @@ import time
 import httpx
 import numpy as np
 import pytest
+import zenoh
 
 from sensorimotor.service import messages
 from sensorimotor.service.client import query
@@ -109,7 +110,10 @@ def test_a_burst_is_dropped_newest_wins_and_counted(vis):
     burst = Latest(vis.session, vis.keys.vision_objects("burst"))
     key = vis.keys.camera_image("burst")
     for sequence in range(40):
-        vis.session.put(key, messages.dumps({**image, "sequence": sequence}))
+        # BLOCK: Zenoh's default for put drops samples when its queue is full (seen on a busy
+        # machine, the last frame included); here only the service may drop frames.
+        vis.session.put(key, messages.dumps({**image, "sequence": sequence}),
+                        congestion_control=zenoh.CongestionControl.BLOCK)
     last = burst.wait(lambda m: m["sequence"] == 39, timeout=60)
     frames = last["frames"]
     assert frames["dropped"] > 0, frames  # 40 frames back to back: most were replaced
@@ -124,7 +128,13 @@ def test_detect_answers_what_the_stream_publishes(vis):
     image = table_frame(vis)
     reply = query(vis.session, vis.keys.vision_detect(), image, timeout=30)
     streamed = vis.objects.wait(lambda m: m["sequence"] == image["sequence"], timeout=30)
-    assert reply["objects"] == streamed["objects"]
+    # The same image through the query and the stream: the same objects. Confidences agree
+    # to rounding only (seen 1e-7 apart: OpenCV's filters are not bitwise reproducible
+    # across threads).
+    assert len(reply["objects"]) == len(streamed["objects"])
+    for a, b in zip(reply["objects"], streamed["objects"], strict=True):
+        assert a["confidence"] == pytest.approx(b["confidence"], rel=1e-5)
+        assert {**a, "confidence": 0} == {**b, "confidence": 0}
     for bad, where in (({**image, "data": image["data"][:-8]}, "data"),
                        ({**image, "encoding": "mono8", "step": 160}, "encoding"),
                        ({**image, "step": 100}, "step")):
