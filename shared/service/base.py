@@ -278,7 +278,13 @@ class Service:
 
     def _close(self) -> None:
         for entity in reversed(self._declared):
-            entity.undeclare()
+            try:
+                entity.undeclare()
+            except RuntimeError as exc:
+                # The binding refuses ("Already borrowed") while another thread still holds
+                # the entity, e.g. a handler replying as we stop (seen in CI); closing the
+                # session below undeclares it all the same.
+                self.log.debug("undeclare deferred to session close: %s", exc)
         self._declared.clear()
         for lane in self._lanes.values():
             lane.executor.shutdown(wait=True)

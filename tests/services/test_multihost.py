@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import time
 import uuid
@@ -60,6 +61,10 @@ def spread(tmp_path_factory):
                                                     "tcp/0.0.0.0:7447", *common])
             router_for = {h: f"tcp/{net.address(h, hub_side=True)}:7447"
                           for h in ("psom", "gateway")}
+            # A client session that finds no router at start exits (with a clear error):
+            # start the services only once the router listens (seen racing in CI).
+            _wait_listening(net, "psom", net.address("psom", hub_side=True), 7447,
+                            processes["router"])
             processes["psom"] = net.popen("psom", [
                 "serve", "psom", "--connect", router_for["psom"], "--models-dir",
                 str(tmp / "models"), *common])
@@ -76,6 +81,22 @@ def spread(tmp_path_factory):
                     _stop(processes[name])
             if "http" in locals():
                 http.close()
+
+
+def _wait_listening(net: hostlib.Hosts, host: str, address: str, port: int,
+                    router: subprocess.Popen, timeout: float = 30.0) -> None:
+    """Until ``address:port`` accepts a TCP connection from inside ``host``."""
+    def connects() -> bool:
+        try:
+            socket.create_connection((address, port), timeout=0.5).close()
+            return True
+        except OSError:
+            return False
+    deadline = time.monotonic() + timeout
+    while not net.run_in(host, connects):
+        assert router.poll() is None, f"router exited with {router.returncode}"
+        assert time.monotonic() < deadline, f"router never listened on {address}:{port}"
+        time.sleep(0.05)
 
 
 class _Client:
