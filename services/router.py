@@ -9,6 +9,7 @@ import signal
 import threading
 
 from sensorimotor.service.config import DEFAULT_ROUTER_ENDPOINT, open_session, router_settings
+from sensorimotor_services.common import PARENT_ENV
 
 DESCRIPTION = "the Zenoh router the services meet at (started first by 'sensorimotor up')"
 log = logging.getLogger("sensorimotor.service.router")
@@ -25,6 +26,11 @@ def run(args: argparse.Namespace, zenoh_settings) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    if os.environ.get(PARENT_ENV):
+        # Under 'sensorimotor up', Ctrl-C reaches the whole process group at once; the router
+        # must outlive the services so that they close their sessions cleanly (without it,
+        # a service's close waited on the vanished router past up's 10 s). up stops it last.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     session = open_session(router_settings(endpoint, zenoh_settings.namespace,
                                            zenoh_settings.config_file))
     log.info("router started (pid %d): listening on %s", os.getpid(), endpoint)
