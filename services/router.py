@@ -13,6 +13,7 @@ from sensorimotor_services.common import PARENT_ENV
 
 DESCRIPTION = "the Zenoh router the services meet at (started first by 'sensorimotor up')"
 log = logging.getLogger("sensorimotor.service.router")
+CLOSE_TIMEOUT = 5.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,6 +38,12 @@ def run(args: argparse.Namespace, zenoh_settings) -> int:
     try:
         stop.wait()
     finally:
+        # A router whose peers vanished at once has been seen to hang in close for good
+        # (an orphan after 'up' was SIGKILLed in CI): give it CLOSE_TIMEOUT, then leave.
+        watchdog = threading.Timer(CLOSE_TIMEOUT, os._exit, args=(0,))
+        watchdog.daemon = True
+        watchdog.start()
         session.close()
+        watchdog.cancel()
         log.info("router stopped")
     return 0
