@@ -257,12 +257,15 @@ class PSOM:
 
     def complete(self, x, c=None, s0=None, n_starts: int | None = None) -> Completion:
         """Complete one partial vector ``x`` (D,); see :meth:`complete_batch`."""
-        x = np.asarray(x, dtype=object if not isinstance(x, np.ndarray) else x.dtype)
-        if x.ndim != 1:
-            raise QueryError(f"x must be one vector of {self.D} components, got shape {x.shape}")
+        # Lists go through the object path (None = missing, booleans refused); arrays stay
+        # arrays, so a float query skips the per-element checks of the object path.
+        X = x[None] if isinstance(x, np.ndarray) else np.asarray([x], dtype=object)
+        if X.ndim != 2:
+            raise QueryError(f"x must be one vector of {self.D} components, "
+                             f"got shape {X.shape[1:]}")
         c = None if c is None else [c]
         s0 = None if s0 is None else [s0]
-        return self.complete_batch([x], c, s0, n_starts)[0]
+        return self.complete_batch(X, c, s0, n_starts)[0]
 
     def named_query(self, given: Mapping[str, float] | None = None,
                     weights: Mapping[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
