@@ -32,6 +32,9 @@ def run(args: argparse.Namespace, zenoh_settings) -> int:
         # must outlive the services so that they close their sessions cleanly (without it,
         # a service's close waited on the vanished router past up's 10 s). up stops it last.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # and SIGTERM (from up, or the parent-death signal) ends it at once: a router keeps
+        # no state, and a handler was seen never to run (an orphan after up was SIGKILLed).
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
     session = open_session(router_settings(endpoint, zenoh_settings.namespace,
                                            zenoh_settings.config_file))
     log.info("router started (pid %d): listening on %s", os.getpid(), endpoint)
