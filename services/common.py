@@ -9,6 +9,8 @@ import logging
 import os
 import signal
 import sys
+import threading
+import time
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -79,13 +81,32 @@ def setup_logging(level: str = "INFO") -> None:
     zenoh.init_log_from_env_or("error")
 
 
-def die_with_parent() -> None:
-    """If started by ``sensorimotor up``, end when it ends, even if it is killed (Linux)."""
+def die_with_parent(grace_s: float = 8.0) -> None:
+    """If started by ``sensorimotor up``, end when it ends, even if it is killed (Linux).
+
+    The kernel sends SIGTERM when the parent dies, which starts the service's orderly stop.
+    That stop can hang when the router went with the parent (closing a Zenoh session whose
+    router vanished was seen to block for good in CI), so a watchdog thread also notices the
+    parent's death and ends the process ``grace_s`` seconds later, stopped or not.
+    """
     parent = os.environ.get(PARENT_ENV)
     if not parent:
         return
     if sys.platform.startswith("linux"):
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    threading.Thread(target=_exit_after_parent, args=(int(parent), grace_s),
+                     name="parent-watchdog", daemon=True).start()
     if str(os.getppid()) != parent:  # the parent died before we got here
         os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _exit_after_parent(parent: int, grace_s: float, poll_s: float = 0.5) -> None:
+    while os.getppid() == parent:
+        time.sleep(poll_s)  # polling: Linux offers no event for "my parent died" but a signal
+    time.sleep(grace_s)
+    logging.getLogger(__name__).warning(
+        "parent %d is gone and the orderly stop did not finish in %.0f s: exiting", parent,
+        grace_s)
+    logging.shutdown()
+    os._exit(1)
