@@ -5,16 +5,32 @@ key (replacing a frame not yet taken counts as *dropped*); one worker thread tak
 newest frame and processes it. Nothing queues beyond one frame per key, so a service
 slower than its camera sees the latest image with a bounded delay instead of an ever
 growing backlog. Counters: received, processed, dropped, failed.
+
+:class:`FrameStream` is the rest of a frame-processing service's plumbing around it: the
+camera subscriptions, the JSON output publishers, the latest reply per camera and the
+teardown (the vision and attention services use it).
 """
 
 from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from sensorimotor.service import messages
 
 log = logging.getLogger("sensorimotor.service.frames")
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+def camera_list(text: str) -> list[str]:
+    """The cameras of a comma-separated setting (blanks dropped)."""
+    return [c.strip() for c in text.split(",") if c.strip()]
 
 
 @dataclass
@@ -100,3 +116,85 @@ class NewestFrames:
                     self.processed += 1
                 else:
                     self.failed += 1
+
+
+class FrameStream:
+    """Camera images in through :class:`NewestFrames`, JSON documents out, latest kept.
+
+    Parameters
+    ----------
+    process : called on the worker thread with each :class:`Frame` (see :class:`NewestFrames`).
+    name : the worker thread's name.
+    on_frame : called on Zenoh's thread before each arriving frame is offered (e.g. to
+        start training a model on the first frame); must be cheap.
+    """
+
+    def __init__(self, process: Callable[[Frame], bool], name: str,
+                 on_frame: Callable[[], None] | None = None) -> None:
+        self.frames = NewestFrames(process, name=name)
+        self._on_frame = on_frame
+        self._session: zenoh.Session | None = None
+        self._latest: dict[str, dict[str, Any]] = {}
+        self._lock = threading.Lock()
+        self._subscribers: list[Any] = []
+        self._outputs: dict[str, zenoh.Publisher] = {}
+
+    def start(self, session: zenoh.Session, image_keys: Iterable[str]) -> None:
+        """Subscribe to ``image_keys`` and start the worker paused (:meth:`resume` it)."""
+        self._session = session
+        for key in image_keys:
+            self._subscribers.append(session.declare_subscriber(key, self._on_sample))
+        self.frames.start(paused=True)
+
+    def resume(self) -> None:
+        self.frames.resume()
+
+    def counters(self) -> dict[str, int]:
+        return self.frames.counters()
+
+    def counters_with_current(self) -> dict[str, int]:
+        """The counters as a message about the frame being processed reports them (it
+        counts itself as processed)."""
+        counters = self.frames.counters()
+        counters["processed"] += 1
+        return counters
+
+    def publish(self, key: str, document: dict[str, Any]) -> None:
+        """Put ``document`` as JSON on ``key`` (reliable, blocking; declared on first use)."""
+        publisher = self._outputs.get(key)
+        if publisher is None:
+            if self._session is None:
+                raise RuntimeError("FrameStream.publish before start")
+            publisher = self._session.declare_publisher(
+                key, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE)
+            self._outputs[key] = publisher
+        publisher.put(messages.dumps(document), encoding=JSON)
+
+    def keep(self, camera: str, reply: dict[str, Any]) -> None:
+        """Remember ``reply`` as the latest of ``camera``."""
+        with self._lock:
+            self._latest[camera] = reply
+
+    def latest(self, camera: str) -> dict[str, Any] | None:
+        """The latest reply of ``camera``, or None when none was processed yet."""
+        with self._lock:
+            return self._latest.get(camera)
+
+    def stop(self) -> None:
+        """End the worker (from the service's ``interrupt``)."""
+        self.frames.stop()
+
+    def close(self) -> None:
+        """Undeclare the subscribers and publishers (from the service's ``teardown``)."""
+        for entity in (*self._subscribers, *self._outputs.values()):
+            entity.undeclare()
+        self._subscribers.clear()
+        self._outputs.clear()
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        """On Zenoh's thread: into the camera's slot, nothing else."""
+        if self._on_frame is not None:
+            self._on_frame()
+        self.frames.offer(Frame(str(sample.key_expr), sample.payload.to_bytes(),
+                                time.time_ns()))

@@ -18,18 +18,16 @@ it. The posture comes from a completion query to the PSOM server's ``hand-postur
 with the fingertips it embeds (found from the model's dimension names,
 ``<finger>_u``/``<finger>_v``). When that model is not served (or the PSOM server is
 absent) the fingertips are still published and the posture message says why it has none.
-Frames are taken newest first (:class:`~sensorimotor_services.frames.NewestFrames`).
+Frames are taken newest first (:class:`~sensorimotor_services.frames.FrameStream`).
 """
 
 from __future__ import annotations
 
 import re
-import threading
 import time
 from typing import Any
 
 import numpy as np
-import zenoh
 
 from sensorimotor.errors import SensorimotorError
 from sensorimotor.hand import FINGERS, POSTURE_NAMES
@@ -42,11 +40,10 @@ from sensorimotor.service.errors import InvalidMessageError, NotFoundError, Serv
 from sensorimotor.zoom import ZoomCascade
 from sensorimotor_services.attention import training
 from sensorimotor_services.attention.settings import AttentionSettings
-from sensorimotor_services.frames import Frame, NewestFrames
+from sensorimotor_services.frames import Frame, FrameStream, camera_list
 from sensorimotor_services.sensor_messages import decode_image, loads_frame, stamp_ns
 from sensorimotor_services.trained import Trained
 
-JSON = zenoh.Encoding.APPLICATION_JSON
 _TIP_DIM = re.compile(rf"^({'|'.join(FINGERS)})_(u|v)$")
 MODEL_RETRY_S = 5.0
 
@@ -83,11 +80,7 @@ class AttentionService(Service):
         self.model: Trained[ZoomCascade] = Trained(
             "attention", s.recipe(), lambda: training.train(s), training.save, training.load,
             s.model_dir)
-        self.frames = NewestFrames(self._process, name="attention-frames")
-        self._latest: dict[str, dict[str, Any]] = {}
-        self._lock = threading.Lock()
-        self._subscribers: list[Any] = []
-        self._outputs: dict[str, zenoh.Publisher] = {}
+        self.stream = FrameStream(self._process, name="attention-frames", on_frame=self._begin)
         self._dims: list[str] | None = None
         self._dims_error = ""
         self._dims_checked = -1e9
@@ -101,30 +94,20 @@ class AttentionService(Service):
                        request_schema="camera-image", reply_schema="attention-locate-reply")
         self.queryable(k.attention_latest("*"), self.latest, operation=K.OP_LATEST,
                        reply_schema="attention-locate-reply")
-        for camera in [c.strip() for c in self.settings.cameras.split(",") if c.strip()]:
-            self._subscribers.append(self.session.declare_subscriber(
-                k.camera_image(camera), self._on_image))
-        self.frames.start(paused=True)
+        self.stream.start(self.session, [k.camera_image(camera)
+                                         for camera in camera_list(self.settings.cameras)])
 
     def _begin(self) -> None:
         """Start obtaining the cascade (once): on the first frame or query."""
-        self.model.start(on_ready=lambda _model: self.frames.resume())
+        self.model.start(on_ready=lambda _model: self.stream.resume())
 
     def interrupt(self) -> None:
-        self.frames.stop()
+        self.stream.stop()
 
     def teardown(self) -> None:
-        for entity in (*self._subscribers, *self._outputs.values()):
-            entity.undeclare()
-        self._subscribers.clear()
-        self._outputs.clear()
+        self.stream.close()
 
     # -- streams ----------------------------------------------------------------------------
-    def _on_image(self, sample: zenoh.Sample) -> None:
-        self._begin()
-        self.frames.offer(Frame(str(sample.key_expr), sample.payload.to_bytes(),
-                                time.time_ns()))
-
     def _process(self, frame: Frame) -> bool:
         try:
             message = messages.validate("camera-image", loads_frame(frame.payload))
@@ -133,28 +116,17 @@ class AttentionService(Service):
             self.log.warning("dropped a hand image of %s: %s", frame.key, exc)
             return False
         camera = message["camera"]
-        counters = self.frames.counters()
-        counters["processed"] += 1
+        counters = self.stream.counters_with_current()
         now = time.time_ns()
         for part in ("fingertips", "posture"):
             reply[part]["frames"] = counters
             reply[part]["latency_ms"] = max((now - stamp_ns(message["timestamp"])) / 1e6, 0.0)
         if self.options.validate_replies:
             messages.validate("attention-locate-reply", reply)
-        with self._lock:
-            self._latest[camera] = reply
-        self._put(self.keys.attention_fingertips(camera), reply["fingertips"])
-        self._put(self.keys.attention_posture(camera), reply["posture"])
+        self.stream.keep(camera, reply)
+        self.stream.publish(self.keys.attention_fingertips(camera), reply["fingertips"])
+        self.stream.publish(self.keys.attention_posture(camera), reply["posture"])
         return True
-
-    def _put(self, key: str, document: dict[str, Any]) -> None:
-        publisher = self._outputs.get(key)
-        if publisher is None:
-            publisher = self.session.declare_publisher(
-                key, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK,
-                reliability=zenoh.Reliability.RELIABLE)
-            self._outputs[key] = publisher
-        publisher.put(messages.dumps(document), encoding=JSON)
 
     # -- the work ---------------------------------------------------------------------------
     def _locate(self, message: dict[str, Any]) -> dict[str, Any]:
@@ -219,11 +191,10 @@ class AttentionService(Service):
 
     def latest(self, request: Request) -> dict[str, Any]:
         camera = self.keys.camera_of_key(request.key, "attention")
-        with self._lock:
-            reply = self._latest.get(camera)
+        reply = self.stream.latest(camera)
         if reply is None:
             if self.model.ready.is_set():
                 self.model.get()  # 503 if it could not be made
             raise NotFoundError(f"no hand image of camera {camera!r} processed yet (frames: "
-                                f"{self.frames.counters()})", where="camera")
+                                f"{self.stream.counters()})", where="camera")
         return reply

@@ -12,18 +12,15 @@ key                              what (schemas)                               ki
 ===============================  ===========================================  ==========
 
 Frames are taken newest first from a one-frame slot per camera
-(:class:`~sensorimotor_services.frames.NewestFrames`): when the pipeline is slower than
+(:class:`~sensorimotor_services.frames.FrameStream`): when the pipeline is slower than
 the camera, older frames are dropped and counted (``frames`` in every message). Until
 the model is trained (or loaded) frames are dropped too and ``detect`` answers 503.
 """
 
 from __future__ import annotations
 
-import threading
 import time
 from typing import Any
-
-import zenoh
 
 from sensorimotor.service import keys as K
 from sensorimotor.service import messages
@@ -31,13 +28,11 @@ from sensorimotor.service.base import Request, Service
 from sensorimotor.service.config import ZenohSettings
 from sensorimotor.service.errors import InvalidMessageError, NotFoundError, ServiceError
 from sensorimotor.vision.tabletop import TabletopDetection, TabletopVision
-from sensorimotor_services.frames import Frame, NewestFrames
+from sensorimotor_services.frames import Frame, FrameStream, camera_list
 from sensorimotor_services.sensor_messages import decode_image, loads_frame, stamp_ns, vector3
 from sensorimotor_services.trained import Trained
 from sensorimotor_services.vision import training
 from sensorimotor_services.vision.settings import VisionSettings
-
-JSON = zenoh.Encoding.APPLICATION_JSON
 
 
 def detection_message(d: TabletopDetection) -> dict[str, Any]:
@@ -59,11 +54,7 @@ class VisionService(Service):
         self.model: Trained[TabletopVision] = Trained(
             "vision", s.recipe(), lambda: training.train(s),
             lambda model, path: model.save(path), TabletopVision.load, s.model_dir)
-        self.frames = NewestFrames(self._process, name="vision-frames")
-        self._latest: dict[str, dict[str, Any]] = {}
-        self._lock = threading.Lock()
-        self._subscribers: list[Any] = []
-        self._outputs: dict[str, zenoh.Publisher] = {}
+        self.stream = FrameStream(self._process, name="vision-frames")
 
     def describe(self) -> str:
         return f"cameras {self.settings.cameras}, table at z = {self.settings.table_height} m"
@@ -74,28 +65,17 @@ class VisionService(Service):
                        request_schema="camera-image", reply_schema="vision-objects")
         self.queryable(k.vision_latest("*"), self.latest, operation=K.OP_LATEST,
                        reply_schema="vision-objects")
-        cameras = [c.strip() for c in self.settings.cameras.split(",") if c.strip()]
-        for camera in cameras or ["*"]:
-            self._subscribers.append(self.session.declare_subscriber(
-                k.camera_image(camera), self._on_image))
-        self.frames.start(paused=True)
-        self.model.start(on_ready=lambda _model: self.frames.resume())
+        cameras = camera_list(self.settings.cameras) or ["*"]
+        self.stream.start(self.session, [k.camera_image(camera) for camera in cameras])
+        self.model.start(on_ready=lambda _model: self.stream.resume())
 
     def interrupt(self) -> None:
-        self.frames.stop()
+        self.stream.stop()
 
     def teardown(self) -> None:
-        for entity in (*self._subscribers, *self._outputs.values()):
-            entity.undeclare()
-        self._subscribers.clear()
-        self._outputs.clear()
+        self.stream.close()
 
     # -- streams ----------------------------------------------------------------------------
-    def _on_image(self, sample: zenoh.Sample) -> None:
-        """On Zenoh's thread: into the camera's slot, nothing else."""
-        self.frames.offer(Frame(str(sample.key_expr), sample.payload.to_bytes(),
-                                time.time_ns()))
-
     def _process(self, frame: Frame) -> bool:
         try:
             message = messages.validate("camera-image", loads_frame(frame.payload))
@@ -107,25 +87,13 @@ class VisionService(Service):
             self.log.warning("dropped a frame of %s: %s", frame.key, exc)
             return False
         camera = message["camera"]
-        reply["frames"] = self.frames.counters()
-        reply["frames"]["processed"] += 1  # this one
+        reply["frames"] = self.stream.counters_with_current()
         reply["latency_ms"] = max((time.time_ns() - stamp_ns(reply["timestamp"])) / 1e6, 0.0)
         if self.options.validate_replies:
             messages.validate("vision-objects", reply)
-        with self._lock:
-            self._latest[camera] = reply
-        self._publisher(self.keys.vision_objects(camera)).put(messages.dumps(reply),
-                                                              encoding=JSON)
+        self.stream.keep(camera, reply)
+        self.stream.publish(self.keys.vision_objects(camera), reply)
         return True
-
-    def _publisher(self, key: str) -> zenoh.Publisher:
-        publisher = self._outputs.get(key)
-        if publisher is None:
-            publisher = self.session.declare_publisher(
-                key, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK,
-                reliability=zenoh.Reliability.RELIABLE)
-            self._outputs[key] = publisher
-        return publisher
 
     def _recognise(self, message: dict[str, Any]) -> dict[str, Any]:
         image = decode_image(message, need_camera=True)
@@ -145,10 +113,9 @@ class VisionService(Service):
 
     def latest(self, request: Request) -> dict[str, Any]:
         camera = self.keys.camera_of_key(request.key, "vision")
-        with self._lock:
-            reply = self._latest.get(camera)
+        reply = self.stream.latest(camera)
         if reply is None:
             self.model.get()  # 503 while training
             raise NotFoundError(f"no frame of camera {camera!r} processed yet (frames: "
-                                f"{self.frames.counters()})", where="camera")
+                                f"{self.stream.counters()})", where="camera")
         return reply
