@@ -18,14 +18,15 @@ from tqdm import tqdm
 
 from sensorimotor.experiments.regression_peers import PEER_METHODS
 from sensorimotor.experiments.robot_common import (
-    format_rows,
-    gross_failures,
+    format_report,
+    ik_params,
     nrms,
+    pybullet_variants,
     run_peers,
-    timed,
+    search_rows,
 )
 from sensorimotor.kinematics import puma
-from sensorimotor.kinematics.bullet import BulletArm, IKSettings
+from sensorimotor.kinematics.bullet import BulletArm
 from sensorimotor.models.builtin import PUMA_IK_INSET, puma_ik
 from sensorimotor.psom import PSOM
 
@@ -83,22 +84,12 @@ def _complete(psom: PSOM, targets: np.ndarray, n_starts: int,
 def _psom_row(spacing: str, q_true: np.ndarray, targets: np.ndarray, n_starts: int,
               n: int = 3) -> tuple[dict, PSOM, np.ndarray]:
     psom = puma_ik(n=n, spacing=spacing)
-    naive = PSOM(psom.nodes).fit(psom.prototypes_, dims=psom.dims_)
-    (q, res), seconds = timed(_complete, psom, targets, n_starts)
-    stats, err = pose_stats(q, targets)
-    q_at, res_at = _complete(psom, targets, 1, S0=q_true)
-    q_nv, res_nv = _complete(naive, targets, 1)
-    q_nv_at, res_nv_at = _complete(naive, targets, 1, S0=q_true)
-    err_naive = pose_stats(q_nv, targets)[1]
+    q, search = search_rows(psom, _complete, lambda q, t: pose_stats(q, t)[1], q_true, targets,
+                            n_starts, GROSS_FLOOR_M)
     row = {
-        "nodes": int(n**6), "spacing": spacing, **stats,
+        "nodes": int(n**6), "spacing": spacing, **pose_stats(q, targets)[0],
         "inset": PUMA_IK_INSET if spacing == "inset" else None, "n_starts": n_starts,
-        "gross_failures_before": gross_failures(err_naive, res_nv, pose_stats(q_nv_at, targets)[1],
-                                                res_nv_at, GROSS_FLOOR_M),
-        "max_mm_before": float(err_naive.max() * 1e3),
-        "gross_failures": gross_failures(err, res, pose_stats(q_at, targets)[1], res_at,
-                                         GROSS_FLOOR_M),
-        "seconds_per_query": seconds / len(targets),
+        **search,
     }
     return row, psom, q
 
@@ -108,8 +99,7 @@ def pybullet_rows(q_true: np.ndarray, targets: np.ndarray) -> list[dict]:
     rotations = puma.rotation(q_true)
     rows = []
     with BulletArm("puma560") as arm:
-        for method, settings in (("pybullet-ik", IKSettings()),
-                                 ("pybullet-ik-default", IKSettings.pybullet_defaults())):
+        for method, settings in pybullet_variants():
             q, per_solve = arm.ik(targets[:, 6:9], puma.HOME, rotations, settings)
             stats, ep = pose_stats(q, targets)
             pose = puma.fk(q)
@@ -120,10 +110,7 @@ def pybullet_rows(q_true: np.ndarray, targets: np.ndarray) -> list[dict]:
                 "train_samples": 0, **stats,
                 "failures": int(np.sum((ep > GROSS_FLOOR_M) | (eo > ORIENTATION_FAILURE))),
                 "failure_rule": "position error > 1 mm or |delta a|, |delta n| > 0.01",
-                "seconds_per_query": per_solve,
-                "params": {"jointDamping": settings.joint_damping,
-                           "maxNumIterations": settings.max_iterations,
-                           "residualThreshold": settings.residual_threshold},
+                "seconds_per_query": per_solve, "params": ik_params(settings),
             })
     return rows
 
@@ -208,12 +195,9 @@ def _paper_cell(row: dict) -> str:
 def format_table(result: dict) -> str:
     """Our PSOM rows beside the paper's figures, then the peers and the goals."""
     rows = [{**r, "paper": _paper_cell(r)} for r in result["results"]]
-    lines = [f"puma-ik: {result['setup']['targets']} random poses, seed "
-             f"{result['setup']['seed']} (errors by forward kinematics of completed angles)",
-             format_rows(rows, COLUMNS), "", format_rows(result["peers"], PEER_COLUMNS), ""]
-    lines += [f"goal {'MET ' if g['met'] else 'MISSED'}: {g['goal']} (ours {g['measured']:.4g})"
-              for g in result["goals"]]
-    return "\n".join(lines)
+    title = (f"puma-ik: {result['setup']['targets']} random poses, seed "
+             f"{result['setup']['seed']} (errors by forward kinematics of completed angles)")
+    return format_report(title, rows, COLUMNS, result["peers"], PEER_COLUMNS, result["goals"])
 
 
 def plot(result: dict, path: str, magnify: float = 5.0) -> None:

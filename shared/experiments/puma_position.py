@@ -19,14 +19,15 @@ from tqdm import tqdm
 
 from sensorimotor.experiments.regression_peers import PEER_METHODS
 from sensorimotor.experiments.robot_common import (
-    format_rows,
-    gross_failures,
+    format_report,
+    ik_params,
     position_stats,
+    pybullet_variants,
     run_peers,
-    timed,
+    search_rows,
 )
 from sensorimotor.kinematics import puma
-from sensorimotor.kinematics.bullet import BulletArm, IKSettings
+from sensorimotor.kinematics.bullet import BulletArm
 from sensorimotor.models.builtin import PUMA_POSITION_INSETS, puma_position
 from sensorimotor.psom import PSOM
 
@@ -67,23 +68,11 @@ def _errors(q: np.ndarray, targets: np.ndarray) -> np.ndarray:
 def _psom_row(n: int, spacing: str, q_true: np.ndarray, targets: np.ndarray,
               n_starts: int) -> tuple[dict, PSOM]:
     psom = puma_position(n=n, spacing=spacing)
-    naive = PSOM(psom.nodes).fit(psom.prototypes_, dims=psom.dims_)  # default box, one start
-    (q, res), seconds = timed(_complete, psom, targets, n_starts)
-    err = _errors(q, targets)
-    q_at, res_at = _complete(psom, targets, 1, S0=q_true)
-    q_nv, res_nv = _complete(naive, targets, 1)
-    q_nv_at, res_nv_at = _complete(naive, targets, 1, S0=q_true)
-    err_naive = _errors(q_nv, targets)
+    q, search = search_rows(psom, _complete, _errors, q_true, targets, n_starts, GROSS_FLOOR_M)
     row = {
-        "nodes": int(n**3), "spacing": spacing, **position_stats(err, targets),
+        "nodes": int(n**3), "spacing": spacing, **position_stats(_errors(q, targets), targets),
         "inset": PUMA_POSITION_INSETS.get(n) if spacing == "inset" else None,
-        "n_starts": n_starts,
-        "gross_failures_before": gross_failures(err_naive, res_nv, _errors(q_nv_at, targets),
-                                                res_nv_at, GROSS_FLOOR_M),
-        "max_mm_before": float(err_naive.max() * 1e3),
-        "gross_failures": gross_failures(err, res, _errors(q_at, targets), res_at,
-                                         GROSS_FLOOR_M),
-        "seconds_per_query": seconds / len(targets),
+        "n_starts": n_starts, **search,
     }
     return row, psom
 
@@ -91,10 +80,8 @@ def _psom_row(n: int, spacing: str, q_true: np.ndarray, targets: np.ndarray,
 def pybullet_rows(targets: np.ndarray) -> list[dict]:
     """pybullet position IK from the home pose: tuned (anchors.md) and default arguments."""
     rows = []
-    variants = (("pybullet-ik", IKSettings()),
-                ("pybullet-ik-default", IKSettings.pybullet_defaults()))
     with BulletArm("puma560") as arm:
-        for method, settings in variants:
+        for method, settings in pybullet_variants():
             q, per_solve = arm.ik(targets, puma.HOME, settings=settings)
             err = _errors(q[:, :3], targets)
             rows.append({
@@ -102,10 +89,7 @@ def pybullet_rows(targets: np.ndarray) -> list[dict]:
                 "train_samples": 0, **position_stats(err, targets),
                 "failures": int(np.sum(err > GROSS_FLOOR_M)),
                 "failure_threshold_mm": GROSS_FLOOR_M * 1e3,
-                "seconds_per_query": per_solve,
-                "params": {"jointDamping": settings.joint_damping,
-                           "maxNumIterations": settings.max_iterations,
-                           "residualThreshold": settings.residual_threshold},
+                "seconds_per_query": per_solve, "params": ik_params(settings),
             })
     return rows
 
@@ -187,12 +171,9 @@ def _paper_cell(row: dict) -> str:
 def format_table(result: dict) -> str:
     """Our PSOM rows beside the paper's figures, then the peers and the goals."""
     rows = [{**r, "paper": _paper_cell(r)} for r in result["results"]]
-    lines = [f"puma-position: {result['setup']['targets']} random targets, seed "
-             f"{result['setup']['seed']} (errors by forward kinematics of completed angles)",
-             format_rows(rows, COLUMNS), "", format_rows(result["peers"], PEER_COLUMNS), ""]
-    lines += [f"goal {'MET ' if g['met'] else 'MISSED'}: {g['goal']} (ours {g['measured']:.4g})"
-              for g in result["goals"]]
-    return "\n".join(lines)
+    title = (f"puma-position: {result['setup']['targets']} random targets, seed "
+             f"{result['setup']['seed']} (errors by forward kinematics of completed angles)")
+    return format_report(title, rows, COLUMNS, result["peers"], PEER_COLUMNS, result["goals"])
 
 
 def plot(result: dict, path: str) -> None:

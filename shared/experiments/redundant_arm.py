@@ -28,7 +28,7 @@ from scipy.optimize import least_squares
 from tqdm import tqdm
 
 from sensorimotor.experiments.regression_peers import METHOD_LABELS, PEER_METHODS, fit_predict
-from sensorimotor.experiments.robot_common import format_rows, timed
+from sensorimotor.experiments.robot_common import format_report, timed
 from sensorimotor.kinematics import redundant_arm as ra
 from sensorimotor.models.builtin import REDUNDANT_ARM_INSET, redundant_arm_psom
 from sensorimotor.psom import PSOM
@@ -258,11 +258,9 @@ def format_table(result: dict) -> str:
     """Our rows beside the paper's bound, then the peers and the goals."""
     rows = [{**r, "paper": "< 0.008" if r["run"] == "grid" else "qualitative (Fig. 8b/9)"}
             for r in result["results"]]
-    lines = ["redundant-arm: 5^4 PSOM, 10-D; errors by forward kinematics of completed angles",
-             format_rows(rows, COLUMNS), "", format_rows(result["peers"], PEER_COLUMNS), ""]
-    lines += [f"goal {'MET ' if g['met'] else 'MISSED'}: {g['goal']} (ours {g['measured']:.4g})"
-              for g in result["goals"]]
-    return "\n".join(lines)
+    return format_report("redundant-arm: 5^4 PSOM, 10-D; errors by forward kinematics of "
+                         "completed angles", rows, COLUMNS, result["peers"], PEER_COLUMNS,
+                         result["goals"])
 
 
 def plot(result: dict, path: str, magnify: float = 100.0) -> None:

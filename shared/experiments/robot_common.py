@@ -14,6 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from sensorimotor.experiments.regression_peers import METHOD_LABELS, PeerPrediction, fit_predict
+from sensorimotor.psom import PSOM
 
 
 def nrms(errors: np.ndarray, targets: np.ndarray) -> float:
@@ -53,6 +54,66 @@ def timed(fn: Callable, *args, **kwargs):
     t0 = time.perf_counter()
     out = fn(*args, **kwargs)
     return out, time.perf_counter() - t0
+
+
+def search_rows(psom: PSOM, complete: Callable,
+                errors: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                q_true: np.ndarray, targets: np.ndarray, n_starts: int,
+                floor: float) -> tuple[np.ndarray, dict]:
+    """Complete ``targets`` with our search and with the naive one; count gross failures.
+
+    Ours: ``n_starts`` starts in ``psom``'s box. Naive ("before"): the same prototypes with
+    the default box (node hull + 10 %) and one start. Each is also started at the true
+    angles for the attainable error and residual (:func:`gross_failures`).
+
+    Parameters
+    ----------
+    psom : the fitted PSOM.
+    complete : ``complete(psom, targets, n_starts, S0=None) -> (q (B, m), residuals (B,))``.
+    errors : ``errors(q (B, m), targets) -> (B,)`` errors in metres.
+    q_true : array, shape (B, m)
+        The joint angles the targets were made from.
+    targets : array, shape (B, k)
+    n_starts, floor : our starts; the gross-failure floor (m).
+
+    Returns
+    -------
+    q : array, shape (B, m)
+        Our completed angles.
+    row : dict
+        ``gross_failures_before``, ``max_mm_before``, ``gross_failures``,
+        ``seconds_per_query`` (of our search).
+    """
+    naive = PSOM(psom.nodes).fit(psom.prototypes_, dims=psom.dims_)  # default box, one start
+    (q, res), seconds = timed(complete, psom, targets, n_starts)
+    err = errors(q, targets)
+    q_at, res_at = complete(psom, targets, 1, S0=q_true)
+    q_nv, res_nv = complete(naive, targets, 1)
+    q_nv_at, res_nv_at = complete(naive, targets, 1, S0=q_true)
+    err_naive = errors(q_nv, targets)
+    return q, {
+        "gross_failures_before": gross_failures(err_naive, res_nv, errors(q_nv_at, targets),
+                                                res_nv_at, floor),
+        "max_mm_before": float(err_naive.max() * 1e3),
+        "gross_failures": gross_failures(err, res, errors(q_at, targets), res_at, floor),
+        "seconds_per_query": seconds / len(targets),
+    }
+
+
+def pybullet_variants() -> tuple[tuple[str, object], ...]:
+    """``(method, IKSettings)`` of the pybullet peer: tuned (anchors.md) and pybullet's
+    default call."""
+    from sensorimotor.kinematics.bullet import IKSettings  # pybullet only where it is used
+
+    return (("pybullet-ik", IKSettings()),
+            ("pybullet-ik-default", IKSettings.pybullet_defaults()))
+
+
+def ik_params(settings) -> dict:
+    """The ``calculateInverseKinematics`` arguments of an ``IKSettings``, for a peer row."""
+    return {"jointDamping": settings.joint_damping,
+            "maxNumIterations": settings.max_iterations,
+            "residualThreshold": settings.residual_threshold}
 
 
 def run_peers(X_train: np.ndarray, Y_train: np.ndarray, X_test: np.ndarray,
@@ -107,4 +168,15 @@ def format_rows(rows: Sequence[dict], columns: Sequence[tuple[str, str, str]]) -
     lines = ["  ".join(c.rjust(w) if j else c.ljust(w) for j, (c, w) in
                        enumerate(zip(row, widths, strict=True))) for row in table]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def format_report(title: str, rows: Sequence[dict], columns: Sequence[tuple[str, str, str]],
+                  peers: Sequence[dict], peer_columns: Sequence[tuple[str, str, str]],
+                  goals: Sequence[dict]) -> str:
+    """An experiment's table: ``title``, our rows, the peers' rows, one line per goal
+    (``goal``, ``met``, ``measured``)."""
+    lines = [title, format_rows(rows, columns), "", format_rows(peers, peer_columns), ""]
+    lines += [f"goal {'MET ' if g['met'] else 'MISSED'}: {g['goal']} (ours {g['measured']:.4g})"
+              for g in goals]
     return "\n".join(lines)
