@@ -26,12 +26,7 @@ import argparse
 import asyncio
 import json
 import os
-import socket
-import subprocess
-import sys
-import tempfile
 import time
-import uuid
 from pathlib import Path
 from typing import Any
 
@@ -41,11 +36,14 @@ from sensorimotor.service import client
 from sensorimotor.service.client import AliveServices
 from sensorimotor.service.config import ZenohSettings, open_session
 from sensorimotor.service.keys import Keys
-from sensorimotor_services.common import PARENT_ENV, is_loopback_endpoint
+from sensorimotor_services.bench.harness import LoopbackSystem, closed_loop, latency_ms, log
+from sensorimotor_services.bench.http_client import KeepAliveHttp
+from sensorimotor_services.common import is_loopback_endpoint
 
 DESCRIPTION = ("HTTP, Zenoh and in-process completion latency and sustained rate (puma-ik), "
                "so that each layer's overhead shows")
 MODEL = "puma-ik"
+PATH = f"/v1/models/{MODEL}/complete"
 TARGETS = {"http_p50_ms": 3.0, "http_req_per_s": 500.0, "zenoh_p50_ms": 1.0}
 
 
@@ -79,37 +77,24 @@ def make_queries(kind: str, n: int, seed: int) -> list[dict[str, Any]]:
     return [{"x": row[:6].tolist() + [None] * 9} for row in e]
 
 
-def stats(seconds: list[float]) -> dict[str, float]:
-    ms = np.asarray(seconds) * 1e3
-    return {"p50_ms": round(float(np.percentile(ms, 50)), 3),
-            "p99_ms": round(float(np.percentile(ms, 99)), 3),
-            "mean_ms": round(float(ms.mean()), 3), "n": int(ms.size)}
+def stats(seconds: list[float]) -> dict[str, float | None]:
+    return {**latency_ms(seconds, ("p50", "p99", "mean")), "n": len(seconds)}
 
 
 # -- Zenoh -----------------------------------------------------------------------------------
 async def _zenoh_load(session, keys: Keys, payloads: list[bytes], duration: float,
                       concurrency: int) -> dict:
     key = keys.psom_complete(MODEL)
-    end = time.perf_counter() + duration
-    times: list[float] = []
-    errors = 0
 
-    async def worker(offset: int) -> None:
-        nonlocal errors
-        i = offset
-        while time.perf_counter() < end:
-            started = time.perf_counter()
-            try:
-                await client.query_async(session, key, payload=payloads[i % len(payloads)],
-                                         parse=False)
-                times.append(time.perf_counter() - started)
-            except client.ServiceError:
-                errors += 1
-            i += concurrency
+    async def send(i: int) -> bool:
+        try:
+            await client.query_async(session, key, payload=payloads[i % len(payloads)],
+                                     parse=False)
+            return True
+        except client.ServiceError:
+            return False
 
-    started = time.perf_counter()
-    await asyncio.gather(*(worker(k) for k in range(concurrency)))
-    return _sustained(times, errors, time.perf_counter() - started, concurrency)
+    return _sustained(*await closed_loop(send, duration, concurrency), concurrency)
 
 
 def _sustained(times: list[float], errors: int, elapsed: float, concurrency: int) -> dict:
@@ -120,133 +105,48 @@ def _sustained(times: list[float], errors: int, elapsed: float, concurrency: int
     return out
 
 
-# -- HTTP (a minimal keep-alive client) -------------------------------------------------------
-class _Connection:
-    def __init__(self, host: str, port: int, path: str) -> None:
-        self.host, self.port, self.path = host, port, path
-        self.reader: asyncio.StreamReader | None = None
-        self.writer: asyncio.StreamWriter | None = None
-
-    async def post(self, body: bytes) -> int:
-        if self.writer is None:
-            self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
-        head = (f"POST {self.path} HTTP/1.1\r\nHost: {self.host}\r\n"
-                f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n")
-        self.writer.write(head.encode() + body)
-        status_line = await self.reader.readline()
-        length = 0
-        while True:
-            line = await self.reader.readline()
-            if line in (b"\r\n", b""):
-                break
-            name, _, value = line.partition(b":")
-            if name.strip().lower() == b"content-length":
-                length = int(value)
-        await self.reader.readexactly(length)
-        return int(status_line.split()[1])
-
-    def close(self) -> None:
-        if self.writer is not None:
-            self.writer.close()
-
-
+# -- HTTP --------------------------------------------------------------------------------------
 async def _http_load(url: str, payloads: list[bytes], duration: float,
                      concurrency: int) -> dict:
-    end = time.perf_counter() + duration
-    times: list[float] = []
-    errors = 0
+    http = KeepAliveHttp.for_url(url, size=concurrency)  # a connection per request in flight
 
-    async def worker(offset: int) -> None:
-        nonlocal errors
-        conn = _connection(url)
-        i = offset
+    async def send(i: int) -> bool:
         try:
-            while time.perf_counter() < end:
-                started = time.perf_counter()
-                try:
-                    status = await conn.post(payloads[i % len(payloads)])
-                except (OSError, asyncio.IncompleteReadError, ValueError):
-                    errors += 1
-                    conn.close()
-                    conn = _connection(url)
-                    continue
-                if status == 200:
-                    times.append(time.perf_counter() - started)
-                else:
-                    errors += 1
-                i += concurrency
-        finally:
-            conn.close()
+            return await http.request("POST", PATH, payloads[i % len(payloads)]) == 200
+        except (OSError, asyncio.IncompleteReadError, ValueError):
+            return False
 
-    started = time.perf_counter()
-    await asyncio.gather(*(worker(k) for k in range(concurrency)))
-    return _sustained(times, errors, time.perf_counter() - started, concurrency)
-
-
-def _connection(url: str) -> _Connection:
-    host, port = url.split("//", 1)[1].rstrip("/").rsplit(":", 1)
-    return _Connection(host, int(port), f"/v1/models/{MODEL}/complete")
+    try:
+        return _sustained(*await closed_loop(send, duration, concurrency), concurrency)
+    finally:
+        http.close()
 
 
 # -- the system under test ---------------------------------------------------------------------
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class _System:
+class _System(LoopbackSystem):
     """Router, PSOM server and gateway as processes, like ``sensorimotor up``."""
 
     def __init__(self, record: bool) -> None:
-        self.namespace = f"bench-{uuid.uuid4().hex[:8]}"
-        self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
-        self.url = f"http://127.0.0.1:{_free_port()}"
-        self.tmp = tempfile.TemporaryDirectory(prefix="sensorimotor-bench-")
-        self.processes: dict[str, subprocess.Popen] = {}
+        super().__init__("bench")
         self.record = record
 
-    def _spawn(self, name: str, *argv: str) -> None:
-        self.processes[name] = subprocess.Popen(
-            [sys.executable, "-m", "sensorimotor_services.cli.main", "serve", name, *argv,
-             "--namespace", self.namespace, "--log-level", "WARNING"],
-            env={**os.environ, PARENT_ENV: str(os.getpid())})  # they end if the bench dies
-
     def start(self, session_settings: ZenohSettings) -> None:
-        self._spawn("router", "--listen", self.endpoint)
-        port = int(self.endpoint.rsplit(":", 1)[1])
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.02)
+        self.start_router()
         common = ["--connect", self.endpoint]
-        self._spawn("psom", "--models-dir", str(Path(self.tmp.name) / "models"), *common)
-        self._spawn("gateway", "--port", self.url.rsplit(":", 1)[1], *common)
+        self.spawn("psom", "--models-dir", str(self.models_dir), *common)
+        self.spawn("gateway", "--port", self.http_port, *common)
 
     def start_recorder(self, index: int = 0) -> Path:
         path = Path(self.tmp.name) / f"bench-{index}.mcap"
-        self._spawn("recorder", str(path), "--connect", self.endpoint)
+        self.spawn("recorder", str(path), "--connect", self.endpoint)
         return path
 
-    def stop(self, name: str) -> None:
-        process = self.processes.pop(name)
-        process.terminate()
-        process.wait(30)
-
     def close(self) -> None:
-        for name in [n for n in ("recorder", "gateway", "psom", "router")
-                     if n in self.processes]:
-            self.stop(name)
-        self.tmp.cleanup()
+        super().close(("recorder", "gateway", "psom", "router"))
 
 
 def _log(text: str) -> None:
-    print(f"bench gateway: {text}", file=sys.stderr, flush=True)
+    log("gateway", text)
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -315,12 +215,12 @@ async def _interleaved(queries: list[dict], payloads: list[bytes], session, keys
     psom = BUILTIN_MODELS[MODEL]()
     X = [np.array([np.nan if v is None else v for v in q["x"]]) for q in queries]
     key = keys.psom_complete(MODEL)
-    conn = _connection(url)
+    http = KeepAliveHttp.for_url(url, size=1)
     times = {"in_process": [], "zenoh": [], "http": []}
     errors = 0
     try:
         for _ in range(20):
-            await conn.post(payloads[0])
+            await http.request("POST", PATH, payloads[0])
         for i in range(requests):
             j = i % len(queries)
             started = time.perf_counter()
@@ -330,10 +230,10 @@ async def _interleaved(queries: list[dict], payloads: list[bytes], session, keys
             client.query(session, key, payload=payloads[j])
             times["zenoh"].append(time.perf_counter() - started)
             started = time.perf_counter()
-            errors += await conn.post(payloads[j]) != 200
+            errors += await http.request("POST", PATH, payloads[j]) != 200
             times["http"].append(time.perf_counter() - started)
     finally:
-        conn.close()
+        http.close()
     out: dict[str, Any] = {layer: stats(t) for layer, t in times.items()}
     out["http"]["errors"] = errors
     inp, zen, web = (np.asarray(times[k]) * 1e3 for k in ("in_process", "zenoh", "http"))

@@ -36,13 +36,8 @@ import argparse
 import asyncio
 import json
 import os
-import signal
-import socket
 import subprocess
-import sys
-import tempfile
 import time
-import uuid
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -56,7 +51,8 @@ from sensorimotor.service.config import ZenohSettings, open_session
 from sensorimotor.service.errors import ServiceError
 from sensorimotor.service.keys import Keys
 from sensorimotor_services import registry
-from sensorimotor_services.common import PARENT_ENV
+from sensorimotor_services.bench.harness import LoopbackSystem, latency_ms, log
+from sensorimotor_services.bench.http_client import KeepAliveHttp
 
 DESCRIPTION = ("a bounded mixed load (completions, batches, model reads, arm commands) at a "
                "fixed rate through the gateway and over Zenoh, recorded: errors, latency, "
@@ -109,79 +105,13 @@ def _payloads(seed: int, batch_size: int) -> dict[str, list[bytes]]:
     return {"ik": ik, "batch": batches, "joints": joints}
 
 
-# -- HTTP: a minimal keep-alive client (cheap beside the servers on a small machine) -----------
-class _Http:
-    """Keep-alive connections, at most ``size`` at once (a request waits for a free one)."""
-
-    def __init__(self, host: str, port: int, size: int = 32) -> None:
-        self.host, self.port = host, port
-        self._idle: list[tuple[asyncio.StreamReader, asyncio.StreamWriter]] = []
-        self._slots = asyncio.Semaphore(size)
-
-    async def request(self, method: str, path: str, body: bytes | None = None) -> int:
-        async with self._slots:
-            reused = bool(self._idle)
-            try:
-                return await self._request(method, path, body)
-            except _ClosedByServer:
-                if not reused:
-                    raise ConnectionResetError("the gateway closed a new connection") from None
-                return await self._request(method, path, body, fresh=True)
-
-    async def _request(self, method: str, path: str, body: bytes | None,
-                       fresh: bool = False) -> int:
-        if fresh:
-            self.close()
-        reader, writer = (self._idle.pop() if self._idle
-                          else await asyncio.open_connection(self.host, self.port))
-        try:
-            head = f"{method} {path} HTTP/1.1\r\nHost: {self.host}\r\n"
-            if body is not None:
-                head += f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n"
-            writer.write(head.encode() + b"\r\n" + (body or b""))
-            status_line = await reader.readline()
-            if not status_line:  # an idle keep-alive connection the server had closed
-                raise _ClosedByServer
-            length, close = 0, False
-            while True:
-                line = await reader.readline()
-                if line in (b"\r\n", b""):
-                    break
-                name, _, value = line.partition(b":")
-                name = name.strip().lower()
-                if name == b"content-length":
-                    length = int(value)
-                elif name == b"connection" and value.strip().lower() == b"close":
-                    close = True
-            await reader.readexactly(length)
-            status = int(status_line.split()[1])
-        except BaseException:
-            writer.close()
-            raise
-        if close:
-            writer.close()
-        else:
-            self._idle.append((reader, writer))
-        return status
-
-    def close(self) -> None:
-        for _, writer in self._idle:
-            writer.close()
-        self._idle.clear()
-
-
-class _ClosedByServer(ConnectionError):
-    """The server closed the connection before answering (keep-alive timeout)."""
-
-
 # -- the load ----------------------------------------------------------------------------------
 class _Load:
     """Sends the mix at a fixed rate and keeps every outcome."""
 
     def __init__(self, args, session, keys: Keys, url: str, arm: bool) -> None:
         self.args, self.session, self.keys, self.arm = args, session, keys, arm
-        host, port = url.split("//", 1)[1].rsplit(":", 1)
-        self.http = _Http(host, int(port))
+        self.http = KeepAliveHttp.for_url(url)
         self.kinds, self.weights = _kinds(arm)
         self.payloads = _payloads(args.seed, args.batch_size)
         self.latency: dict[str, list[float]] = {k: [] for k in self.kinds}
@@ -309,73 +239,30 @@ class _Load:
 
 
 def _stats(seconds: list[float]) -> dict[str, float | None]:
-    if not seconds:
-        return {"p50_ms": None, "p99_ms": None, "max_ms": None}
-    ms = np.asarray(seconds) * 1e3
-    return {"p50_ms": round(float(np.percentile(ms, 50)), 3),
-            "p99_ms": round(float(np.percentile(ms, 99)), 3),
-            "max_ms": round(float(ms.max()), 3)}
+    return latency_ms(seconds, ("p50", "p99", "max"))
 
 
 # -- the system ----------------------------------------------------------------------------------
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class _System:
+class _System(LoopbackSystem):
     """Router, services and recorder as processes on loopback, like ``sensorimotor up``."""
 
     def __init__(self, arm: bool) -> None:
-        self.namespace = f"soak-{uuid.uuid4().hex[:8]}"
-        self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
-        self.url = f"http://127.0.0.1:{_free_port()}"
-        self.tmp = tempfile.TemporaryDirectory(prefix="sensorimotor-soak-")
+        super().__init__("soak")
         self.recording = Path(self.tmp.name) / "soak.mcap"
         self.arm = arm
-        self.processes: dict[str, subprocess.Popen] = {}
-
-    def _spawn(self, name: str, *argv: str) -> None:
-        self.processes[name] = subprocess.Popen(
-            [sys.executable, "-m", "sensorimotor_services.cli.main", "serve", name, *argv,
-             "--namespace", self.namespace, "--log-level", "WARNING"],
-            env={**os.environ, PARENT_ENV: str(os.getpid())})  # they end if the bench dies
 
     def start(self) -> list[str]:
-        self._spawn("router", "--listen", self.endpoint)
-        port = int(self.endpoint.rsplit(":", 1)[1])
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-                break
-            except OSError:
-                if time.monotonic() > deadline or self.processes["router"].poll() is not None:
-                    raise
-                time.sleep(0.02)
+        self.start_router()
         common = ("--connect", self.endpoint)
-        self._spawn("recorder", str(self.recording), *common)
-        self._spawn("psom", "--models-dir", str(Path(self.tmp.name) / "models"), *common)
+        self.spawn("recorder", str(self.recording), *common)
+        self.spawn("psom", "--models-dir", str(self.models_dir), *common)
         if self.arm:
-            self._spawn("arm-sim", "--camera-rate", "0", "--hand-rate", "0", *common)
-        self._spawn("gateway", "--port", self.url.rsplit(":", 1)[1], *common)
+            self.spawn("arm-sim", "--camera-rate", "0", "--hand-rate", "0", *common)
+        self.spawn("gateway", "--port", self.http_port, *common)
         return [n for n in self.processes if n != "router"]
 
-    def stop(self, name: str) -> int:
-        process = self.processes.pop(name)
-        process.send_signal(signal.SIGTERM)
-        try:
-            return process.wait(30)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            return process.wait()
-
     def close(self) -> None:
-        for name in [n for n in ("recorder", "gateway", "arm-sim", "psom", "router")
-                     if n in self.processes]:
-            self.stop(name)
-        self.tmp.cleanup()
+        super().close(("recorder", "gateway", "arm-sim", "psom", "router"))
 
 
 def _children(pid: int) -> list[int]:
@@ -449,7 +336,7 @@ def _recorded(path: Path, keys: Keys, since_ns: int) -> dict[str, int]:
 
 
 def _log(text: str) -> None:
-    print(f"bench soak: {text}", file=sys.stderr, flush=True)
+    log("soak", text)
 
 
 def run(args: argparse.Namespace) -> dict:
