@@ -170,10 +170,9 @@ def _paper_cell(row: dict) -> str:
 
 def format_table(result: dict) -> str:
     """Our PSOM rows beside the paper's figures, then the peers and the goals."""
-    rows = [{**r, "paper": _paper_cell(r)} for r in result["results"]]
     title = (f"puma-position: {result['setup']['targets']} random targets, seed "
              f"{result['setup']['seed']} (errors by forward kinematics of completed angles)")
-    return format_report(title, rows, COLUMNS, result["peers"], PEER_COLUMNS, result["goals"])
+    return format_report(result, title, _paper_cell, COLUMNS, PEER_COLUMNS)
 
 
 def plot(result: dict, path: str) -> None:

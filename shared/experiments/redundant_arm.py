@@ -256,11 +256,10 @@ PEER_COLUMNS = [("method", "peer", "s"), ("train_samples", "samples", "d"),
 
 def format_table(result: dict) -> str:
     """Our rows beside the paper's bound, then the peers and the goals."""
-    rows = [{**r, "paper": "< 0.008" if r["run"] == "grid" else "qualitative (Fig. 8b/9)"}
-            for r in result["results"]]
-    return format_report("redundant-arm: 5^4 PSOM, 10-D; errors by forward kinematics of "
-                         "completed angles", rows, COLUMNS, result["peers"], PEER_COLUMNS,
-                         result["goals"])
+    return format_report(
+        result, "redundant-arm: 5^4 PSOM, 10-D; errors by forward kinematics of completed angles",
+        lambda r: "< 0.008" if r["run"] == "grid" else "qualitative (Fig. 8b/9)", COLUMNS,
+        PEER_COLUMNS)
 
 
 def plot(result: dict, path: str, magnify: float = 100.0) -> None:

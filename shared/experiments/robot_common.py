@@ -171,12 +171,15 @@ def format_rows(rows: Sequence[dict], columns: Sequence[tuple[str, str, str]]) -
     return "\n".join(lines)
 
 
-def format_report(title: str, rows: Sequence[dict], columns: Sequence[tuple[str, str, str]],
-                  peers: Sequence[dict], peer_columns: Sequence[tuple[str, str, str]],
-                  goals: Sequence[dict]) -> str:
-    """An experiment's table: ``title``, our rows, the peers' rows, one line per goal
-    (``goal``, ``met``, ``measured``)."""
-    lines = [title, format_rows(rows, columns), "", format_rows(peers, peer_columns), ""]
+def format_report(result: dict, title: str, paper: Callable[[dict], str],
+                  columns: Sequence[tuple[str, str, str]],
+                  peer_columns: Sequence[tuple[str, str, str]]) -> str:
+    """A robot experiment's table: ``title``, its ``results`` rows with a ``paper`` cell
+    from ``paper(row)``, its ``peers`` rows, one line per goal (``goal``, ``met``,
+    ``measured``)."""
+    rows = [{**r, "paper": paper(r)} for r in result["results"]]
+    lines = [title, format_rows(rows, columns), "", format_rows(result["peers"], peer_columns),
+             ""]
     lines += [f"goal {'MET ' if g['met'] else 'MISSED'}: {g['goal']} (ours {g['measured']:.4g})"
-              for g in goals]
+              for g in result["goals"]]
     return "\n".join(lines)
