@@ -23,7 +23,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from sensorimotor.vision.errors import GaborConfigError, ImageFormatError, PointsShapeError
+from sensorimotor.vision.errors import GaborConfigError, PointsShapeError
+from sensorimotor.vision.preprocess import to_grey
 
 JET_MODES = ("magnitude", "complex", "real")
 
@@ -107,15 +108,6 @@ def _kernel_groups(config: GaborBankConfig, scale: float):
     return tuple(groups)
 
 
-def _as_grey(image) -> np.ndarray:
-    img = np.asarray(image)
-    if img.ndim == 3 and img.shape[2] in (3, 4):
-        img = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2GRAY)
-    if img.ndim != 2 or img.size == 0:
-        raise ImageFormatError(f"image must be 2-D grey or (H, W, 3) RGB, got shape {img.shape}")
-    return img.astype(np.float32, copy=False)
-
-
 def _as_points(points) -> np.ndarray:
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim == 1 and pts.shape == (2,):
@@ -170,7 +162,7 @@ class GaborBank:
         """
         if mode not in JET_MODES:
             raise GaborConfigError(f"mode must be one of {JET_MODES}, got {mode!r}")
-        img = _as_grey(image)
+        img = to_grey(image)
         pts = _as_points(points)
         groups = _kernel_groups(self.config, _check_scale(scale))
         cv_border = cv2.BORDER_CONSTANT if border == "constant" else cv2.BORDER_REFLECT_101
