@@ -17,6 +17,7 @@ from typing import Any
 
 from sensorimotor.service import messages
 from sensorimotor.service.errors import PayloadTooLargeError
+from sensorimotor_services.gateway.fast import CompletionFastPath
 from sensorimotor_services.gateway.link import current_request, new_request_id
 from sensorimotor_services.gateway.settings import GatewaySettings
 
@@ -42,6 +43,7 @@ class GatewayMiddleware:
         self.app = app
         self.settings = settings
         self.link_of = link_of
+        self.fast = CompletionFastPath(settings)
 
     async def __call__(self, scope: dict, receive: Callable, send: Callable) -> None:
         if scope["type"] != "http":
@@ -63,6 +65,7 @@ class GatewayMiddleware:
             await send(message)
 
         request_id = new_request_id()
+        fast_model = self.fast.model_of(scope) if link is not None else None
         body = await _read_body(scope, receive, limit)
         if body is None:
             await _too_large(send_and_keep, limit)
@@ -70,7 +73,10 @@ class GatewayMiddleware:
         else:
             token = current_request.set(request_id)
             try:
-                await self.app(scope, _replay(body, receive), send_and_keep)
+                if fast_model is not None and self.fast.valid(body):
+                    await self.fast.answer(link, fast_model, body, send_and_keep)
+                else:
+                    await self.app(scope, _replay(body, receive), send_and_keep)
             finally:
                 current_request.reset(token)
         if recording:

@@ -124,12 +124,22 @@ async def query_async(session: zenoh.Session, key: str, body: Any = None, *,
     def finished() -> None:
         loop.call_soon_threadsafe(_resolve, done)
 
-    session.get(selector(key, parameters), zenoh.handlers.Callback(collector.on_reply, finished),
+    # Profile (gateway under sequential HTTP load, py-spy --gil): Zenoh's default
+    # ``indirect=True`` starts a Python thread for every query to run these two callbacks
+    # (Thread.start / _set_tstate_lock in every request's profile). Both only keep bytes and
+    # wake the loop, so they may run on Zenoh's own thread: a raw query measured p50 0.94 ->
+    # 0.25 ms and 0.35 -> 0.20 ms of CPU (the gateway: 0.97 -> 0.82 ms of CPU per HTTP
+    # completion). A plain timer replaces asyncio.wait_for, which wraps the future in a task.
+    session.get(selector(key, parameters),
+                zenoh.handlers.Callback(collector.on_reply, finished, indirect=False),
                 payload=_payload(body, payload), encoding=JSON, timeout=timeout)
+    # Zenoh finalises the query at its timeout; the guard only covers a finalisation lost
+    # (collector.outcome then says timeout, as Zenoh would have).
+    guard = loop.call_later(timeout + 1.0, _resolve, done)
     try:
-        await asyncio.wait_for(done, timeout + 1.0)
-    except TimeoutError as exc:  # Zenoh should have finalised the query by now
-        raise _timeout(key, timeout) from exc
+        await done
+    finally:
+        guard.cancel()
     return collector.outcome(parse)
 
 

@@ -1,0 +1,185 @@
+"""The completion fast path answers exactly as the FastAPI route does (in process, Zenoh faked)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from unittest import mock
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sensorimotor.service import messages
+from sensorimotor.service.config import ZenohSettings
+from sensorimotor.service.errors import (
+    RemoteError,
+    ServiceTimeoutError,
+    ServiceUnavailableError,
+)
+from sensorimotor_services.gateway.app import create_app
+from sensorimotor_services.gateway.fast import CompletionFastPath
+from sensorimotor_services.gateway.middleware import GatewayMiddleware
+from sensorimotor_services.gateway.settings import load_settings
+
+TOKEN = "fast-path-test-token-0123456789"
+REPLY = (b'{"x":[0.5,0.25],"values":{"u":0.5,"u2":0.25},"s":[0.5],"residual":0.0,'
+         b'"iterations":3,"converged":true,"underdetermined":false}')
+VALID = [{"x": [0.5, None]}, {"x": [0.5, 0.2], "c": [1, 0.5]}, {"given": {"u": 0.5}},
+         {"given": {"u": 0.5}, "weights": {"u2": 0}, "n_starts": 2}, {"x": [1, None], "s0": [0]}]
+INVALID = [b"", b"{", b"[]", b'{"x": []}', b'{"x": [true, null]}', b'{"x": ["1", null]}',
+           b'{"x": [NaN, null]}', b'{"x": [1e999, null]}', b'{"x": [1], "extra": 1}',
+           b'{"given": {"u": false}}', b'{"x": [1], "c": [-1]}', b'{"x": [1], "n_starts": 0}',
+           b'{"x": [1], "n_starts": 1.5}', b"[" * 5000 + b"]" * 5000, b"\"\\ud800\""]
+
+
+class FakeLink:
+    """What the routes use of ZenohLink; ``outcome`` is the reply bytes or an error to raise."""
+
+    def __init__(self, link) -> None:
+        self.keys = link.keys
+        self.session = object()
+        self.outcome: bytes | Exception = REPLY
+        self.asked: list[tuple[str, bytes]] = []
+
+    async def ask(self, key, payload, timeout, service="psom"):
+        self.asked.append((key, payload))
+        if isinstance(self.outcome, Exception):
+            raise self.outcome
+        return self.outcome
+
+    def recording(self) -> bool:
+        return False
+
+    def services(self) -> dict[str, bool]:
+        return {"psom": True}
+
+
+def _app(token: str | None):
+    app = create_app(load_settings(api_token=token), ZenohSettings(namespace="fast"))
+    fake = FakeLink(app.state.link)
+    app.state.link = fake
+    app.user_middleware[0].kwargs["link_of"] = lambda scope: fake
+    return app, fake
+
+
+def _served(app) -> int:
+    middleware = app.middleware_stack
+    while not isinstance(middleware, GatewayMiddleware):
+        middleware = middleware.app
+    return middleware.fast.served
+
+
+def _call(app, path: str, body: bytes, headers: dict[str, str]) -> tuple:
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
+             "method": "POST", "scheme": "http", "path": path, "raw_path": path.encode(),
+             "query_string": b"", "root_path": "", "client": ("127.0.0.1", 1),
+             "server": ("127.0.0.1", 8000),
+             "headers": [(k.encode(), v.encode()) for k, v in headers.items()]
+             + [(b"content-length", str(len(body)).encode())]}
+    sent: list[dict] = []
+    incoming = [{"type": "http.request", "body": body, "more_body": False}]
+
+    async def receive():
+        return incoming.pop() if incoming else {"type": "http.disconnect"}
+
+    async def send(message):
+        sent.append(message)
+
+    async def run():
+        await app(scope, receive, send)
+
+    asyncio.run(run())
+    start = next(m for m in sent if m["type"] == "http.response.start")
+    content = b"".join(m.get("body", b"") for m in sent if m["type"] == "http.response.body")
+    return start["status"], sorted(start["headers"]), content
+
+
+def _both(token, path, body, headers, outcome=REPLY):
+    """(fast path enabled, fast path disabled) answers, and how many the fast path took."""
+    app, fake = _app(token)
+    fake.outcome = outcome
+    fast = _call(app, path, body, headers)
+    served = _served(app)
+    app, fake = _app(token)
+    fake.outcome = outcome
+    with mock.patch.object(CompletionFastPath, "model_of", lambda self, scope: None):
+        slow = _call(app, path, body, headers)
+    assert _served(app) == 0
+    return fast, slow, served
+
+
+JSON_HEADERS = {"content-type": "application/json"}
+
+
+@pytest.mark.parametrize("query", VALID)
+def test_valid_queries_take_the_fast_path_with_the_same_answer(query):
+    fast, slow, served = _both(None, "/v1/models/parabola/complete", json.dumps(query).encode(),
+                               JSON_HEADERS)
+    assert served == 1
+    assert fast == slow and fast[0] == 200 and fast[2] == REPLY
+
+
+@pytest.mark.parametrize("body", INVALID)
+def test_invalid_bodies_go_to_fastapi_and_get_its_422(body):
+    fast, slow, served = _both(None, "/v1/models/parabola/complete", body, JSON_HEADERS)
+    assert served == 0
+    assert fast == slow and fast[0] in (400, 422)
+    messages.validate("error", json.loads(fast[2]))
+
+
+@pytest.mark.parametrize("outcome", [
+    ServiceUnavailableError("the psom service is not running", where="psom"),
+    ServiceTimeoutError("no answer within 10 s"),
+    RemoteError("unknown_model", 404, "no model 'parabola'", where="name"),
+])
+def test_service_errors_are_answered_alike(outcome):
+    fast, slow, served = _both(None, "/v1/models/parabola/complete", b'{"x": [0.5, null]}',
+                               JSON_HEADERS, outcome)
+    assert served == 1 and fast == slow and fast[0] == outcome.status
+
+
+@pytest.mark.parametrize(("path", "headers"), [
+    ("/v1/models/parabola/complete/", JSON_HEADERS),       # trailing slash: FastAPI redirects
+    ("/v1/models/bad name!/complete", JSON_HEADERS),        # no model has that name: 404
+    ("/v1/models/parabola/complete", {"content-type": "text/plain"}),
+    ("/v1/models/parabola/complete", {}),
+    ("/v1/models/parabola/complete", {"content-type": "application/merge-patch+json"}),
+])
+def test_other_requests_go_to_fastapi(path, headers):
+    fast, slow, served = _both(None, path, b'{"x": [0.5, null]}', headers)
+    assert served == 0 and fast == slow
+
+
+@pytest.mark.parametrize(("authorization", "status", "fast_taken"), [
+    (None, 401, 0), ("Bearer wrong-token-wrong-token-00", 401, 0), (f"Basic {TOKEN}", 401, 0),
+    (f"Bearer {TOKEN}", 200, 1), (f"bearer {TOKEN}", 200, 1)])
+def test_the_token_is_checked_as_fastapi_does(authorization, status, fast_taken):
+    headers = dict(JSON_HEADERS)
+    if authorization is not None:
+        headers["authorization"] = authorization
+    fast, slow, served = _both(TOKEN, "/v1/models/parabola/complete", b'{"x": [0.5, null]}',
+                               headers)
+    assert fast == slow and fast[0] == status and served == fast_taken
+
+
+_number = st.one_of(st.floats(allow_nan=False, allow_infinity=False, width=32),
+                    st.integers(-5, 5))
+_value = st.one_of(_number, st.none(), st.booleans(), st.text(max_size=2))
+_documents = st.one_of(
+    st.fixed_dictionaries({"x": st.lists(_value, max_size=3)},
+                          optional={"c": st.lists(_value, max_size=3),
+                                    "s0": st.lists(_value, max_size=2),
+                                    "n_starts": _value, "given": st.just({})}),
+    st.fixed_dictionaries({"given": st.dictionaries(st.sampled_from(["u", "u2"]), _value)},
+                          optional={"weights": st.dictionaries(st.sampled_from(["u", "u2"]),
+                                                               _value)}),
+    st.dictionaries(st.text(max_size=3), _value, max_size=2))
+
+
+@settings(max_examples=100, deadline=None)
+@given(_documents)
+def test_fast_and_fastapi_agree_on_any_document(document):
+    fast, slow, _ = _both(None, "/v1/models/parabola/complete", json.dumps(document).encode(),
+                          JSON_HEADERS)
+    assert fast == slow
