@@ -8,7 +8,8 @@ growing backlog. Counters: received, processed, dropped, failed.
 
 :class:`FrameStream` is the rest of a frame-processing service's plumbing around it: the
 camera subscriptions, the JSON output publishers, the latest reply per camera and the
-teardown (the vision and attention services use it).
+teardown; :class:`FrameStreamService` stops and releases it with the service (the vision
+and attention services are such services).
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from typing import Any
 import zenoh
 
 from sensorimotor.service import messages
+from sensorimotor.service.base import Service
+from sensorimotor_services.sensor_messages import loads_frame
 
 log = logging.getLogger("sensorimotor.service.frames")
 JSON = zenoh.Encoding.APPLICATION_JSON
@@ -198,3 +201,27 @@ class FrameStream:
             self._on_frame()
         self.frames.offer(Frame(str(sample.key_expr), sample.payload.to_bytes(),
                                 time.time_ns()))
+
+
+def camera_image(frame: Frame) -> dict[str, Any]:
+    """The frame's camera-image message, validated.
+
+    Raises
+    ------
+    ServiceError
+        Not JSON or not a camera-image (see ``loads_frame`` and ``messages.validate``).
+    """
+    return messages.validate("camera-image", loads_frame(frame.payload))
+
+
+class FrameStreamService(Service):
+    """A service processing a :class:`FrameStream` (``self.stream``, made by the subclass):
+    its worker ends first when the service stops, its declarations at teardown."""
+
+    stream: FrameStream
+
+    def interrupt(self) -> None:
+        self.stream.stop()
+
+    def teardown(self) -> None:
+        self.stream.close()

@@ -33,15 +33,21 @@ from sensorimotor.errors import SensorimotorError
 from sensorimotor.hand import FINGERS, POSTURE_NAMES
 from sensorimotor.service import keys as K
 from sensorimotor.service import messages
-from sensorimotor.service.base import Request, Service
+from sensorimotor.service.base import Request
 from sensorimotor.service.client import query
 from sensorimotor.service.config import ZenohSettings
 from sensorimotor.service.errors import InvalidMessageError, NotFoundError, ServiceError
 from sensorimotor.zoom import ZoomCascade
 from sensorimotor_services.attention import training
 from sensorimotor_services.attention.settings import AttentionSettings
-from sensorimotor_services.frames import Frame, FrameStream, camera_list
-from sensorimotor_services.sensor_messages import decode_image, loads_frame, stamp_ns
+from sensorimotor_services.frames import (
+    Frame,
+    FrameStream,
+    FrameStreamService,
+    camera_image,
+    camera_list,
+)
+from sensorimotor_services.sensor_messages import decode_image, stamp_ns
 from sensorimotor_services.trained import Trained
 
 _TIP_DIM = re.compile(rf"^({'|'.join(FINGERS)})_(u|v)$")
@@ -67,7 +73,7 @@ def posture_query(dims: list[str], tips: np.ndarray) -> dict[str, Any]:
     return {"given": given}
 
 
-class AttentionService(Service):
+class AttentionService(FrameStreamService):
     """Service ``attention`` (see the module documentation)."""
 
     name = K.ATTENTION_SERVICE
@@ -101,16 +107,10 @@ class AttentionService(Service):
         """Start obtaining the cascade (once): on the first frame or query."""
         self.model.start(on_ready=lambda _model: self.stream.resume())
 
-    def interrupt(self) -> None:
-        self.stream.stop()
-
-    def teardown(self) -> None:
-        self.stream.close()
-
     # -- streams ----------------------------------------------------------------------------
     def _process(self, frame: Frame) -> bool:
         try:
-            message = messages.validate("camera-image", loads_frame(frame.payload))
+            message = camera_image(frame)
             reply = self._locate(message)
         except (ServiceError, SensorimotorError) as exc:
             self.log.warning("dropped a hand image of %s: %s", frame.key, exc)

@@ -24,12 +24,18 @@ from typing import Any
 
 from sensorimotor.service import keys as K
 from sensorimotor.service import messages
-from sensorimotor.service.base import Request, Service
+from sensorimotor.service.base import Request
 from sensorimotor.service.config import ZenohSettings
 from sensorimotor.service.errors import InvalidMessageError, NotFoundError, ServiceError
 from sensorimotor.vision.tabletop import TabletopDetection, TabletopVision
-from sensorimotor_services.frames import Frame, FrameStream, camera_list
-from sensorimotor_services.sensor_messages import decode_image, loads_frame, stamp_ns, vector3
+from sensorimotor_services.frames import (
+    Frame,
+    FrameStream,
+    FrameStreamService,
+    camera_image,
+    camera_list,
+)
+from sensorimotor_services.sensor_messages import decode_image, stamp_ns, vector3
 from sensorimotor_services.trained import Trained
 from sensorimotor_services.vision import training
 from sensorimotor_services.vision.settings import VisionSettings
@@ -42,7 +48,7 @@ def detection_message(d: TabletopDetection) -> dict[str, Any]:
             "position": vector3(d.position), "height": d.height}
 
 
-class VisionService(Service):
+class VisionService(FrameStreamService):
     """Service ``vision`` (see the module documentation)."""
 
     name = K.VISION_SERVICE
@@ -69,16 +75,10 @@ class VisionService(Service):
         self.stream.start(self.session, [k.camera_image(camera) for camera in cameras])
         self.model.start(on_ready=lambda _model: self.stream.resume())
 
-    def interrupt(self) -> None:
-        self.stream.stop()
-
-    def teardown(self) -> None:
-        self.stream.close()
-
     # -- streams ----------------------------------------------------------------------------
     def _process(self, frame: Frame) -> bool:
         try:
-            message = messages.validate("camera-image", loads_frame(frame.payload))
+            message = camera_image(frame)
             if message["encoding"] != "rgb8":
                 raise InvalidMessageError("the vision service needs rgb8 images",
                                           where="encoding")
