@@ -31,10 +31,12 @@ def up_argv(args: argparse.Namespace) -> list[str]:
 
 
 def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
+    from sensorimotor.psom import compile_search
     from sensorimotor_services.psom_server.server import PsomServer
     from sensorimotor_services.psom_server.settings import load_settings
 
     settings = load_settings(models_dir=args.models_dir, workers=args.workers,
                              batch_processes=args.batch_processes,
                              builtins=False if args.no_builtins else None)
+    compile_search()  # before liveliness: no query waits for numba (cached after a first run)
     return PsomServer(zenoh_settings, settings).run()

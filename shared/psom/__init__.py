@@ -18,11 +18,11 @@ from sensorimotor.psom.errors import (
     QueryError,
 )
 from sensorimotor.psom.grid import chebyshev_nodes, equidistant_nodes, grid_points
-from sensorimotor.psom.model import PSOM
+from sensorimotor.psom.model import PSOM, compile_search
 from sensorimotor.psom.results import BatchCompletion, Completion
 
 __all__ = [
     "PSOM", "Completion", "BatchCompletion", "equidistant_nodes", "chebyshev_nodes",
     "grid_points", "PSOMError", "GridError", "PrototypeError", "QueryError",
-    "NotFittedError", "ModelFormatError",
+    "NotFittedError", "ModelFormatError", "compile_search",
 ]

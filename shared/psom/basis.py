@@ -54,6 +54,14 @@ class LagrangeBasis:
         multi = np.indices(self.shape).reshape(self.d, -1)
         self._gather = multi + (np.arange(self.d) * self.n_max)[:, None]
 
+    def for_kernels(self):
+        """The arrays the compiled search needs (:class:`sensorimotor.psom.lm.Basis`)."""
+        from sensorimotor.psom.lm import Basis
+
+        return Basis(coef=self._coef, dcoef=np.ascontiguousarray(self._dcoef),
+                     centre=self.centre, half_span=self.half_span,
+                     shape=np.array(self.shape, dtype=np.int64))
+
     def axis_values(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """1-D basis values and derivatives along every axis.
 

@@ -1,29 +1,32 @@
-"""Batched, box-bounded Levenberg-Marquardt for the PSOM best-match search (paper eq. 10).
+"""Box-bounded Levenberg-Marquardt for the PSOM best-match search (paper eq. 10), compiled.
 
-Why our own and not ``scipy.optimize.least_squares``: scipy solves one problem per
-call, with Python overhead per iteration and per call; the PSOM answers thousands of
-small (d <= ~6) problems at once, so here every query advances one iteration per
-step of the loop and all linear algebra is batched. The damping follows Nielsen's
-rule (gain-ratio controlled, H. B. Nielsen 1999, as in Madsen, Nielsen & Tingleff,
-"Methods for non-linear least squares problems"), which needs no delicate step-size
-tuning. Bounds are handled by projection with an active set: a variable at a bound
-whose descent direction points outward is frozen for that step.
+Why our own and not ``scipy.optimize.least_squares``: scipy solves one problem per call
+with Python in every iteration (its MINPACK loop calls back into Python for the residual
+and the Jacobian); the PSOM answers thousands of small (d <= ~6) problems, so here the
+whole search of a query, manifold evaluations included, runs compiled (numba) and without
+the GIL, and a batch is split over threads. The damping follows Nielsen's rule
+(gain-ratio controlled, H. B. Nielsen 1999, as in Madsen, Nielsen & Tingleff, "Methods
+for non-linear least squares problems"), which needs no delicate step-size tuning.
+Bounds are handled by projection with an active set: a variable at a bound whose descent
+direction points outward is frozen for that step.
+
+Only the dimensions with a positive weight enter the search (the caller passes the
+prototypes restricted to them), and the full vector is evaluated once at the end.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-Evaluate = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
-"""``evaluate(s (B, d)) -> (w (B, D), Jt (B, d, D))``: manifold point and transposed Jacobian."""
+from sensorimotor.psom.contraction import axis_factors, manifold
 
 
 @dataclass(frozen=True)
 class LMOptions:
-    """Stopping and damping parameters of :func:`levenberg_marquardt`."""
+    """Stopping and damping parameters of the search."""
 
     max_iter: int = 100
     xtol: float = 1e-8  # relative step size below which a query has converged
@@ -32,181 +35,203 @@ class LMOptions:
     tau: float = 1e-3  # initial damping relative to the largest diagonal entry
     mu_max: float = 1e14  # damping (relative) above which no descent is possible any more
 
+    def as_array(self) -> np.ndarray:
+        return np.array([self.max_iter, self.xtol, self.ftol, self.gtol, self.tau,
+                         self.mu_max])
+
 
 @dataclass
-class LMResult:
-    """Outcome per query: arrays of length B (``s`` and ``w`` have a second axis)."""
+class Basis:
+    """What the kernels need of a :class:`~sensorimotor.psom.basis.LagrangeBasis`."""
 
-    s: np.ndarray  # (B, d)
-    w: np.ndarray  # (B, D)
-    cost: np.ndarray  # (B,) weighted squared distance sum_i c_i (x_i - w_i)^2
-    iterations: np.ndarray  # (B,)
-    converged: np.ndarray  # (B,) bool
-
-
-def _normal_equations(Jt: np.ndarray, C: np.ndarray, r: np.ndarray):
-    """``A = J^T C J`` (B, d, d) and the descent direction ``g = J^T C r`` (B, d)."""
-    JtC = Jt * C[:, None, :]
-    A = JtC @ Jt.transpose(0, 2, 1)
-    g = (JtC @ r[:, :, None])[:, :, 0]
-    return A, g
+    coef: np.ndarray  # (d, n_max, n_max)
+    dcoef: np.ndarray  # (d, n_max, n_max - 1)
+    centre: np.ndarray  # (d,)
+    half_span: np.ndarray  # (d,)
+    shape: np.ndarray  # (d,) int64
 
 
-def levenberg_marquardt(
-    evaluate: Evaluate,
-    X: np.ndarray,
-    C: np.ndarray,
-    S0: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    options: LMOptions = LMOptions(),
-) -> LMResult:
-    """Minimise ``sum_i C[b, i] (X[b, i] - w_i(s_b))^2`` over ``s_b`` in a box, for every b.
+@njit(cache=True, nogil=True)
+def _normal_equations(jt, c, r, A, g):  # pragma: no cover
+    """``A = J^T C J`` (d, d) and ``g = J^T C r`` (d,) from ``jt`` (d, D)."""
+    d, D = jt.shape
+    for i in range(d):
+        acc = 0.0
+        for m in range(D):
+            acc += jt[i, m] * c[m] * r[m]
+        g[i] = acc
+        for j in range(i + 1):
+            acc = 0.0
+            for m in range(D):
+                acc += jt[i, m] * c[m] * jt[j, m]
+            A[i, j] = acc
+            A[j, i] = acc
 
-    Parameters
-    ----------
-    evaluate : callable
-        See :data:`Evaluate`.
-    X, C : arrays, shape (B, D)
-        Targets (finite wherever ``C > 0``; other entries are ignored) and weights.
-    S0 : array, shape (B, d)
-        Starting points, inside the box.
-    lower, upper : arrays, shape (d,)
-        The box for ``s`` (``-inf``/``inf`` allowed).
-    options : LMOptions
 
-    Returns
-    -------
-    LMResult
+@njit(cache=True, nogil=True)
+def _damped_step(A, g, frozen, mu, L, delta):  # pragma: no cover
+    """Solve ``(A_f + mu I) delta = g_f`` by Cholesky, frozen variables held at 0.
+
+    Returns False if the matrix is not numerically positive definite (the caller then
+    treats the step as failed and raises the damping).
     """
-    X = np.where(C > 0, X, 0.0)
-    B, d = S0.shape
-    out = LMResult(s=np.clip(S0.astype(float), lower, upper), w=np.empty(X.shape),
-                   cost=np.empty(B), iterations=np.zeros(B, dtype=int),
-                   converged=np.zeros(B, dtype=bool))
-    # Working arrays hold only the queries still being solved ("active"); they are
-    # compacted when some finish, so an iteration does no per-query gather/scatter.
-    ids = np.arange(B)
-    s = out.s.copy()
-    w, Jt = evaluate(s)
-    r = X - w
-    cost = np.einsum("bi,bi,bi->b", C, r, r)
-    A, g = _normal_equations(Jt, C, r)
-    scale = np.maximum(np.einsum("bii->bi", A).max(axis=1), 1e-300)
-    mu, nu = options.tau * scale, np.full(B, 2.0)
-    floor = 1e-30 * (1.0 + np.einsum("bi,bi,bi->b", C, X, X))  # cost that counts as exact
-    finished = cost <= floor
-    iters = np.zeros(B, dtype=int)
-    eye = np.eye(d)
-    for _ in range(options.max_iter + 1):
-        if finished.any():
-            done_ids = ids[finished]
-            out.s[done_ids], out.w[done_ids], out.cost[done_ids] = (
-                s[finished], w[finished], cost[finished])
-            out.iterations[done_ids], out.converged[done_ids] = iters[finished], True
-            keep = ~finished
-            ids, s, w, Jt, r, cost, A, g, mu, nu, X, C, scale, floor, iters = (
-                a[keep] for a in (ids, s, w, Jt, r, cost, A, g, mu, nu, X, C, scale, floor, iters))
-        if ids.size == 0 or iters[0] >= options.max_iter:
-            break
-        frozen = ((s <= lower) & (g < 0)) | ((s >= upper) & (g > 0))
-        free = ~frozen
-        gf = np.where(frozen, 0.0, g)
-        stationary = np.abs(gf).max(axis=1) <= options.gtol  # projected gradient vanishes
-        Af = A * (free[:, :, None] & free[:, None, :]) + frozen[:, :, None] * eye
-        delta = np.linalg.solve(Af + mu[:, None, None] * eye, gf[:, :, None])[:, :, 0]
-        s_new = np.clip(s + delta, lower, upper)
-        step = s_new - s
-        w_new, Jt_new = evaluate(s_new)
-        r_new = X - w_new
-        cost_new = np.einsum("bi,bi,bi->b", C, r_new, r_new)
-        r_lin = r - (step[:, None, :] @ Jt)[:, 0, :]
-        predicted = cost - np.einsum("bi,bi,bi->b", C, r_lin, r_lin)
-        actual = cost - cost_new
-        rho = np.where(predicted > 0, actual / np.where(predicted > 0, predicted, 1.0), -1.0)
-        accept = (rho > 0) & (actual > 0) & ~stationary
-        iters += ~stationary
-
-        # Damping update (Nielsen): shrink smoothly on success, grow geometrically on failure.
-        factor = np.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-        mu = np.where(accept, mu * factor, mu * nu)
-        nu = np.where(accept, 2.0, nu * 2.0)
-
-        A_new, g_new = _normal_equations(Jt_new, C, r_new)
-        tiny_step = np.abs(step).max(axis=1) <= options.xtol * (np.abs(s_new).max(axis=1)
-                                                                 + options.xtol)
-        flat = actual <= options.ftol * cost
-        a1, a2, a3 = accept[:, None], accept[:, None, None], accept
-        s, w, r = np.where(a1, s_new, s), np.where(a1, w_new, w), np.where(a1, r_new, r)
-        Jt, A = np.where(a2, Jt_new, Jt), np.where(a2, A_new, A)
-        g, cost = np.where(a1, g_new, g), np.where(a3, cost_new, cost)
-        # Damping this large means no step decreases the cost: a minimum to machine precision.
-        stalled = ~accept & (mu > options.mu_max * scale)
-        finished = stationary | stalled | (accept & (tiny_step | flat | (cost <= floor)))
-    # Whatever is still active ran out of iterations.
-    out.s[ids], out.w[ids], out.cost[ids], out.iterations[ids] = s, w, cost, iters
-    return out
+    d = g.size
+    for i in range(d):
+        for j in range(d):
+            if frozen[i] or frozen[j]:
+                L[i, j] = (1.0 + mu) if i == j else 0.0
+            else:
+                L[i, j] = A[i, j] + (mu if i == j else 0.0)
+    for j in range(d):  # in-place Cholesky, lower triangle
+        acc = L[j, j]
+        for k in range(j):
+            acc -= L[j, k] * L[j, k]
+        if not acc > 0.0:
+            return False
+        L[j, j] = np.sqrt(acc)
+        for i in range(j + 1, d):
+            acc = L[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = acc / L[j, j]
+    for i in range(d):  # forward: L y = g_f
+        acc = 0.0 if frozen[i] else g[i]
+        for k in range(i):
+            acc -= L[i, k] * delta[k]
+        delta[i] = acc / L[i, i]
+    for i in range(d - 1, -1, -1):  # backward: L^T delta = y
+        acc = delta[i]
+        for k in range(i + 1, d):
+            acc -= L[k, i] * delta[k]
+        delta[i] = acc / L[i, i]
+    return True
 
 
-def levenberg_marquardt_one(
-    evaluate: Evaluate,
-    x: np.ndarray,
-    c: np.ndarray,
-    s0: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    options: LMOptions = LMOptions(),
-) -> LMResult:
-    """:func:`levenberg_marquardt` for one query (x, c of shape (D,), s0 of shape (d,)).
+@njit(cache=True, nogil=True)
+def _weighted_sq(c, r):  # pragma: no cover
+    acc = 0.0
+    for m in range(r.size):
+        acc += c[m] * r[m] * r[m]
+    return acc
 
-    The same algorithm, step for step, written with Python control flow instead of masks:
-    a single completion is the gateway's hot path, and there numpy's per-call overhead,
-    not arithmetic, is the cost (about 25 calls per iteration here against 70 in the
-    batched loop; measured 2.3x faster per query). Returns an :class:`LMResult` of B = 1.
+
+@njit(cache=True, nogil=True)
+def _search(x, c, s, lower, upper, opts, coef, dcoef, centre, half_span, shape,
+            Wa):  # pragma: no cover
+    """One search from ``s`` (d,), updated in place; returns (cost, iterations, converged).
+
+    ``x``, ``c`` (Da,) are the weighted dimensions only and ``Wa`` (N * Da,) the
+    prototypes restricted to them.
     """
-    x = np.where(c > 0, x, 0.0)
-    s = np.clip(s0.astype(float), lower, upper)
-    w, Jt = (a[0] for a in evaluate(s[None]))
-    r = x - w
-    cost = float(c @ (r * r))
-    JtC = Jt * c
-    A, g = JtC @ Jt.T, JtC @ r
-    floor = 1e-30 * (1.0 + float(c @ (x * x)))
-    scale = max(float(A.diagonal().max()), 1e-300)
-    mu, nu = options.tau * scale, 2.0
-    eye = np.eye(s.size)
+    # Scratch allocated here, not passed in: arrays LLVM sees allocated in this function
+    # cannot alias, so the contraction loops vectorise (passed in: measured 5x slower).
+    d, Da, n_max = s.size, x.size, coef.shape[1]
+    val, der = np.empty((d, n_max)), np.empty((d, n_max))
+    w, jt, w_new, jt_new = np.empty(Da), np.empty((d, Da)), np.empty(Da), np.empty((d, Da))
+    r, r_new, A, g = np.empty(Da), np.empty(Da), np.empty((d, d)), np.empty(d)
+    L, delta, s_new, frozen = np.empty((d, d)), np.empty(d), np.empty(d), np.zeros(d, np.bool_)
+    max_iter, xtol, ftol, gtol, tau, mu_max = (int(opts[0]), opts[1], opts[2], opts[3],
+                                               opts[4], opts[5])
+    for i in range(d):
+        s[i] = min(max(s[i], lower[i]), upper[i])
+    axis_factors(s, coef, dcoef, centre, half_span, shape, val, der)
+    manifold(Wa, shape, val, der, True, w, jt)
+    for m in range(Da):
+        r[m] = x[m] - w[m]
+    cost = _weighted_sq(c, r)
+    _normal_equations(jt, c, r, A, g)
+    floor = 1e-30 * (1.0 + _weighted_sq(c, x))
+    scale = 1e-300
+    for i in range(d):
+        scale = max(scale, A[i, i])
+    mu, nu = tau * scale, 2.0
     iterations, converged = 0, cost <= floor
-    while not converged and iterations < options.max_iter:
-        frozen = ((s <= lower) & (g < 0)) | ((s >= upper) & (g > 0))
-        gf, Af = g, A
-        if frozen.any():
-            gf = np.where(frozen, 0.0, g)
-            Af = A * np.outer(~frozen, ~frozen) + np.diag(frozen.astype(float))
-        if np.abs(gf).max() <= options.gtol:  # projected gradient vanishes
+    while not converged and iterations < max_iter:
+        g_max = 0.0
+        for i in range(d):
+            frozen[i] = (s[i] <= lower[i] and g[i] < 0) or (s[i] >= upper[i] and g[i] > 0)
+            if not frozen[i]:
+                g_max = max(g_max, abs(g[i]))
+        if g_max <= gtol:  # the projected gradient vanishes
             converged = True
             break
         iterations += 1
-        s_new = np.clip(s + np.linalg.solve(Af + mu * eye, gf), lower, upper)
-        step = s_new - s
-        w_new, Jt_new = (a[0] for a in evaluate(s_new[None]))
-        r_new = x - w_new
-        cost_new = float(c @ (r_new * r_new))
-        r_lin = r - step @ Jt
-        predicted = cost - float(c @ (r_lin * r_lin))
-        actual = cost - cost_new
-        rho = actual / predicted if predicted > 0 else -1.0
+        ok = _damped_step(A, g, frozen, mu, L, delta)
+        step_max, s_max = 0.0, 0.0
+        for i in range(d):
+            s_new[i] = min(max(s[i] + delta[i], lower[i]), upper[i]) if ok else s[i]
+            delta[i] = s_new[i] - s[i]  # the step actually taken
+            step_max = max(step_max, abs(delta[i]))
+            s_max = max(s_max, abs(s_new[i]))
+        rho, actual, cost_new = -1.0, 0.0, cost
+        if ok:
+            axis_factors(s_new, coef, dcoef, centre, half_span, shape, val, der)
+            manifold(Wa, shape, val, der, True, w_new, jt_new)
+            predicted = cost
+            for m in range(Da):
+                r_new[m] = x[m] - w_new[m]
+                lin = r[m]
+                for i in range(d):
+                    lin -= delta[i] * jt[i, m]
+                predicted -= c[m] * lin * lin
+            cost_new = _weighted_sq(c, r_new)
+            actual = cost - cost_new
+            if predicted > 0:
+                rho = actual / predicted
         if rho > 0 and actual > 0:
-            tiny_step = np.abs(step).max() <= options.xtol * (np.abs(s_new).max() + options.xtol)
-            flat = actual <= options.ftol * cost
-            s, w, Jt, r, cost = s_new, w_new, Jt_new, r_new, cost_new
-            JtC = Jt * c
-            A, g = JtC @ Jt.T, JtC @ r
+            tiny_step = step_max <= xtol * (s_max + xtol)
+            flat = actual <= ftol * cost
+            s[:] = s_new
+            w[:] = w_new
+            jt[:, :] = jt_new
+            r[:] = r_new
+            cost = cost_new
+            _normal_equations(jt, c, r, A, g)
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
-            converged = bool(tiny_step or flat or cost <= floor)
+            converged = tiny_step or flat or cost <= floor
         else:
             mu *= nu
             nu *= 2.0
-            converged = mu > options.mu_max * scale  # no step decreases the cost any more
-    return LMResult(s=s[None], w=w[None], cost=np.array([cost]),
-                    iterations=np.array([iterations]), converged=np.array([converged]))
+            converged = mu > mu_max * scale  # no step decreases the cost any more
+    return cost, iterations, converged
+
+
+@njit(cache=True, nogil=True)
+def solve(X, C, starts, lower, upper, opts, coef, dcoef, centre, half_span, shape, Wa,
+          W, x_out, s_out, cost_out, iter_out, conv_out):  # pragma: no cover
+    """Complete queries: the best of several searches each, then the full vector.
+
+    Parameters
+    ----------
+    X, C : arrays, shape (B, Da)
+        Targets and weights of the weighted dimensions (``Wa``'s columns).
+    starts : array, shape (B, k, d)
+        Starting points of the k searches of each query.
+    Wa : array, shape (N * Da,); W : array, shape (N * D,)
+        Prototypes restricted to the weighted dimensions, and all of them (flattened).
+    x_out (B, D), s_out (B, d), cost_out (B,), iter_out (B,), conv_out (B,)
+        Receive the completed vector, best-match location, residual, iterations (summed
+        over the starts) and the converged flag of the best start.
+    """
+    B, k, d = starts.shape
+    n_max, Da, D = coef.shape[1], X.shape[1], x_out.shape[1]
+    val, der = np.empty((d, n_max)), np.empty((d, n_max))
+    s = np.empty(d)
+    no_jt = np.empty((d, D))
+    for b in range(B):
+        x = np.empty(Da)
+        for m in range(Da):
+            x[m] = X[b, m] if C[b, m] > 0 else 0.0
+        best, total = np.inf, 0
+        for start in range(k):
+            s[:] = starts[b, start]
+            cost, iterations, converged = _search(x, C[b], s, lower, upper, opts, coef,
+                                                  dcoef, centre, half_span, shape, Wa)
+            total += iterations
+            if cost < best or start == 0:
+                best = cost
+                s_out[b], cost_out[b], conv_out[b] = s, cost, converged
+        iter_out[b] = total
+        axis_factors(s_out[b], coef, dcoef, centre, half_span, shape, val, der)
+        manifold(W, shape, val, der, False, x_out[b], no_jt)

@@ -5,35 +5,53 @@ a cartesian grid of node positions (eq. 7-9, basis eq. 12). Given a partial vect
 and per-dimension weights it finds the best-match location s (eq. 10) by
 Levenberg-Marquardt and returns the completed vector w(s) (eq. 11).
 
-Where the time goes (profile of `sensorimotor bench completion`, puma6 model,
-batch 1000): about half in the two GEMMs H @ W and dH @ W of every iteration
-(2 x (d + 1) N D flops per query), a third in forming the basis and its gradient
-(prefix/suffix outer products), the rest in the batched d x d solves and
-bookkeeping. Single queries are dominated by numpy call overhead (~60 calls per
-iteration), not arithmetic.
+Where the time goes: the search runs compiled (:mod:`sensorimotor.psom.lm`), one query
+at a time, large batches split over threads. The numpy version before it spent a single
+query's 1.26 ms (puma6) almost all in numpy call overhead (~25 calls per LM iteration plus
+the query checks); its batches spent half their time forming the basis gradient. What is
+left in Python per call is the query checks, the discrete start search (one GEMV) and
+the result objects: see the README's PSOM speed section for the last profile.
 """
 
 from __future__ import annotations
 
-import contextlib
+import os
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from sensorimotor.psom import lm
 from sensorimotor.psom.basis import LagrangeBasis
 from sensorimotor.psom.errors import NotFittedError, PrototypeError, QueryError
 from sensorimotor.psom.grid import validate_nodes
-from sensorimotor.psom.lm import LMOptions, levenberg_marquardt, levenberg_marquardt_one
 from sensorimotor.psom.query import named_query, prepare_queries
 from sensorimotor.psom.results import BatchCompletion, Completion
 
-CHUNK = 64
-"""Points per chunk when evaluating the manifold for a large batch."""
+PARALLEL_MIN_QUERIES = 64
+"""Batches from this many queries up are split over threads (below, one thread is faster)."""
 
-def single_threaded_blas(active: bool):
-    """Limit BLAS to one thread while ``active`` (entering the limit costs ~50 us)."""
-    return threadpool_limits(1, user_api="blas") if active else contextlib.nullcontext()
+_POOL: ThreadPoolExecutor | None = None
+
+
+def compile_search() -> None:
+    """Compile the search kernels now (or load them from numba's on-disk cache).
+
+    The first completion on a machine compiles them, which takes 10-20 s of CPU; after
+    that every process loads the cached machine code in well under a second. Services
+    and ``sensorimotor up`` call this before they announce themselves, so that no query
+    waits for the compiler.
+    """
+    nodes = [np.array([0.0, 1.0])]
+    PSOM(nodes).fit(np.array([[0.0, 0.0], [1.0, 1.0]])).complete(np.array([0.5, np.nan]))
+
+
+def _pool() -> ThreadPoolExecutor:
+    """The threads batches are split over: one per CPU this process may use."""
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(len(os.sched_getaffinity(0)), thread_name_prefix="psom")
+    return _POOL
 
 
 DEFAULT_MARGIN = 0.1
@@ -84,6 +102,8 @@ class PSOM:
         self.max_iter = int(max_iter)
         self.basis_ = LagrangeBasis(self.nodes)
         self.lower_, self.upper_ = self._box()
+        self._kernel_basis = self.basis_.for_kernels()
+        self._lm_options = lm.LMOptions(max_iter=self.max_iter).as_array()
 
     # -- construction -------------------------------------------------------------------------
     def _box(self) -> tuple[np.ndarray, np.ndarray]:
@@ -132,7 +152,8 @@ class PSOM:
         self.prototypes_ = np.ascontiguousarray(W)
         self.dims_ = dims
         self._w_sq = (W * W).T.copy()  # (D, N), for the discrete best-match search
-        self._wt = np.ascontiguousarray(W.T)  # (D, N)
+        self._w_flat = self.prototypes_.ravel()
+        self._restricted_cache: dict[bytes, np.ndarray] = {}
         return self
 
     # -- shape ----------------------------------------------------------------------------------
@@ -156,24 +177,6 @@ class PSOM:
         return self.prototypes_
 
     # -- the manifold ---------------------------------------------------------------------------
-    def _evaluate(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """w(s) (B, D) and the transposed Jacobian (B, d, D) for s (B, d).
-
-        Large batches go in chunks of :data:`CHUNK` points so that the basis gradient
-        (chunk x d x N) stays in cache: measured 1.5x faster than one pass at B = 1000.
-        """
-        Wt = self._wt  # (D, N): OpenBLAS is ~5x faster for Wt @ A.T than A @ W with D small
-        B, D = s.shape[0], Wt.shape[0]
-        w = np.empty((B, D))
-        Jt = np.empty((B, self.d, D))
-        for a in range(0, B, CHUNK):
-            H, dH = self.basis_.evaluate(s[a:a + CHUNK])
-            b = H.shape[0]
-            w[a:a + b] = (Wt @ H.T).T
-            Jt[a:a + b] = (Wt @ dH.reshape(self.d * b, -1).T).reshape(D, self.d, b).transpose(
-                2, 1, 0)
-        return w, Jt
-
     def value(self, s) -> np.ndarray:
         """The manifold point ``w(s)``: shape (D,) for s (d,), (B, D) for s (B, d)."""
         s = np.asarray(s, dtype=float)
@@ -184,8 +187,8 @@ class PSOM:
     def jacobian(self, s) -> np.ndarray:
         """The analytic Jacobian ``dw/ds``: shape (D, d) for s (d,), (B, D, d) for s (B, d)."""
         s = np.asarray(s, dtype=float)
-        _, Jt = self._evaluate(np.atleast_2d(s))
-        J = Jt.transpose(0, 2, 1)
+        _, dH = self.basis_.evaluate(np.atleast_2d(s))  # (d, B, N)
+        J = (dH @ self._prototypes()).transpose(1, 2, 0)
         return J[0] if s.ndim == 1 else J
 
     # -- associative completion -----------------------------------------------------------------
@@ -235,25 +238,48 @@ class PSOM:
         starts = self.node_positions(self.best_nodes(X, C, k))  # (B, k, d)
         if S0 is not None:
             starts[:, 0, :] = S0
-        Xr, Cr = np.repeat(X, k, axis=0), np.repeat(C, k, axis=0)
-        # The GEMMs here are small (D x N times N x 64 d): BLAS threads only add
-        # synchronisation, which costs 3-10x on a busy 2-core machine (measured).
-        options = LMOptions(max_iter=self.max_iter)
-        if B * k == 1:
-            res = levenberg_marquardt_one(self._evaluate, Xr[0], Cr[0], starts[0, 0],
-                                          self.lower_, self.upper_, options)
-        else:
-            with single_threaded_blas(B * k > CHUNK):
-                res = levenberg_marquardt(self._evaluate, Xr, Cr, starts.reshape(B * k, self.d),
-                                          self.lower_, self.upper_, options)
-        best = np.argmin(res.cost.reshape(B, k), axis=1)
-        pick = np.arange(B) * k + best
-        return BatchCompletion(
-            x=res.w[pick], s=res.s[pick], residual=res.cost[pick],
-            iterations=res.iterations.reshape(B, k).sum(axis=1),
-            converged=res.converged[pick],
-            underdetermined=(C > 0).sum(axis=1) < self.d,
-        )
+        result = BatchCompletion(
+            x=np.empty((B, W.shape[1])), s=np.empty((B, self.d)), residual=np.empty(B),
+            iterations=np.empty(B, dtype=np.int64), converged=np.empty(B, dtype=bool),
+            underdetermined=(C > 0).sum(axis=1) < self.d)
+        self._solve(X, C, starts, result)
+        return result
+
+    def _solve(self, X: np.ndarray, C: np.ndarray, starts: np.ndarray,
+               out: BatchCompletion) -> None:
+        """Run the compiled search on every query, into ``out``; big batches on threads."""
+        active = (C > 0).any(axis=0)  # only weighted dimensions enter the search
+        Wa = self._restricted(active)
+        Xa, Ca = np.ascontiguousarray(X[:, active]), np.ascontiguousarray(C[:, active])
+        b, opts = self._kernel_basis, self._lm_options
+        starts = np.ascontiguousarray(starts, dtype=float)
+
+        def run(lo: int, hi: int) -> None:
+            lm.solve(Xa[lo:hi], Ca[lo:hi], starts[lo:hi], self.lower_, self.upper_, opts,
+                     b.coef, b.dcoef, b.centre, b.half_span, b.shape, Wa, self._w_flat,
+                     out.x[lo:hi], out.s[lo:hi], out.residual[lo:hi], out.iterations[lo:hi],
+                     out.converged[lo:hi])
+
+        B = X.shape[0]
+        n_threads = len(os.sched_getaffinity(0)) if B >= PARALLEL_MIN_QUERIES else 1
+        if n_threads == 1:
+            run(0, B)
+            return
+        edges = np.linspace(0, B, n_threads + 1).astype(int)
+        pieces = zip(edges[:-1], edges[1:], strict=True)
+        for future in [_pool().submit(run, lo, hi) for lo, hi in pieces]:
+            future.result()
+
+    def _restricted(self, active: np.ndarray) -> np.ndarray:
+        """The prototypes' weighted columns, flattened (N * Da,); the last few are kept."""
+        key = active.tobytes()
+        Wa = self._restricted_cache.get(key)
+        if Wa is None:
+            Wa = np.ascontiguousarray(self.prototypes_[:, active]).ravel()
+            if len(self._restricted_cache) >= 8:
+                self._restricted_cache.pop(next(iter(self._restricted_cache)))
+            self._restricted_cache[key] = Wa
+        return Wa
 
     def complete(self, x, c=None, s0=None, n_starts: int | None = None) -> Completion:
         """Complete one partial vector ``x`` (D,); see :meth:`complete_batch`."""

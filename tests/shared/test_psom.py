@@ -21,6 +21,8 @@ from sensorimotor.psom import (
     grid_points,
 )
 from sensorimotor.psom.basis import LagrangeBasis
+from sensorimotor.psom.contraction import axis_factors, manifold
+from sensorimotor.psom.model import PARALLEL_MIN_QUERIES
 
 
 def random_nodes(rng: np.random.Generator, d: int, max_n: int = 4) -> list[np.ndarray]:
@@ -147,20 +149,40 @@ def test_completion_invariant_under_global_translation(shift, seed):
 def test_batch_equals_one_by_one():
     rng = np.random.default_rng(4)
     psom = smooth_psom(rng, d=3, D=7, n=3)
-    X = psom.value(rng.uniform(-1, 1, (30, 3)))
+    B = 2 * PARALLEL_MIN_QUERIES  # big enough to be split over threads
+    X = psom.value(rng.uniform(-1, 1, (B, 3)))
     mask = rng.random(X.shape) < 0.4
     mask[:, :3] = True  # missing s; other gaps vary per query
     X[mask] = np.nan
-    X[np.arange(30), 3 + np.arange(30) % 4] = psom.value(rng.uniform(-1, 1, (30, 3)))[
-        np.arange(30), 3 + np.arange(30) % 4]  # at least one given value per row
+    X[np.arange(B), 3 + np.arange(B) % 4] = psom.value(rng.uniform(-1, 1, (B, 3)))[
+        np.arange(B), 3 + np.arange(B) % 4]  # at least one given value per row
     batch = psom.complete_batch(X)
     for i in range(len(X)):
         one = psom.complete(X[i])
-        # One query takes the gathered basis path, the batch the outer-product one: equal
-        # to rounding, so a flat minimum may stop an iteration apart; the answers agree.
-        np.testing.assert_allclose(one.x, batch.x[i], atol=1e-7)
-        assert one.residual == pytest.approx(batch.residual[i], rel=1e-6, abs=1e-20)
+        # The same compiled search either way; an unweighted dimension adds exact zeros,
+        # so even a batch whose queries weigh different dimensions agrees to the bit.
+        np.testing.assert_array_equal(one.x, batch.x[i])
+        assert one.residual == batch.residual[i]
+        assert one.iterations == batch.iterations[i]
         assert one.converged == batch.converged[i]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_manifold_matches_the_basis(seed):
+    """The search's compiled axis-by-axis contraction equals H @ W and dH @ W."""
+    rng = np.random.default_rng(seed)
+    nodes = random_nodes(rng, d=int(rng.integers(1, 5)))
+    basis = LagrangeBasis(nodes)
+    W = rng.normal(size=(grid_points(nodes).shape[0], int(rng.integers(1, 6))))
+    s = np.array([rng.uniform(t.min() - 0.3, t.max() + 0.3) for t in nodes])
+    k = basis.for_kernels()
+    val, der = np.empty((basis.d, basis.n_max)), np.empty((basis.d, basis.n_max))
+    axis_factors(s, k.coef, k.dcoef, k.centre, k.half_span, k.shape, val, der)
+    w, jt = np.empty(W.shape[1]), np.empty((basis.d, W.shape[1]))
+    manifold(W.ravel(), k.shape, val, der, True, w, jt)
+    H, dH = basis.evaluate(s[None])
+    np.testing.assert_allclose(w, (H @ W)[0], rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(jt, (dH @ W)[:, 0], rtol=1e-10, atol=1e-10)
 
 
 def test_weights_select_the_constraint():
