@@ -59,8 +59,12 @@ def time_single(psom: PSOM, X: np.ndarray, progress: bool) -> np.ndarray:
     return times
 
 
-def batch_throughput(psom: PSOM, X: np.ndarray, batch: int, min_seconds: float = 0.5) -> float:
-    """Completions per second in batches of ``batch`` rows of X, repeated for ``min_seconds``."""
+def batch_throughput(psom: PSOM, X: np.ndarray, batch: int, min_seconds: float = 0.5,
+                     n_threads: int | None = None) -> float:
+    """Completions per second in batches of ``batch`` rows of X, repeated for ``min_seconds``.
+
+    ``n_threads``: as :meth:`PSOM.complete_batch` (default: every CPU for big batches).
+    """
     batch = min(batch, len(X))
     done, elapsed, start = 0, 0.0, 0
     while elapsed < min_seconds:
@@ -68,7 +72,7 @@ def batch_throughput(psom: PSOM, X: np.ndarray, batch: int, min_seconds: float =
         if len(rows) < batch:  # wrap around
             start, rows = 0, X[:batch]
         t0 = time.perf_counter()
-        psom.complete_batch(rows)
+        psom.complete_batch(rows, n_threads=n_threads)
         elapsed += time.perf_counter() - t0
         done += batch
         start += batch
@@ -99,6 +103,7 @@ def run(args) -> dict:
         X = make_queries(psom, n_angles, args.queries, rng)
         single = time_single(psom, X[: min(len(X), 500)], progress)
         qps = {str(b): round(batch_throughput(psom, X, b), 1) for b in BATCH_SIZES}
+        one_thread = batch_throughput(psom, X, 1000, n_threads=1)
         scipy_s, scipy_res = scipy_peer(psom, X[: args.scipy_queries], progress)
         ours = psom.complete_batch(X[: args.scipy_queries])
         per_query_ms = 1000.0 / qps["1000"]
@@ -109,6 +114,9 @@ def run(args) -> dict:
             "batch_qps": qps,
             "scipy_single_ms": round(scipy_s * 1e3, 4),
             "speedup_vs_scipy": round(scipy_s * 1e3 / per_query_ms, 1),
+            # scipy runs on one thread: the same ratio with our batch on one thread too
+            "batch_1000_qps_one_thread": round(one_thread, 1),
+            "speedup_vs_scipy_one_thread": round(scipy_s * one_thread, 1),
             "residual_median": float(np.median(ours.residual)),
             "scipy_residual_median": float(np.median(scipy_res)),
             "converged_fraction": float(ours.converged.mean()),

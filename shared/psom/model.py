@@ -21,10 +21,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from sensorimotor.psom import lm
+from sensorimotor.psom import lm, starts
 from sensorimotor.psom.basis import LagrangeBasis
 from sensorimotor.psom.errors import NotFittedError, PrototypeError, QueryError
-from sensorimotor.psom.grid import validate_nodes
+from sensorimotor.psom.grid import grid_points, validate_nodes
 from sensorimotor.psom.query import named_query, prepare_queries
 from sensorimotor.psom.results import BatchCompletion, Completion
 
@@ -101,6 +101,7 @@ class PSOM:
         self.n_starts = int(n_starts)
         self.max_iter = int(max_iter)
         self.basis_ = LagrangeBasis(self.nodes)
+        self._grid = grid_points(self.nodes)  # (N, d) node coordinates, C order
         self.lower_, self.upper_ = self._box()
         self._kernel_basis = self.basis_.for_kernels()
         self._lm_options = lm.LMOptions(max_iter=self.max_iter).as_array()
@@ -151,7 +152,6 @@ class PSOM:
                 raise PrototypeError(f"dims must be {W.shape[1]} unique names, got {dims}")
         self.prototypes_ = np.ascontiguousarray(W)
         self.dims_ = dims
-        self._w_sq = (W * W).T.copy()  # (D, N), for the discrete best-match search
         self._w_flat = self.prototypes_.ravel()
         self._restricted_cache: dict[bytes, np.ndarray] = {}
         return self
@@ -194,22 +194,22 @@ class PSOM:
     # -- associative completion -----------------------------------------------------------------
     def best_nodes(self, X: np.ndarray, C: np.ndarray, k: int = 1) -> np.ndarray:
         """Indices (B, k) of the k nodes nearest under the weighted distance, best first."""
-        W = self._prototypes()
-        Xc = np.where(C > 0, X, 0.0)
-        dist = (C * Xc * Xc).sum(axis=1)[:, None] - 2.0 * (C * Xc) @ W.T + C @ self._w_sq
-        k = min(k, dist.shape[1])
-        if k == 1:
-            return np.argmin(dist, axis=1)[:, None]
-        part = np.argpartition(dist, k - 1, axis=1)[:, :k]
-        order = np.argsort(np.take_along_axis(dist, part, axis=1), axis=1)
-        return np.take_along_axis(part, order, axis=1)
+        self._prototypes()
+        C = np.asarray(C, dtype=float)
+        active = (C > 0).any(axis=0)
+        k = max(1, min(int(k), self._grid.shape[0]))
+        index = np.empty((C.shape[0], k), dtype=np.int64)
+        starts.best_nodes(np.ascontiguousarray(np.asarray(X, dtype=float)[:, active]),
+                          np.ascontiguousarray(C[:, active]), self._restricted(active), k,
+                          index)
+        return index
 
     def node_positions(self, index: np.ndarray) -> np.ndarray:
         """Grid coordinates s of flat node indices, shape index.shape + (d,)."""
-        multi = np.unravel_index(index, self.grid_shape)
-        return np.stack([self.nodes[i][m] for i, m in enumerate(multi)], axis=-1)
+        return self._grid[index]
 
-    def complete_batch(self, X, C=None, S0=None, n_starts: int | None = None) -> BatchCompletion:
+    def complete_batch(self, X, C=None, S0=None, n_starts: int | None = None,
+                       n_threads: int | None = None) -> BatchCompletion:
         """Complete B partial vectors at once (vectorized; no Python loop per query).
 
         Parameters
@@ -223,6 +223,9 @@ class PSOM:
         n_starts : int, optional
             Start from the k best discrete nodes (and S0, if given, in place of the
             first) and keep the lowest residual. Default: the model's ``n_starts``.
+        n_threads : int, optional
+            Threads to split the batch over; default: one per CPU this process may use
+            for batches of :data:`PARALLEL_MIN_QUERIES` or more, else 1.
 
         Returns
         -------
@@ -235,39 +238,44 @@ class PSOM:
         if k < 1:
             raise QueryError(f"n_starts must be at least 1, got {k}")
         k = min(k, W.shape[0])
-        starts = self.node_positions(self.best_nodes(X, C, k))  # (B, k, d)
-        if S0 is not None:
-            starts[:, 0, :] = S0
         result = BatchCompletion(
             x=np.empty((B, W.shape[1])), s=np.empty((B, self.d)), residual=np.empty(B),
             iterations=np.empty(B, dtype=np.int64), converged=np.empty(B, dtype=bool),
             underdetermined=(C > 0).sum(axis=1) < self.d)
-        self._solve(X, C, starts, result)
+        if n_threads is None:
+            n_threads = len(os.sched_getaffinity(0)) if B >= PARALLEL_MIN_QUERIES else 1
+        self._solve(X, C, S0, k, max(1, min(int(n_threads), B)), result)
         return result
 
-    def _solve(self, X: np.ndarray, C: np.ndarray, starts: np.ndarray,
-               out: BatchCompletion) -> None:
+    def _solve(self, X: np.ndarray, C: np.ndarray, S0: np.ndarray | None, k: int,
+               n_threads: int, out: BatchCompletion) -> None:
         """Run the compiled search on every query, into ``out``; big batches on threads."""
         active = (C > 0).any(axis=0)  # only weighted dimensions enter the search
         Wa = self._restricted(active)
         Xa, Ca = np.ascontiguousarray(X[:, active]), np.ascontiguousarray(C[:, active])
         b, opts = self._kernel_basis, self._lm_options
-        starts = np.ascontiguousarray(starts, dtype=float)
 
         def run(lo: int, hi: int) -> None:
-            lm.solve(Xa[lo:hi], Ca[lo:hi], starts[lo:hi], self.lower_, self.upper_, opts,
+            index = np.empty((hi - lo, k), dtype=np.int64)
+            starts.best_nodes(Xa[lo:hi], Ca[lo:hi], Wa, k, index)
+            s0 = self._grid[index]  # (b, k, d)
+            if S0 is not None:
+                s0[:, 0, :] = S0[lo:hi]
+            lm.solve(Xa[lo:hi], Ca[lo:hi], s0, self.lower_, self.upper_, opts,
                      b.coef, b.dcoef, b.centre, b.half_span, b.shape, Wa, self._w_flat,
                      out.x[lo:hi], out.s[lo:hi], out.residual[lo:hi], out.iterations[lo:hi],
                      out.converged[lo:hi])
 
         B = X.shape[0]
-        n_threads = len(os.sched_getaffinity(0)) if B >= PARALLEL_MIN_QUERIES else 1
         if n_threads == 1:
             run(0, B)
             return
         edges = np.linspace(0, B, n_threads + 1).astype(int)
         pieces = zip(edges[:-1], edges[1:], strict=True)
-        for future in [_pool().submit(run, lo, hi) for lo, hi in pieces]:
+        first, *rest = pieces
+        futures = [_pool().submit(run, lo, hi) for lo, hi in rest]
+        run(*first)  # this thread takes a share too
+        for future in futures:
             future.result()
 
     def _restricted(self, active: np.ndarray) -> np.ndarray:
