@@ -19,7 +19,7 @@ import numpy as np
 from sensorimotor.psom import BatchCompletion
 from sensorimotor_services.psom_server.errors import InvalidQueryError
 from sensorimotor_services.psom_server.settings import ModelLimits
-from sensorimotor_services.psom_server.store import ServedModel, model_work
+from sensorimotor_services.psom_server.store import ServedModel
 
 
 @dataclass
@@ -65,17 +65,22 @@ def prepare(model: ServedModel, queries: list[dict[str, Any]], where: str = "",
 
 def _check_work(model: ServedModel, n_starts: np.ndarray, limits: ModelLimits,
                 where: str) -> None:
-    per_start = model_work(model.psom, 1)
-    starts = np.where(n_starts > 0, n_starts, model.psom.n_starts)
+    per_start = model.work_per_start
     most = int(limits.max_work // per_start)
-    too_many = np.flatnonzero(starts > most)
-    if too_many.size:
-        i = int(too_many[0])
+    if n_starts.size == 1:  # one query: the same checks on scalars (a third of the cost)
+        i, k = 0, int(n_starts[0]) or model.psom.n_starts
+        too_many, total = k > most, float(per_start * k)
+    else:
+        starts = np.where(n_starts > 0, n_starts, model.psom.n_starts)
+        over = np.flatnonzero(starts > most)
+        too_many, total = bool(over.size), float(per_start * starts.sum())
+        if too_many:
+            i, k = int(over[0]), int(starts[over[0]])
+    if too_many:
         at = f"{where}[{i}]." if where else ""
-        raise InvalidQueryError(f"n_starts={int(starts[i])} could take too long on "
+        raise InvalidQueryError(f"n_starts={k} could take too long on "
                                 f"{model.name}: at most {max(most, 1)} starts",
                                 where=f"{at}n_starts")
-    total = float(per_start * starts.sum())
     if total > limits.max_batch_work:
         raise InvalidQueryError(f"this batch could take {total:.3g} work units, over the limit "
                                 f"of {limits.max_batch_work:.3g}: split it or ask fewer starts",
@@ -89,14 +94,16 @@ def _positional(model: ServedModel, query: dict, x: np.ndarray, c: np.ndarray, a
         raise InvalidQueryError(f"x must have {D} components for {model.name} "
                                 f"({', '.join(model.dims)}), got {len(values)}", where=f"{at}x")
     x[:] = [np.nan if v is None else v for v in values]
-    if "c" in query:
-        weights = query["c"]
-        if len(weights) != D:
-            raise InvalidQueryError(f"c must have {D} weights, got {len(weights)}",
-                                    where=f"{at}c")
-        c[:] = weights
-    else:
+    if "c" not in query:  # weight 1 where given: no weighted null; all null is all zero
         c[:] = ~np.isnan(x)
+        if not c.any():
+            raise InvalidQueryError("all weights are zero: give at least one value with a "
+                                    "weight > 0", where=f"{at}x")
+        return
+    weights = query["c"]
+    if len(weights) != D:
+        raise InvalidQueryError(f"c must have {D} weights, got {len(weights)}", where=f"{at}c")
+    c[:] = weights
     missing = np.flatnonzero(np.isnan(x) & (c > 0))
     if missing.size:
         j = int(missing[0])
@@ -104,7 +111,7 @@ def _positional(model: ServedModel, query: dict, x: np.ndarray, c: np.ndarray, a
                                 " give a value or set its weight to 0", where=f"{at}x[{j}]")
     if not (c > 0).any():
         raise InvalidQueryError("all weights are zero: give at least one value with a weight > 0",
-                                where=f"{at}c" if "c" in query else f"{at}x")
+                                where=f"{at}c")
 
 
 def _named(model: ServedModel, query: dict, x: np.ndarray, c: np.ndarray, at: str) -> None:
@@ -142,9 +149,10 @@ def complete(model: ServedModel, prepared: Prepared, where: str = "") -> BatchCo
     """
     with np.errstate(over="ignore", invalid="ignore"):
         result = _complete(model, prepared)
-    finite = (np.isfinite(result.x).all(axis=1) & np.isfinite(result.s).all(axis=1)
-              & np.isfinite(result.residual))
-    if not finite.all():
+    if not (np.isfinite(result.residual).all() and np.isfinite(result.x).all()
+            and np.isfinite(result.s).all()):
+        finite = (np.isfinite(result.x).all(axis=1) & np.isfinite(result.s).all(axis=1)
+                  & np.isfinite(result.residual))
         i = int(np.flatnonzero(~finite)[0])
         raise InvalidQueryError(
             f"the completion overflowed (not finite): a value is far outside the range of "
@@ -161,10 +169,10 @@ def _complete(model: ServedModel, prepared: Prepared) -> BatchCompletion:
         S0 = None
     elif unset.any():
         S0[unset] = psom.node_positions(psom.best_nodes(X[unset], C[unset], 1))[:, 0, :]
+    first = int(prepared.n_starts[0])
+    if X.shape[0] == 1 or (prepared.n_starts == first).all():  # one call (np.unique costs
+        return psom.complete_batch(X, C, S0, n_starts=first or None)  # more for one query)
     groups = np.unique(prepared.n_starts)
-    if groups.size == 1:
-        k = int(groups[0]) or None
-        return psom.complete_batch(X, C, S0, n_starts=k)
     B = X.shape[0]
     out = {f: None for f in ("x", "s", "residual", "iterations", "converged", "underdetermined")}
     for k in groups:

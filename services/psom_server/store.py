@@ -69,6 +69,12 @@ class ServedModel:
                 "content_hash": self.content_hash, "source": self.source}
 
     @functools.cached_property
+    def work_per_start(self) -> float:
+        """:func:`model_work` of one start (computed once: the limits check of every query
+        needs it)."""
+        return model_work(self.psom, 1)
+
+    @functools.cached_property
     def pickled(self) -> bytes:
         """The PSOM pickled once, for the batch processes."""
         return pickle.dumps(self.psom, protocol=pickle.HIGHEST_PROTOCOL)
