@@ -32,11 +32,11 @@ from __future__ import annotations
 
 import logging
 import os
+import queue
 import signal
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -108,10 +108,55 @@ class Operation:
     parse: bool = True
 
 
+class _Workers:
+    """Threads that run submitted calls in order of arrival: what the lanes used of
+    ThreadPoolExecutor, without its Future, work item and condition per call (profile of the
+    PSOM server under sequential completions, py-spy --gil: submit, Future and _worker were
+    ~10 % of the GIL time of a request; the answers need no Future, they reply by themselves).
+    """
+
+    def __init__(self, threads: int, name: str, log: logging.Logger) -> None:
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._closed = False
+        self.log = log
+        self._threads = [threading.Thread(target=self._run, name=f"{name}_{i}", daemon=True)
+                         for i in range(threads)]
+        for thread in self._threads:
+            thread.start()
+
+    def submit(self, fn: Callable[..., None], *args: Any) -> None:
+        """Queue ``fn(*args)``; RuntimeError once shut down (as ThreadPoolExecutor)."""
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("cannot submit after shutdown")
+            self._queue.put((fn, args))
+
+    def shutdown(self, wait: bool = True) -> None:
+        """Take no more calls; those queued still run; with ``wait``, until they have."""
+        with self._lock:
+            if not self._closed:
+                self._closed = True
+                for _ in self._threads:
+                    self._queue.put(None)
+        if wait:
+            for thread in self._threads:
+                if thread is not threading.current_thread():
+                    thread.join()
+
+    def _run(self) -> None:
+        while (item := self._queue.get()) is not None:
+            fn, args = item
+            try:
+                fn(*args)
+            except Exception:  # a bug in a call (answers catch their own): log, keep working
+                self.log.exception("a worker call failed")
+
+
 class _Lane:
     """Worker threads and a bound on the queries running or waiting in them."""
 
-    def __init__(self, executor: ThreadPoolExecutor, capacity: int) -> None:
+    def __init__(self, executor: _Workers, capacity: int) -> None:
         self.executor = executor
         self.capacity = capacity
         self.pending = 0
@@ -217,14 +262,17 @@ class Service:
             raise ValueError(f"no lane {lane!r}; the lanes are {sorted(self.options.lanes)}")
         op = Operation(operation, key, handler, request_schema, reply_schema, lane, parse)
         self._operations.append(op)
+        # complete: the base answers every key the queryable matches (an error at worst), so
+        # a querier may ask this one alone. Not complete, every query also went through the
+        # router (measured 0.06 ms of router CPU per completion, 0 once complete).
         self._declared.append(self.session.declare_queryable(
-            key, lambda query: self._on_query(op, query)))
+            key, lambda query: self._on_query(op, query), complete=True))
 
     def subscribe(self, key: str, callback: Callable[[str, Any], None], *,
                   schema: str | None = None) -> None:
         """Call ``callback(key, document)`` for each sample on ``key``, in order, off the
         dispatcher thread; samples that fail parsing or validation are logged and dropped."""
-        executor = ThreadPoolExecutor(1, thread_name_prefix=f"{self.name}-sub")
+        executor = _Workers(1, f"{self.name}-sub", self.log)
         self._lanes[f"sub:{key}:{len(self._lanes)}"] = _Lane(executor, self.options.max_pending)
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -247,9 +295,8 @@ class Service:
         """Open the session, declare everything, then announce liveliness."""
         self._started_at = time.monotonic()
         for lane, workers in self.options.lanes.items():
-            self._lanes[lane] = _Lane(
-                ThreadPoolExecutor(workers, thread_name_prefix=f"{self.name}-{lane}"),
-                self.options.max_pending)
+            self._lanes[lane] = _Lane(_Workers(workers, f"{self.name}-{lane}", self.log),
+                                      self.options.max_pending)
         self._session = open_session(self.zenoh_settings)
         try:
             self.setup()
