@@ -32,7 +32,7 @@ from typing import IO, Any
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
-from sensorimotor import __version__
+from sensorimotor import __version__, strict_json
 from sensorimotor.recording.errors import InvalidRecordingOptionError, WriterClosedError
 from sensorimotor.recording.schemas import ANY_OBJECT, RAW_PAYLOAD, MessageSchema, SchemaResolver
 
@@ -302,17 +302,6 @@ class RecordingWriter:
         return self._open_next()
 
 
-def _not_json(token: str) -> float:
-    raise ValueError(f"{token} is not a JSON number")
-
-
-def _finite(token: str) -> float:
-    value = float(token)
-    if value in (float("inf"), float("-inf")):
-        raise ValueError(f"{token[:20]} overflows a float")
-    return value
-
-
 def _json_object(payload: bytes) -> dict | None:
     """``payload`` parsed, if it is strict UTF-8 JSON whose top level is an object; else None.
 
@@ -324,7 +313,9 @@ def _json_object(payload: bytes) -> dict | None:
     if not payload.lstrip()[:1] == b"{":
         return None
     try:
-        document = json.loads(payload, parse_constant=_not_json, parse_float=_finite)
-    except (UnicodeDecodeError, ValueError, RecursionError):
+        # strict_json's fast path: the float callback of the standard library's parser
+        # was half of the recorder's CPU per message (profiled under gateway load)
+        document = strict_json.loads(payload)
+    except strict_json.StrictJSONError:
         return None
     return document if isinstance(document, dict) else None

@@ -16,7 +16,6 @@ import copy
 import functools
 import json
 import os
-import re
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -24,11 +23,11 @@ from typing import Any
 import jsonschema_rs
 import pydantic_core
 
+from sensorimotor import strict_json
 from sensorimotor.service.errors import InvalidMessageError
 
 SCHEMA_DIR_ENV = "SENSORIMOTOR_SCHEMA_DIR"
 SCHEMA_BASE_URI = "https://sensorimotor.example/schemas/"
-_MAX_INT_DIGITS = 308
 MAX_MESSAGE_CHARS = 300
 """Longest validation message in an error reply."""
 
@@ -127,35 +126,8 @@ def is_valid(name: str, document: Any) -> bool:
 
 
 # -- strict JSON -----------------------------------------------------------------------------
-def _reject_constant(token: str) -> Any:
-    raise InvalidMessageError(f"{token} is not a number: JSON numbers must be finite")
-
-
-def _finite_float(token: str) -> float:
-    value = float(token)
-    if value in (float("inf"), float("-inf")):
-        raise InvalidMessageError(f"{token[:40]} is too large for a 64-bit float")
-    return value
-
-
-def _bounded_int(token: str) -> int:
-    if len(token.lstrip("-")) > _MAX_INT_DIGITS:
-        raise InvalidMessageError(f"the integer {token[:20]}... is too large for a 64-bit float")
-    return int(token)
-
-
-# A number that may overflow a float: a positive exponent of 3+ digits, or 300+ digits
-# (two searches are faster than one with an alternation).
-_BIG_EXPONENT = re.compile(rb"[eE]\+?0*[1-9][0-9]{2}")
-_MANY_DIGITS = re.compile(rb"[0-9]{300}")
-
-
 def loads(raw: bytes | str | None) -> Any:
-    """Parse a JSON message strictly; None or empty input gives None.
-
-    The fast path is pydantic-core's parser (it refuses NaN and Infinity); a body with
-    a number that could overflow a float, or one the fast parser refuses, goes through
-    the standard library's parser with checks, which also says what is wrong.
+    """Parse a JSON message strictly (:mod:`sensorimotor.strict_json`); None or empty gives None.
 
     Raises
     ------
@@ -164,26 +136,10 @@ def loads(raw: bytes | str | None) -> Any:
     """
     if raw is None or len(raw) == 0:
         return None
-    if isinstance(raw, str):
-        raw = raw.encode("utf-8", "surrogatepass")
-    if not _BIG_EXPONENT.search(raw) and not _MANY_DIGITS.search(raw):
-        try:
-            return pydantic_core.from_json(raw, allow_inf_nan=False)
-        except ValueError:
-            pass  # the strict parser below gives the reason
-    return _loads_checked(raw)
-
-
-def _loads_checked(raw: bytes) -> Any:
     try:
-        return json.loads(raw, parse_constant=_reject_constant, parse_float=_finite_float,
-                          parse_int=_bounded_int)
-    except InvalidMessageError:
-        raise
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise InvalidMessageError(f"the body is not valid JSON: {exc}") from exc
-    except RecursionError as exc:
-        raise InvalidMessageError("the body is nested too deeply") from exc
+        return strict_json.loads(raw)
+    except strict_json.StrictJSONError as exc:
+        raise InvalidMessageError(str(exc)) from exc
 
 
 def dumps(document: Any) -> bytes:

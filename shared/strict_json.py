@@ -1,0 +1,97 @@
+"""Strict JSON parsing, shared by the services (every request) and the recorder (every message).
+
+Strict means what a JSON reader elsewhere (a browser, Foxglove, ``jq``) would also accept:
+UTF-8, no NaN or Infinity, and no number beyond the range of a 64-bit float (Python's
+parser turns ``1e400`` into ``inf`` silently).
+
+The fast path is pydantic-core's parser (it refuses NaN and Infinity; a completion request
+parses in ~3 us against ~20 us for the standard library with a callback per number); a text
+with a number that could overflow a float, or one the fast parser refuses, goes through the
+standard library's parser with checks, which also says what is wrong.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import pydantic_core
+
+from sensorimotor.errors import InvalidInputError
+
+MAX_INT_DIGITS = 308
+"""Longest integer accepted (a longer one is beyond float range)."""
+
+
+def _number_classes() -> bytes:
+    table = bytearray(b" " * 256)
+    for digit in b"0123456789":
+        table[digit] = ord("0")
+    table[ord("e")] = table[ord("E")] = ord("e")
+    table[ord("+")] = ord("+")
+    return bytes(table)
+
+
+# A number that may overflow a float (pydantic-core turns it into inf silently): a digit
+# before a positive exponent of 3+ digits, or 300+ digits in a row. Found by mapping every
+# byte to its class and searching substrings: a regular expression took 40-55 us to scan
+# a 3 KB message (measured), this takes ~3 us. Inside strings such runs are rare, and a
+# match only sends the text the slow (checked) way.
+_CLASSES = _number_classes()
+_RISKY = (b"0e000", b"0e+000", b"0" * 300)
+
+
+def _may_overflow(raw: bytes) -> bool:
+    classes = raw.translate(_CLASSES)
+    return any(pattern in classes for pattern in _RISKY)
+
+
+class StrictJSONError(InvalidInputError):
+    """The text is not strict JSON; the message says what is wrong."""
+
+
+def loads(raw: bytes | str) -> Any:
+    """Parse ``raw`` strictly.
+
+    Raises
+    ------
+    StrictJSONError
+        Not UTF-8 JSON, NaN/Infinity, a number beyond float range, or nested too deeply.
+    """
+    if isinstance(raw, str):
+        raw = raw.encode("utf-8", "surrogatepass")
+    if not _may_overflow(raw):
+        try:
+            return pydantic_core.from_json(raw, allow_inf_nan=False)
+        except ValueError:
+            pass  # the checked parser below gives the reason
+    return _loads_checked(raw)
+
+
+def _reject_constant(token: str) -> Any:
+    raise StrictJSONError(f"{token} is not a number: JSON numbers must be finite")
+
+
+def _finite_float(token: str) -> float:
+    value = float(token)
+    if value in (float("inf"), float("-inf")):
+        raise StrictJSONError(f"{token[:40]} is too large for a 64-bit float")
+    return value
+
+
+def _bounded_int(token: str) -> int:
+    if len(token.lstrip("-")) > MAX_INT_DIGITS:
+        raise StrictJSONError(f"the integer {token[:20]}... is too large for a 64-bit float")
+    return int(token)
+
+
+def _loads_checked(raw: bytes) -> Any:
+    try:
+        return json.loads(raw, parse_constant=_reject_constant, parse_float=_finite_float,
+                          parse_int=_bounded_int)
+    except StrictJSONError:
+        raise
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise StrictJSONError(f"the body is not valid JSON: {exc}") from exc
+    except RecursionError as exc:
+        raise StrictJSONError("the body is nested too deeply") from exc
