@@ -144,7 +144,7 @@ class ZoomCascade:
         """Fit stage ``k`` for landmarks (m, K', 2) (K' > 1 only for a shared first stage)."""
         stage = self.config.stages[k]
         centres, idx = self._window_centres(k, landmarks[:, 0], rng)
-        X = window_features(imgs[idx], centres, stage.size, self.config.features)
+        X = window_features(imgs[idx], centres, stage.size, self.config.stage_features(k))
         targets = self._nominal(k, landmarks[idx])  # (m, K', 2)
         Y = ((targets - centres[:, None, :]) / stage.size).reshape(len(idx), -1)
         seed = int(rng.integers(2**31 - 1))
@@ -177,7 +177,7 @@ class ZoomCascade:
         path = np.empty((n, k_land, len(stages), 2))
         c0 = np.broadcast_to(self._centre(), (n, 2))
         path[:, :, 0] = c0[:, None]
-        x0 = window_features(imgs, c0, stages[0].size, self.config.features)
+        x0 = window_features(imgs, c0, stages[0].size, self.config.stage_features(0))
         est = np.empty((n, k_land, 2))
         for j, reg in enumerate(self.regressors_[0]):
             out = reg.predict(x0).reshape(n, -1, 2) * stages[0].size + c0[:, None]
@@ -201,7 +201,7 @@ class ZoomCascade:
     def _stage_step(self, k: int, j: int, imgs: np.ndarray, centre: np.ndarray) -> np.ndarray:
         """Stage ``k``'s estimate for landmark ``j`` from windows at integer ``centre`` (n, 2)."""
         size = self.config.stages[k].size
-        x = window_features(imgs, centre, size, self.config.features)
+        x = window_features(imgs, centre, size, self.config.stage_features(k))
         return centre + self.regressors_[k][j].predict(x) * size
 
     def _refine(self, imgs: np.ndarray, est: np.ndarray, j: int) -> np.ndarray:

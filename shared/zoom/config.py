@@ -12,6 +12,20 @@ images, validation seeds, median / within 3 px): each lattice point also carries
 4 jets of a second, twice as long wavelength (72 features per stage; 1.94 -> 1.59 px,
 0.65 -> 0.73), and the augmentation also rotates by up to 10 deg in the image plane
 with 2000 instead of 1000 copies (then 1.35 px, 0.76).
+
+Tried on a later validation run (3-4 training sets of 50 images, seeds 701 and
+9101-9103, 500 validation images, seed 9200; default 1.45-1.51 px, 0.74-0.75 within
+3 px) and not adopted, none moving "within 3 px" beyond the spread between training
+sets (+-0.03): own features per stage (:attr:`StageConfig.features`: a 4 x 4 lattice,
+a third wavelength, wider lattice, even/odd parts; 0.75-0.77, the best globally at
+318 images/s), larger stage jitter (0.64-0.66), more jitter copies or augmented images,
+rotations up to 45 deg, gamma/contrast, mirrored images (0.68-0.71), bagged LLMs (0.74),
+averaging / self-consistent choice over shifted start windows (0.55-0.75), a fourth
+stage (0.73-0.75), stages trained at out-of-fold estimates of their predecessors (0.69-
+0.73), the other fingertips' first-stage estimates as inputs (0.76), LLM sizes, ridge
+and beta (0.69-0.77). ``refine_iterations=3`` lowers the median (1.45 -> 1.32 px) but
+not the misses (0.749 -> 0.754). The misses are systematic: started at the truth the
+40 x 40 stage still errs by 1.9 px median (0.4 px on its training hands).
 """
 
 from __future__ import annotations
@@ -95,6 +109,8 @@ class StageConfig:
         (landmark - c0)``, ``c0`` the image centre (paper: intermediate targets by
         interpolation between the final target and the image centre); the last stage
         must use 1.
+    features : this stage's own :class:`FeatureConfig`, or ``None`` for the cascade's
+        shared ``ZoomConfig.features``.
     """
 
     size: int
@@ -104,6 +120,12 @@ class StageConfig:
     ridge: float = 1.0
     jitter: float = 0.15
     interpolation: float = 1.0
+    features: FeatureConfig | None = None
+
+    def __post_init__(self) -> None:
+        # JSON round trips give a plain dict for the nested feature config.
+        if isinstance(self.features, dict):
+            object.__setattr__(self, "features", FeatureConfig(**self.features))
 
 
 @dataclass(frozen=True)
@@ -167,6 +189,11 @@ class ZoomConfig:
     refine_iterations: int = 0
     refine_tolerance: float = 0.5
 
+    def stage_features(self, k: int) -> FeatureConfig:
+        """The feature configuration of stage ``k`` (its own, else the shared one)."""
+        own = self.stages[k].features
+        return self.features if own is None else own
+
     def validate(self, image_shape: tuple[int, int] | None = None) -> None:
         """Raise :class:`ZoomConfigError` unless the configuration is usable."""
         if not self.stages:
@@ -183,6 +210,9 @@ class ZoomConfig:
         if self.jitter_copies < 1:
             raise ZoomConfigError(f"jitter_copies must be >= 1, got {self.jitter_copies}")
         self.features.validate()
+        for stage in self.stages:
+            if stage.features is not None:
+                stage.features.validate()
         if image_shape is not None and self.stages[0].size > max(image_shape):
             raise ZoomConfigError(
                 f"the first window ({self.stages[0].size} px) is larger than the image "

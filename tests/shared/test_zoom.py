@@ -251,3 +251,29 @@ def test_refinement_is_a_fixed_point_iteration_of_the_last_stage():
     np.testing.assert_allclose(cascade.predict(images[:20]), once)  # tolerance: one pass only
     with pytest.raises(ZoomConfigError, match="refine"):
         ZoomConfig(refine_iterations=-1).validate()
+
+
+# ----------------------------------------------------------------- per-stage features
+def test_a_stage_with_its_own_features_uses_them_and_the_others_the_shared_ones():
+    rng = np.random.default_rng(5)
+    images, pts = blob_images(40, rng)
+    own = FeatureConfig(lattice=(4, 4), lattice_fraction=0.2)
+    base = small_config()
+    stages = (base.stages[0], replace(base.stages[1], features=own), base.stages[2])
+    cfg = replace(base, stages=stages)
+    assert cfg.stage_features(1) is own and cfg.stage_features(2) is base.features
+    cascade = ZoomCascade(cfg, random_state=0).fit(images, pts[:, 0])
+    assert cascade.regressors_[1][0].w_in_.shape[1] == own.n_features == 64
+    assert cascade.regressors_[2][0].w_in_.shape[1] == base.features.n_features
+    assert cascade.predict(images[:3]).shape == (3, 2)
+    with pytest.raises(ZoomConfigError, match="mode"):
+        replace(cfg, stages=(stages[0], replace(stages[1], features=FeatureConfig(
+            mode="phase")), stages[2])).validate()
+
+
+def test_stage_features_survive_a_dict_round_trip():
+    from dataclasses import asdict
+
+    stage = StageConfig(40, features=FeatureConfig(extra_wavelengths=(32.0,)))
+    assert StageConfig(**asdict(stage)) == stage
+    assert StageConfig(**asdict(StageConfig(20))).features is None
