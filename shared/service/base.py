@@ -392,18 +392,25 @@ class Service:
         try:
             raw = query.payload.to_bytes() if query.payload is not None else b""
             request = Request(str(query.key_expr), str(query.parameters), None, received)
-            self._send_error(op, query, request, raw, error)
+            outcome = self._send_error(op, query, request, raw, error)
         finally:
             query.drop()
+        self._publish_exchange(op, request, raw, outcome)
 
     def _answer(self, op: Operation, query: zenoh.Query, received: int, lane: _Lane) -> None:
-        """On a worker thread: parse, validate, handle, reply; always drop the query."""
+        """On a worker thread: parse, validate, handle, reply; always drop the query.
+
+        The exchange is published after the query is dropped: dropping it sends Zenoh's
+        final message, which the caller waits for, so publishing first put the recording's
+        cost (~0.3 ms, measured with the recorder on) into every caller's latency.
+        """
+        request, raw, outcome = None, b"", None
         try:
             raw = query.payload.to_bytes() if query.payload is not None else b""
             request = Request(str(query.key_expr), str(query.parameters), None, received, raw)
             if self.stopping:
-                self._send_error(op, query, request, raw,
-                                 ServiceUnavailableError(f"service {self.name} is stopping"))
+                outcome = self._send_error(op, query, request, raw, ServiceUnavailableError(
+                    f"service {self.name} is stopping"))
                 return
             try:
                 if len(raw) > self.options.max_request_bytes:
@@ -424,12 +431,13 @@ class Service:
                         _check_reply(op, reply)
                     payload = _dump_reply(reply)
             except ServiceError as exc:
-                self._send_error(op, query, request, raw, exc)
+                outcome = self._send_error(op, query, request, raw, exc)
             except SensorimotorError as exc:
-                self._send_error(op, query, request, raw, InvalidMessageError(str(exc)))
+                outcome = self._send_error(op, query, request, raw,
+                                           InvalidMessageError(str(exc)))
             except Exception as exc:  # a bug: answer, log the traceback, keep serving
                 self.log.exception("%s %s failed on %s", self.name, op.name, request.key)
-                self._send_error(op, query, request, raw, InternalServiceError(
+                outcome = self._send_error(op, query, request, raw, InternalServiceError(
                     f"{type(exc).__name__} in {self.name} {op.name}: {exc}"))
             else:
                 try:
@@ -437,10 +445,12 @@ class Service:
                 except zenoh.ZError as exc:  # e.g. the caller gave up and the query expired
                     self.log.warning("could not reply to %s: %s", request.key, exc)
                 self._count(ok=True)
-                self._publish_exchange(op, request, raw, b'"reply":' + payload)
+                outcome = b'"reply":' + payload
         finally:
             query.drop()
             lane.release()
+            if outcome is not None:
+                self._publish_exchange(op, request, raw, outcome)
 
     def _reply_key(self, op: Operation, query_key: str) -> str:
         """Reply on the queryable's key when it is concrete, else on the query's key."""
@@ -452,14 +462,15 @@ class Service:
             where="key")
 
     def _send_error(self, op: Operation, query: zenoh.Query, request: Request, raw: bytes,
-                    error: ServiceError) -> None:
+                    error: ServiceError) -> bytes:
+        """Send ``error`` as the reply; return the exchange's outcome for the recording."""
         payload = messages.dumps(error.to_body())
         try:
             query.reply_err(payload, encoding=JSON)
         except zenoh.ZError as exc:
             self.log.warning("could not send an error reply to %s: %s", request.key, exc)
         self._count(ok=False)
-        self._publish_exchange(op, request, raw, b'"error":' + payload)
+        return b'"error":' + payload
 
     def _count(self, *, ok: bool) -> None:
         with self._count_lock:
