@@ -242,10 +242,26 @@ async def _interleaved(queries: list[dict], payloads: list[bytes], session, keys
     return out
 
 
+async def _sequential_http(url: str, payloads: list[bytes], n: int) -> float:
+    """Median latency (ms) of ``n`` HTTP completions sent one at a time."""
+    http = KeepAliveHttp.for_url(url, size=1)
+    times = []
+    try:
+        for i in range(n):
+            started = time.perf_counter()
+            await http.request("POST", PATH, payloads[i % len(payloads)])
+            times.append(time.perf_counter() - started)
+    finally:
+        http.close()
+    return round(float(np.median(times)) * 1e3, 3)
+
+
 def _recording(args, system: _System, alive: AliveServices, url: str) -> dict:
-    """Sustained HTTP load without and with the recorder, in alternating rounds (the
-    machine's load drifts; alternating keeps the comparison fair), and a check that each
-    recording holds every HTTP exchange and every PSOM exchange of its round."""
+    """Without and with the recorder, in alternating rounds (the machine's load drifts;
+    alternating keeps the comparison fair): each round's sequential HTTP latency (how much
+    recording slows an exchange) and sustained HTTP rate (how much capacity it takes on a
+    saturated machine), and a check that each recording holds every HTTP exchange and every
+    PSOM exchange of its round."""
     from sensorimotor.recording import open_recording
 
     payloads = [json.dumps(q).encode() for q in make_queries("ik", args.queries, args.seed)]
@@ -254,24 +270,31 @@ def _recording(args, system: _System, alive: AliveServices, url: str) -> dict:
     for r in range(args.record_rounds):
         _log(f"recording round {r + 1}/{args.record_rounds}: sustained HTTP load without, "
              "then with, the recorder")
-        rounds["without"].append(asyncio.run(_http_load(url, payloads, args.duration,
-                                                        args.concurrency)))
+        unrecorded = asyncio.run(_http_load(url, payloads, args.duration, args.concurrency))
+        unrecorded["sequential_p50_ms"] = asyncio.run(_sequential_http(url, payloads,
+                                                                       args.requests))
+        rounds["without"].append(unrecorded)
         path = system.start_recorder(r)
         if not alive.wait_for(["recorder"], 60):
             return {"error": "the recorder did not start"}
         time.sleep(0.5)  # let the publishers learn of the recorder's subscription
+        sequential = asyncio.run(_sequential_http(url, payloads, args.requests))
         loaded = asyncio.run(_http_load(url, payloads, args.duration, args.concurrency))
+        loaded["sequential_p50_ms"] = sequential
         rounds["with"].append(loaded)
         system.stop("recorder")
         alive.wait_for(["recorder"], 10, alive=False)
         topics = [m.topic for m in open_recording(path, require_complete=True).messages]
-        kept.append({"requests": loaded["requests"] + loaded["errors"],
+        kept.append({"requests": loaded["requests"] + loaded["errors"] + args.requests,
                      "http_exchanges": sum(t.endswith("/gateway/http") for t in topics),
                      "psom_exchanges": sum("/exchange/psom/complete" in t for t in topics)})
     rate = {k: float(np.median([x["req_per_s"] for x in v])) for k, v in rounds.items()}
     p50 = {k: float(np.median([x["p50_ms"] for x in v])) for k, v in rounds.items()}
+    one = {k: float(np.median([x["sequential_p50_ms"] for x in v])) for k, v in rounds.items()}
     return {"rounds": rounds, "recorded": kept,
             "median_req_per_s": rate, "median_p50_ms": p50,
+            "median_sequential_p50_ms": one,
+            "latency_slowdown": round(one["with"] / one["without"] - 1, 3),
             "slowdown": round(1 - rate["with"] / rate["without"], 3),
             "p50_ratio": round(p50["with"] / p50["without"], 3),
             "nothing_lost": all(k["http_exchanges"] == k["psom_exchanges"] == k["requests"]
