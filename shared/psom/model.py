@@ -16,6 +16,7 @@ the result objects: see the README's PSOM speed section for the last profile.
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 
@@ -32,6 +33,7 @@ PARALLEL_MIN_QUERIES = 64
 """Batches from this many queries up are split over threads (below, one thread is faster)."""
 
 _POOL: ThreadPoolExecutor | None = None
+_CACHE_LOCK = threading.Lock()
 
 
 def compile_search() -> None:
@@ -284,9 +286,10 @@ class PSOM:
         Wa = self._restricted_cache.get(key)
         if Wa is None:
             Wa = np.ascontiguousarray(self.prototypes_[:, active]).ravel()
-            if len(self._restricted_cache) >= 8:
-                self._restricted_cache.pop(next(iter(self._restricted_cache)))
-            self._restricted_cache[key] = Wa
+            with _CACHE_LOCK:  # the PSOM server completes on several threads at once
+                if len(self._restricted_cache) >= 8:
+                    self._restricted_cache.pop(next(iter(self._restricted_cache)))
+                self._restricted_cache[key] = Wa
         return Wa
 
     def complete(self, x, c=None, s0=None, n_starts: int | None = None) -> Completion:
