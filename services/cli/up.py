@@ -18,7 +18,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from sensorimotor.service.client import AliveServices
 from sensorimotor.service.config import (
@@ -27,6 +27,7 @@ from sensorimotor.service.config import (
     endpoint_port,
     open_session,
     remote_settings,
+    zenoh_config,
 )
 from sensorimotor.service.errors import ConfigError, ServiceError
 from sensorimotor.service.keys import DEFAULT_NAMESPACE, check_namespace
@@ -54,6 +55,9 @@ def register(subparsers) -> None:
                         help=f"key expression prefix (default {DEFAULT_NAMESPACE})")
     parser.add_argument("--log-level", default="INFO",
                         choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    parser.add_argument("--zenoh-config", metavar="FILE",
+                        help="a Zenoh JSON5 configuration (TLS, lease, access control) that the "
+                        "router, every service and up's own session start from")
     parser.add_argument("--demo", choices=("reach",),
                         help="once everything is up, run this demo against it (printing its "
                         "table), then keep serving until Ctrl-C")
@@ -132,13 +136,16 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     children: list[Child] = []
     common = ["--namespace", namespace, "--log-level", args.log_level]
+    if args.zenoh_config:
+        common += ["--zenoh-config", args.zenoh_config]
+    own = replace(remote_settings(endpoint, namespace), config_file=args.zenoh_config)
+    zenoh_config(own)  # a missing or malformed --zenoh-config fails here, before any process
     _compile_once(names)
     try:
         router = _spawn(["serve", "router", "--listen", endpoint, *common])
         children.append(Child("router", router))
         _wait_for_port(endpoint, router, 10.0)
-        with open_session(remote_settings(endpoint, namespace)) as session, \
-                AliveServices(session, remote_settings(endpoint, namespace).keys) as alive:
+        with open_session(own) as session, AliveServices(session, own.keys) as alive:
             for name in names:
                 module = registry.load(name)
                 extra = module.up_argv(args) if hasattr(module, "up_argv") else []
@@ -192,8 +199,9 @@ def _banner(args, endpoint: str, namespace: str, names: list[str], children) -> 
 
 def _run_demo(args, endpoint: str, namespace: str, stop: threading.Event) -> None:
     """``sensorimotor demo NAME`` against this system; the system stays up whatever it says."""
+    extra = ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
     demo = _spawn(["demo", args.demo, "--connect", endpoint, "--namespace", namespace,
-                   *shlex.split(args.demo_args)])
+                   *extra, *shlex.split(args.demo_args)])
     while demo.poll() is None:
         if stop.wait(0.2):
             demo.terminate()

@@ -99,6 +99,32 @@ def test_up_serves_the_curl_example_and_ctrl_c_stops_everything(tools, tmp_path)
     assert_all_gone(pids)
 
 
+def test_up_passes_its_zenoh_config_to_every_process(tools, tmp_path):
+    config = tmp_path / "zenoh.json5"
+    config.write_text('{"transport": {"link": {"tx": {"lease": 4000}}}}')
+    process, endpoint, _, namespace = start_up(tools, tmp_path, "--services", "psom",
+                                               "--zenoh-config", str(config))
+    try:
+        read_banner(process)
+        cmdlines = [Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                    for pid in descendants(process.pid)]
+        served = [c for c in cmdlines if b"serve" in c]
+        assert len(served) >= 2  # the router and the PSOM server
+        assert all(str(config).encode() in c for c in served)
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.wait(30)
+
+
+def test_up_refuses_a_missing_zenoh_config_before_starting_anything(tools, tmp_path):
+    process = tools.spawn("up", "--zenoh-endpoint", f"tcp/127.0.0.1:{tools.free_port()}",
+                          "--zenoh-config", str(tmp_path / "missing.json5"),
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out, err = process.communicate(timeout=60)
+    assert process.returncode != 0
+    assert "missing.json5" in err and "sensorimotor is up" not in out
+
+
 def test_up_starts_a_subset_and_its_children_die_with_it(tools, tmp_path):
     process, endpoint, _, namespace = start_up(tools, tmp_path, "--services", "psom")
     try:
