@@ -7,11 +7,18 @@ apart) whose wavelength shrinks with the window. The LLM sizes, ridge, jitter an
 augmentation were chosen on a validation set of hand images (seeds disjoint from the
 experiment's).
 
-The default :class:`ZoomConfig` deviates from it in two measured ways (50 training
+The default :class:`ZoomConfig` deviates from it in three measured ways (50 training
 images, validation seeds, median / within 3 px): each lattice point also carries the
 4 jets of a second, twice as long wavelength (72 features per stage; 1.94 -> 1.59 px,
 0.65 -> 0.73), and the augmentation also rotates by up to 10 deg in the image plane
-with 2000 instead of 1000 copies (then 1.35 px, 0.76).
+with 2000 instead of 1000 copies (then 1.35 px, 0.76). Third, every stage uses 8
+orientations 22.5 deg apart instead of 4 (144 features per stage): on the validation
+protocol below (training sets 9101-9103, 500 images of seed 9200) 0.739 -> 0.781 within
+3 px (per set 0.72/0.77/0.73 -> 0.80/0.78/0.77), median 1.51 -> 1.39 px, 893 -> 875
+images/s; with cascade seed 1 0.752 -> 0.778 (1.53 -> 1.37 px), on training set 701
+0.814 (1.22 px). All six paired comparisons improved (+0.01 to +0.08), the mean gain
+(+0.03 to +0.04) just above the spread between training sets; 8 orientations at the
+40 x 40 stage alone gave only 0.755.
 
 Tried on a later validation run (3-4 training sets of 50 images, seeds 701 and
 9101-9103, 500 validation images, seed 9200; default 1.45-1.51 px, 0.74-0.75 within
@@ -26,6 +33,16 @@ stage (0.73-0.75), stages trained at out-of-fold estimates of their predecessors
 and beta (0.69-0.77). ``refine_iterations=3`` lowers the median (1.45 -> 1.32 px) but
 not the misses (0.749 -> 0.754). The misses are systematic: started at the truth the
 40 x 40 stage still errs by 1.9 px median (0.4 px on its training hands).
+
+Tried with the 8 orientations' measurement (4 orientations otherwise; default 0.739,
+1.51 px, 893 images/s) and not adopted: a 32 px second window (0.739, 1.50 px) or 48 px
+(0.749, 1.58 px, 480 images/s); the 40 x 40 window downsampled to 8 x 8 (0.775, 1.39 px,
+553 images/s) or 6 x 6 (0.771, 1.41 px), mean/std normalised, appended to its Gabor
+features (with 8 orientations as well: 0.767, 1.52 px, worse than 8 orientations
+alone); the 40 x 40 LLM trained with ``fit_method="both"`` (0.737, 1.52 px) or
+``"adaptive"`` (0.745, 1.53 px); Gaussian instead of uniform stage-2 jitter matched to
+stage 1's measured validation error (sigma x 1.5, y 3.5 px: 0.749; 3.5 / 3.5 px: 0.739;
+2.2 / 5.2 px: 0.743).
 """
 
 from __future__ import annotations
@@ -155,8 +172,12 @@ SECOND_SCALE = 32.0
 """Default extra wavelength (px at the 80 px reference): twice the paper's 16 px."""
 
 
+DEFAULT_ORIENTATIONS = 8
+"""Default orientations per wavelength (22.5 deg apart; the paper's 4 in :func:`paper_config`)."""
+
+
 def _default_features() -> FeatureConfig:
-    return FeatureConfig(extra_wavelengths=(SECOND_SCALE,))
+    return FeatureConfig(n_orientations=DEFAULT_ORIENTATIONS, extra_wavelengths=(SECOND_SCALE,))
 
 
 def _default_stages() -> tuple[StageConfig, ...]:
@@ -171,7 +192,8 @@ class ZoomConfig:
     ----------
     stages : the stages, coarse to fine (at least one).
     features : :class:`FeatureConfig` shared by all stages (scaled per window); the
-        default adds a second scale (72 features), see the module docstring.
+        default adds a second scale and 8 orientations (144 features), see the module
+        docstring.
     augment : :class:`AugmentConfig`, or ``None`` for none.
     jitter_copies : windows per training image and stage (the first unjittered).
     share_first_stage : with several landmarks, one first-stage LLM predicts all of
@@ -221,6 +243,6 @@ class ZoomConfig:
 
 def paper_config() -> ZoomConfig:
     """The paper's cascade: 36 single-scale Gabor features per stage, placement-only
-    augmentation to 1000 images (as before the two measured deviations of the default)."""
+    augmentation to 1000 images (as before the measured deviations of the default)."""
     return ZoomConfig(features=FeatureConfig(),
                       augment=AugmentConfig(target_images=1000, rotation_deg=0.0))

@@ -232,7 +232,7 @@ def test_feature_config_normalises_json_lists_and_rejects_bad_wavelengths():
 def test_paper_config_keeps_36_single_scale_features_and_the_default_deviates():
     paper = paper_config()
     assert paper.features.n_features == 36 and paper.augment.rotation_deg == 0.0
-    assert ZoomConfig().features.n_features == 72
+    assert ZoomConfig().features.n_features == 144  # 9 points x 2 wavelengths x 8
     assert [s.size for s in paper.stages] == [80, 40, 20]
 
 
