@@ -8,6 +8,7 @@ import os
 import signal
 import threading
 
+from sensorimotor.service.base import stop_on_signals
 from sensorimotor.service.config import DEFAULT_ROUTER_ENDPOINT, open_session, router_settings
 from sensorimotor_services.common import PARENT_ENV
 
@@ -25,8 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace, zenoh_settings) -> int:
     endpoint = args.listen or DEFAULT_ROUTER_ENDPOINT
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)
     if os.environ.get(PARENT_ENV):
         # Under 'sensorimotor up', Ctrl-C reaches the whole process group at once; the router
         # must outlive the services so that they close their sessions cleanly (without it,

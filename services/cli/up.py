@@ -20,6 +20,7 @@ import threading
 import time
 from dataclasses import dataclass, replace
 
+from sensorimotor.service.base import stop_on_signals
 from sensorimotor.service.client import AliveServices
 from sensorimotor.service.config import (
     DEFAULT_ROUTER_ENDPOINT,
@@ -132,8 +133,7 @@ def run(args: argparse.Namespace) -> int:
     namespace = check_namespace(args.namespace)
     names = _chosen(args)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)
     children: list[Child] = []
     common = ["--namespace", namespace, "--log-level", args.log_level]
     if args.zenoh_config:

@@ -348,8 +348,7 @@ class Service:
         stop = stop or threading.Event()
         previous = {}
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                previous[sig] = signal.signal(sig, lambda *_: stop.set())
+            previous = stop_on_signals(stop)
         try:
             self.start()
             try:
@@ -523,6 +522,23 @@ class Service:
             self.log.warning("dropped a sample on %s: %s", key, exc)
         except Exception:  # a bug in the callback: log it, keep the subscription alive
             self.log.exception("subscriber callback failed on %s", key)
+
+
+def stop_on_signals(stop: threading.Event,
+                    signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> dict:
+    """Make ``signals`` set ``stop``; return the handlers they had (for ``signal.signal``).
+
+    The handler never takes ``stop``'s lock itself: a handler runs on the main thread
+    between two bytecodes, and ``Event.set`` from there deadlocks when that thread is
+    already inside ``stop.set()`` or ``stop.wait()`` holding the same lock (seen: ``up``
+    hung for good after two SIGTERMs in quick succession, its stack Event.set -> handler ->
+    Event.set). A short-lived thread sets it instead.
+    """
+    def handler(signum: int, frame: Any) -> None:
+        if not stop.is_set():
+            threading.Thread(target=stop.set, name="stop-signal", daemon=True).start()
+
+    return {sig: signal.signal(sig, handler) for sig in signals}
 
 
 def _is_pattern(key: str) -> bool:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
 import threading
 import time
@@ -12,7 +14,14 @@ import pytest
 
 from sensorimotor.errors import InvalidInputError
 from sensorimotor.service import client, messages
-from sensorimotor.service.base import FAST, SLOW, Request, Service, ServiceOptions
+from sensorimotor.service.base import (
+    FAST,
+    SLOW,
+    Request,
+    Service,
+    ServiceOptions,
+    stop_on_signals,
+)
 from sensorimotor.service.config import local_settings, open_session, router_settings
 from sensorimotor.service.errors import (
     InternalServiceError,
@@ -171,3 +180,20 @@ def test_stop_withdraws_liveliness_and_answers_what_is_in_flight(bus):
         assert future.result(timeout=10) == {"done": True}
     with pytest.raises(ServiceUnavailableError):
         client.query(session, f"{service.keys.namespace}/echo/x", {"x": [1.0]}, timeout=2)
+
+
+@pytest.mark.timeout(30)
+def test_a_signal_sets_stop_even_when_it_finds_stop_locked():
+    """A handler runs on the main thread between two bytecodes, possibly while that thread
+    holds the event's lock (inside stop.wait() or a first signal's stop.set()); setting the
+    event from there deadlocked ``up`` once. Here the signal arrives with the lock held."""
+    stop = threading.Event()
+    previous = stop_on_signals(stop, (signal.SIGUSR1,))
+    try:
+        with stop._cond:  # CPython's Event keeps its lock in a Condition
+            os.kill(os.getpid(), signal.SIGUSR1)  # handled right here, the lock still held
+            for _ in range(100):  # let the handler run (a bytecode boundary; no waiting)
+                pass
+        assert stop.wait(5.0)
+    finally:
+        signal.signal(signal.SIGUSR1, previous[signal.SIGUSR1])
