@@ -114,19 +114,6 @@ def _wait_for_port(endpoint: str, process: subprocess.Popen, timeout: float) -> 
     raise ConfigError(f"the router did not listen on {endpoint} within {timeout:g} s")
 
 
-def _compile_once(names: list[str]) -> None:
-    """Compile the PSOM search here, once, rather than in each process that needs it."""
-    if "psom" not in names:
-        return
-    from sensorimotor.psom import compile_search
-
-    started = time.monotonic()
-    compile_search()  # a machine's first run compiles (10-20 s); later ones load the cache
-    if time.monotonic() - started > 2.0:
-        print(f"compiled the PSOM search in {time.monotonic() - started:.0f} s "
-              "(once per machine; cached from now on)", file=sys.stderr)
-
-
 def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     endpoint = check_endpoint(args.zenoh_endpoint)
@@ -140,7 +127,6 @@ def run(args: argparse.Namespace) -> int:
         common += ["--zenoh-config", args.zenoh_config]
     own = replace(remote_settings(endpoint, namespace), config_file=args.zenoh_config)
     zenoh_config(own)  # a missing or malformed --zenoh-config fails here, before any process
-    _compile_once(names)
     try:
         router = _spawn(["serve", "router", "--listen", endpoint, *common])
         children.append(Child("router", router))

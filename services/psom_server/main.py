@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import logging
+import time
 from pathlib import Path
 
 from sensorimotor.service.config import ZenohSettings
@@ -38,5 +40,10 @@ def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
     settings = load_settings(models_dir=args.models_dir, workers=args.workers,
                              batch_processes=args.batch_processes,
                              builtins=False if args.no_builtins else None)
+    started = time.monotonic()
     compile_search()  # before liveliness: no query waits for numba (cached after a first run)
+    if time.monotonic() - started > 2.0:
+        logging.getLogger("sensorimotor.service.psom").info(
+            "compiled the PSOM search in %.0f s (once per machine; cached from now on)",
+            time.monotonic() - started)
     return PsomServer(zenoh_settings, settings).run()

@@ -46,21 +46,14 @@ class LagrangeBasis:
         for i, t in enumerate(self.nodes):
             n = t.size
             coef[i, :n, :n] = _lagrange_coefficients((t - self.centre[i]) / self.half_span[i])
-        self._coef = coef  # (d, j, power)
+        self.coef = coef  # (d, j, power)
         powers = np.arange(self.n_max)
-        self._dcoef = coef[:, :, 1:] * powers[1:]  # coefficients of the derivative in u
+        self.dcoef = np.ascontiguousarray(coef[:, :, 1:] * powers[1:])  # derivative's, in u
+        self.shape_array = np.array(self.shape, dtype=np.int64)  # for the compiled search
         # For few points a gather is cheaper than the outer products (fewer numpy calls):
         # _gather[i, r] indexes L_i^{r_i} in the flattened (d * n_max) per-axis values.
         multi = np.indices(self.shape).reshape(self.d, -1)
         self._gather = multi + (np.arange(self.d) * self.n_max)[:, None]
-
-    def for_kernels(self):
-        """The arrays the compiled search needs (:class:`sensorimotor.psom.lm.Basis`)."""
-        from sensorimotor.psom.lm import Basis
-
-        return Basis(coef=self._coef, dcoef=np.ascontiguousarray(self._dcoef),
-                     centre=self.centre, half_span=self.half_span,
-                     shape=np.array(self.shape, dtype=np.int64))
 
     def axis_values(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """1-D basis values and derivatives along every axis.
@@ -77,8 +70,8 @@ class LagrangeBasis:
         """
         u = (s - self.centre) / self.half_span  # (B, d)
         upow = u[..., None] ** np.arange(self.n_max)  # (B, d, p)
-        values = np.einsum("bip,ijp->bij", upow, self._coef)
-        derivs = np.einsum("bip,ijp->bij", upow[..., :-1], self._dcoef) / self.half_span[:, None]
+        values = np.einsum("bip,ijp->bij", upow, self.coef)
+        derivs = np.einsum("bip,ijp->bij", upow[..., :-1], self.dcoef) / self.half_span[:, None]
         return values, derivs
 
     def evaluate(self, s: np.ndarray,

@@ -40,17 +40,6 @@ class LMOptions:
                          self.mu_max])
 
 
-@dataclass
-class Basis:
-    """What the kernels need of a :class:`~sensorimotor.psom.basis.LagrangeBasis`."""
-
-    coef: np.ndarray  # (d, n_max, n_max)
-    dcoef: np.ndarray  # (d, n_max, n_max - 1)
-    centre: np.ndarray  # (d,)
-    half_span: np.ndarray  # (d,)
-    shape: np.ndarray  # (d,) int64
-
-
 @njit(cache=True, nogil=True)
 def _normal_equations(jt, c, r, A, g):  # pragma: no cover
     """``A = J^T C J`` (d, d) and ``g = J^T C r`` (d,) from ``jt`` (d, D)."""

@@ -9,8 +9,8 @@ Where the time goes: the search runs compiled (:mod:`sensorimotor.psom.lm`), one
 at a time, large batches split over threads. The numpy version before it spent a single
 query's 1.26 ms (puma6) almost all in numpy call overhead (~25 calls per LM iteration plus
 the query checks); its batches spent half their time forming the basis gradient. What is
-left in Python per call is the query checks, the discrete start search (one GEMV) and
-the result objects: see the README's PSOM speed section for the last profile.
+left in Python per call is the query checks and the result objects: see the README's PSOM
+speed section for the last profile.
 """
 
 from __future__ import annotations
@@ -40,12 +40,18 @@ def compile_search() -> None:
     """Compile the search kernels now (or load them from numba's on-disk cache).
 
     The first completion on a machine compiles them, which takes 10-20 s of CPU; after
-    that every process loads the cached machine code in well under a second. Services
-    and ``sensorimotor up`` call this before they announce themselves, so that no query
-    waits for the compiler.
+    that every process loads the cached machine code in well under a second. The PSOM
+    server calls this before it announces itself, so that no query waits for the compiler.
     """
     nodes = [np.array([0.0, 1.0])]
     PSOM(nodes).fit(np.array([[0.0, 0.0], [1.0, 1.0]])).complete(np.array([0.5, np.nan]))
+
+
+def _nearest(Xa: np.ndarray, Ca: np.ndarray, Wa: np.ndarray, k: int) -> np.ndarray:
+    """Indices (B, k) of the k nearest nodes (compiled; see :mod:`.starts`)."""
+    index = np.empty((Xa.shape[0], k), dtype=np.int64)
+    starts.best_nodes(Xa, Ca, Wa, k, index)
+    return index
 
 
 def _pool() -> ThreadPoolExecutor:
@@ -105,8 +111,6 @@ class PSOM:
         self.basis_ = LagrangeBasis(self.nodes)
         self._grid = grid_points(self.nodes)  # (N, d) node coordinates, C order
         self.lower_, self.upper_ = self._box()
-        self._kernel_basis = self.basis_.for_kernels()
-        self._lm_options = lm.LMOptions(max_iter=self.max_iter).as_array()
 
     # -- construction -------------------------------------------------------------------------
     def _box(self) -> tuple[np.ndarray, np.ndarray]:
@@ -200,11 +204,8 @@ class PSOM:
         C = np.asarray(C, dtype=float)
         active = (C > 0).any(axis=0)
         k = max(1, min(int(k), self._grid.shape[0]))
-        index = np.empty((C.shape[0], k), dtype=np.int64)
-        starts.best_nodes(np.ascontiguousarray(np.asarray(X, dtype=float)[:, active]),
-                          np.ascontiguousarray(C[:, active]), self._restricted(active), k,
-                          index)
-        return index
+        return _nearest(np.ascontiguousarray(np.asarray(X, dtype=float)[:, active]),
+                        np.ascontiguousarray(C[:, active]), self._restricted(active), k)
 
     def node_positions(self, index: np.ndarray) -> np.ndarray:
         """Grid coordinates s of flat node indices, shape index.shape + (d,)."""
@@ -255,16 +256,14 @@ class PSOM:
         active = (C > 0).any(axis=0)  # only weighted dimensions enter the search
         Wa = self._restricted(active)
         Xa, Ca = np.ascontiguousarray(X[:, active]), np.ascontiguousarray(C[:, active])
-        b, opts = self._kernel_basis, self._lm_options
+        b, opts = self.basis_, lm.LMOptions(max_iter=self.max_iter).as_array()
 
         def run(lo: int, hi: int) -> None:
-            index = np.empty((hi - lo, k), dtype=np.int64)
-            starts.best_nodes(Xa[lo:hi], Ca[lo:hi], Wa, k, index)
-            s0 = self._grid[index]  # (b, k, d)
+            s0 = self._grid[_nearest(Xa[lo:hi], Ca[lo:hi], Wa, k)]  # (b, k, d)
             if S0 is not None:
                 s0[:, 0, :] = S0[lo:hi]
             lm.solve(Xa[lo:hi], Ca[lo:hi], s0, self.lower_, self.upper_, opts,
-                     b.coef, b.dcoef, b.centre, b.half_span, b.shape, Wa, self._w_flat,
+                     b.coef, b.dcoef, b.centre, b.half_span, b.shape_array, Wa, self._w_flat,
                      out.x[lo:hi], out.s[lo:hi], out.residual[lo:hi], out.iterations[lo:hi],
                      out.converged[lo:hi])
 
