@@ -74,8 +74,11 @@ def test_every_exchange_is_published(system):
     got = threading.Event()
 
     def keep(sample: zenoh.Sample) -> None:
-        seen.append((str(sample.key_expr), sample.payload.to_bytes()))
-        if len(seen) >= 2:
+        raw = sample.payload.to_bytes()
+        seen.append((str(sample.key_expr), raw))
+        # each exchange is published after its reply, so the loop below may ask several
+        # times before the first arrives: wait for the failed query's exchange itself
+        if b'"nope"' in raw:
             got.set()
 
     subscriber = system.session.declare_subscriber(system.keys.exchange_any(), keep)
