@@ -14,8 +14,10 @@ silhouette (background around the tip) and tips seen in front of the hand.
 
 Peers on the same images: a single LLM on the whole image (no zooming), OpenCV template
 matching (the best normalised correlation with any training tip patch), and the same
-cascade with k-nearest neighbours in place of the LLMs. All fingertips: five cascades
-(one per fingertip) against a shared first stage, per fingertip.
+cascade with k-nearest neighbours or with RBF kernel ridge regression in place of the
+LLMs. Kernel ridge is the strong learner of the comparison: it asks whether a better
+regressor on the same features and windows would meet the goals the LLM misses. All
+fingertips: five cascades (one per fingertip) against a shared first stage, per fingertip.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import cv2
 import numpy as np
+from sklearn.kernel_ridge import KernelRidge
 from sklearn.neighbors import KNeighborsRegressor
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
@@ -34,7 +37,8 @@ from sensorimotor.hand import FINGERS, HandRenderer, RenderedBatch, render_datas
 from sensorimotor.zoom import StageConfig, ZoomCascade, ZoomConfig, paper_config
 
 DESCRIPTION = ("neural zooming: a 3-stage LLM cascade locates fingertips in rendered 80x80 "
-               "hand images, beside no-zoom LLM, template matching and kNN (paper sec. 4, Fig. 6)")
+               "hand images, beside no-zoom LLM, template matching, kNN and kernel ridge "
+               "(paper sec. 4, Fig. 6)")
 
 PAPER = {
     "setup": "80x80 monochrome camera images of a real hand before a black background; "
@@ -62,6 +66,10 @@ class ZoomExperimentConfig:
     template_half : template matching: patch half size (px).
     template_max : at most this many training patches are matched.
     knn_neighbors : k of the kNN peer.
+    kernel_ridge_alpha, kernel_ridge_gamma : the kernel-ridge peer's ridge and RBF width
+        (``gamma / n_features`` on standardised features), chosen on validation images
+        of other seeds (training sets 9101-9102, 500 images of seed 9200: alpha 0.01 /
+        gamma 0.5 gave 0.83 within 3 px, alpha 0.1 0.81, 1.0 0.78; gamma 0.2-1.0 0.79-0.81).
     silhouette_fraction : a tip is "on the silhouette" when at least this fraction of
         the 9 x 9 pixels around it is background.
     cascade : the cascade's :class:`ZoomConfig`.
@@ -76,6 +84,8 @@ class ZoomExperimentConfig:
     template_half: int = 7
     template_max: int = 200
     knn_neighbors: int = 5
+    kernel_ridge_alpha: float = 0.01
+    kernel_ridge_gamma: float = 0.5
     silhouette_fraction: float = 0.2
     cascade: ZoomConfig = field(default_factory=ZoomConfig)
 
@@ -144,6 +154,27 @@ def knn_regressor(k: int):
         return make_pipeline(StandardScaler(), KNeighborsRegressor(n_neighbors=k,
                                                                    weights="distance"))
     return make
+
+
+def kernel_ridge_regressor(alpha: float, gamma: float):
+    """A stage regressor factory: standardised features, RBF kernel ridge regression.
+
+    ``gamma`` is per feature: the kernel is ``exp(-gamma / L * |z - z'|^2)`` for ``L``
+    standardised features, so one value suits every stage's feature count.
+    """
+    class _KernelRidge:
+        def __init__(self, stage: StageConfig, seed: int) -> None:
+            self.stage = stage
+
+        def fit(self, X: np.ndarray, Y: np.ndarray):
+            self.model_ = make_pipeline(StandardScaler(), KernelRidge(
+                alpha=alpha, kernel="rbf", gamma=gamma / X.shape[1])).fit(X, Y)
+            return self
+
+        def predict(self, X: np.ndarray) -> np.ndarray:
+            return self.model_.predict(X)
+
+    return _KernelRidge
 
 
 class TemplateMatcher:
@@ -280,6 +311,10 @@ def _run(seed: int, progress: bool, cfg: ZoomExperimentConfig) -> dict:
             cfg.template_half, cfg.template_max, seed).fit(X, y),
         "zoom cascade, kNN": lambda X, y: ZoomCascade(
             zc, regressor=knn_regressor(cfg.knn_neighbors), random_state=seed).fit(X, y),
+        "zoom cascade, kernel ridge": lambda X, y: ZoomCascade(
+            zc, regressor=kernel_ridge_regressor(cfg.kernel_ridge_alpha,
+                                                 cfg.kernel_ridge_gamma),
+            random_state=seed).fit(X, y),
     }
     results, peers = [], []
     jobs = [(name, n) for name in methods for n in cfg.train_sizes]

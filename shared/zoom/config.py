@@ -7,7 +7,7 @@ apart) whose wavelength shrinks with the window. The LLM sizes, ridge, jitter an
 augmentation were chosen on a validation set of hand images (seeds disjoint from the
 experiment's).
 
-The default :class:`ZoomConfig` deviates from it in three measured ways (50 training
+The default :class:`ZoomConfig` deviates from it in four measured ways (50 training
 images, validation seeds, median / within 3 px): each lattice point also carries the
 4 jets of a second, twice as long wavelength (72 features per stage; 1.94 -> 1.59 px,
 0.65 -> 0.73), and the augmentation also rotates by up to 10 deg in the image plane
@@ -18,7 +18,21 @@ protocol below (training sets 9101-9103, 500 images of seed 9200) 0.739 -> 0.781
 images/s; with cascade seed 1 0.752 -> 0.778 (1.53 -> 1.37 px), on training set 701
 0.814 (1.22 px). All six paired comparisons improved (+0.01 to +0.08), the mean gain
 (+0.03 to +0.04) just above the spread between training sets; 8 orientations at the
-40 x 40 stage alone gave only 0.755.
+40 x 40 stage alone gave only 0.755. Fourth, the 40 x 40 and 20 x 20 stages use 60
+LLM nodes with sharper activations (``beta_train`` 12 instead of 2; :data:`FINE_LLM`):
+on the same protocol 0.781 -> 0.811 within 3 px (per set 0.80/0.78/0.77 ->
+0.80/0.82/0.81), median 1.39 -> 1.22 px; with cascade seed 1 0.778 -> 0.790, 1.37 ->
+1.28 px; the median fell in all six pairs. Neighbours measured then (within 3 px,
+training sets 9101-9103 unless said): 60 nodes ridge 3 beta 12 0.803, beta 16 0.798,
+40 nodes 0.803, 80 nodes ridge 5 0.792, ridge 0.3 0.802, a first stage of 20 nodes at
+beta 6 as well 0.796; on sets 9101-9102, beta 2-6 with 60-300 nodes 0.69-0.78, beta 20
+0.78-0.80. A strong non-LLM learner in the same cascade shows where the features end:
+RBF kernel ridge regression reached 0.83 at best (sets 9101-9102; the LLM default
+there 0.81), 0.84 with 10 x 10 raw pixels beside the jets, 0.80 on raw pixels alone;
+extra trees 0.67. Also not adopted: the 20 x 20 stage trained on the windows of all
+five fingertips (0.774; both fine stages 0.671), PCA of the features to 16-64
+components (0.68-0.72), averaging three cascades of other seeds (0.783-0.788) or the
+40 x 40 stage over five shifted windows (0.785).
 
 Tried on a later validation run (3-4 training sets of 50 images, seeds 701 and
 9101-9103, 500 validation images, seed 9200; default 1.45-1.51 px, 0.74-0.75 within
@@ -48,6 +62,7 @@ stage 1's measured validation error (sigma x 1.5, y 3.5 px: 0.749; 3.5 / 3.5 px:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
 from sensorimotor.zoom.errors import ZoomConfigError
 
@@ -180,8 +195,18 @@ def _default_features() -> FeatureConfig:
     return FeatureConfig(n_orientations=DEFAULT_ORIENTATIONS, extra_wavelengths=(SECOND_SCALE,))
 
 
-def _default_stages() -> tuple[StageConfig, ...]:
+def _paper_stages() -> tuple[StageConfig, ...]:
     return (StageConfig(80, n_nodes=10, jitter=0.0), StageConfig(40), StageConfig(20))
+
+
+FINE_LLM = MappingProxyType({"n_nodes": 60, "beta_train": 12.0, "ridge": 1.0})
+"""The default LLM of the 40 x 40 and 20 x 20 stages: more, sharper local maps (see the
+module docstring; the paper's configuration keeps 20 nodes at beta 2)."""
+
+
+def _default_stages() -> tuple[StageConfig, ...]:
+    return (StageConfig(80, n_nodes=10, jitter=0.0), StageConfig(40, **FINE_LLM),
+            StageConfig(20, **FINE_LLM))
 
 
 @dataclass(frozen=True)
@@ -244,5 +269,5 @@ class ZoomConfig:
 def paper_config() -> ZoomConfig:
     """The paper's cascade: 36 single-scale Gabor features per stage, placement-only
     augmentation to 1000 images (as before the measured deviations of the default)."""
-    return ZoomConfig(features=FeatureConfig(),
+    return ZoomConfig(stages=_paper_stages(), features=FeatureConfig(),
                       augment=AugmentConfig(target_images=1000, rotation_deg=0.0))

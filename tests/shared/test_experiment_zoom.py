@@ -39,7 +39,8 @@ def test_result_document_has_the_protocol_rows(result):
         assert r["silhouette"]["tips"] + r["in_front_of_hand"]["tips"] == r["test_images"]
     methods = {p["method"] for p in result["peers"]}
     assert methods == {"single LLM, whole image", "template matching (OpenCV)",
-                       "zoom cascade, kNN", "zoom cascade, paper's 36 feat."}
+                       "zoom cascade, kNN", "zoom cascade, paper's 36 feat.",
+                       "zoom cascade, kernel ridge"}
     json.dumps(result)  # JSON-ready
 
 
