@@ -32,7 +32,11 @@ there 0.81), 0.84 with 10 x 10 raw pixels beside the jets, 0.80 on raw pixels al
 extra trees 0.67. Also not adopted: the 20 x 20 stage trained on the windows of all
 five fingertips (0.774; both fine stages 0.671), PCA of the features to 16-64
 components (0.68-0.72), averaging three cascades of other seeds (0.783-0.788) or the
-40 x 40 stage over five shifted windows (0.785).
+40 x 40 stage over five shifted windows (0.785), and a learned choice among candidates:
+the last stage started on rings of 4 and 8 px around its window gives 17 estimates, one
+within 3 px of the tip for 98.6 % of the images, but an LLM trained to score windows by
+their distance to the tip (20, 30 or 40 px windows) picks worse than the single pass
+(0.675-0.769; 0.809 when it may only overrule the default by a clear margin).
 
 Tried on a later validation run (3-4 training sets of 50 images, seeds 701 and
 9101-9103, 500 validation images, seed 9200; default 1.45-1.51 px, 0.74-0.75 within
