@@ -60,9 +60,13 @@ class ObjectsConfig:
     optimise_evals: int = 30
     optimise_grid: dict = field(default_factory=lambda: {
         "nodes_per_class": (1, 2, 4), "beta_train": (1.0, 2.0), "ridge": (0.1, 1.0)})
+    # The LLM grid spans beta 1/8..16 and ridge 0.003..10 because cross-validation chose
+    # the edge of narrower grids (beta 0.5, ridge 0.03 on grey in 0.5..4 x 0.03..10). Its
+    # accuracy is flat near the top (many settings tie at 0.99 on grey; ties keep the first).
     llm_grid: dict = field(default_factory=lambda: {
-        "nodes_per_class": (1, 2, 4), "beta_train": (0.5, 1.0, 2.0, 4.0),
-        "ridge": (0.03, 0.1, 0.3, 1.0, 3.0, 10.0)})
+        "nodes_per_class": (1, 2, 4),
+        "beta_train": (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0),
+        "ridge": (0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0)})
 
 
 # ----------------------------------------------------------------------------- models
