@@ -36,7 +36,9 @@ components (0.68-0.72), averaging three cascades of other seeds (0.783-0.788) or
 the last stage started on rings of 4 and 8 px around its window gives 17 estimates, one
 within 3 px of the tip for 98.6 % of the images, but an LLM trained to score windows by
 their distance to the tip (20, 30 or 40 px windows) picks worse than the single pass
-(0.675-0.769; 0.809 when it may only overrule the default by a clear margin).
+(0.675-0.769; 0.809 when it may only overrule the default by a clear margin). Nor is
+aliasing the limit: training and validation images rendered 3 x 3 supersampled (anti-
+aliased, 5x slower to render) gave 0.816 (1.14 px) against 0.811 (1.22 px).
 
 Tried on a later validation run (3-4 training sets of 50 images, seeds 701 and
 9101-9103, 500 validation images, seed 9200; default 1.45-1.51 px, 0.74-0.75 within
