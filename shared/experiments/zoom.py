@@ -422,7 +422,7 @@ def plot(result: dict, path: str) -> None:
     cols = 6
     rows = int(np.ceil(len(sheet) / cols))
     fig = plt.figure(figsize=(2.0 * cols + 5.5, 2.0 * max(rows, 3)))
-    grid = fig.add_gridspec(max(rows, 2), cols + 3)
+    grid = fig.add_gridspec(max(rows, 3), cols + 3)
     with HandRenderer() as renderer:
         images = renderer.render_batch(np.array([e["params"] for e in sheet])).images
     for i, entry in enumerate(sheet):
@@ -441,8 +441,10 @@ def plot(result: dict, path: str) -> None:
         ax.set_xlim(-0.5, images.shape[2] - 0.5)
         ax.set_ylim(images.shape[1] - 0.5, -0.5)
         ax.axis("off")
-    _plot_sizes(fig.add_subplot(grid[: max(rows, 2) // 2, cols:]), result)
-    _plot_fingers(fig.add_subplot(grid[max(rows, 2) // 2:, cols:]), result)
+    n_rows = max(rows, 3)
+    _plot_sizes(fig.add_subplot(grid[0, cols:]), result, "median_px")
+    _plot_sizes(fig.add_subplot(grid[1, cols:]), result, "within_3px")
+    _plot_fingers(fig.add_subplot(grid[2:n_rows, cols:]), result)
     fig.suptitle("neural zooming, index fingertip: red + truth, yellow + estimate (50 training "
                  "images), cyan 40x40 and 20x20 windows", fontsize=9)
     fig.tight_layout()
@@ -450,18 +452,23 @@ def plot(result: dict, path: str) -> None:
     plt.close(fig)
 
 
-def _plot_sizes(ax, result: dict) -> None:
+def _plot_sizes(ax, result: dict, key: str) -> None:
+    """``key`` (``median_px`` or ``within_3px``) on the 500-image test per training size."""
     rows = [r for r in result["results"] + result["peers"] if r["test_images"] != 50]
     for method in dict.fromkeys(r["method"] for r in rows):
         rs = [r for r in rows if r["method"] == method]
-        ax.plot([r["train_images"] for r in rs], [r["median_px"] for r in rs], "o-",
+        ax.plot([r["train_images"] for r in rs], [r[key] for r in rs], "o-",
                 label=method, ms=3)
-    ax.axhline(result["goals"]["median_px"], color="gray", ls=":", lw=0.8)
+    ax.axhline(result["goals"][key], color="gray", ls=":", lw=0.8)
     ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("training images", fontsize=8)
-    ax.set_ylabel("median error (px), 500 test images", fontsize=8)
-    ax.legend(fontsize=6)
+    if key == "median_px":
+        ax.set_yscale("log")
+        ax.set_ylabel("median error (px)", fontsize=8)
+        ax.legend(fontsize=5.5, ncol=2)
+    else:
+        ax.set_ylim(0, 1.02)
+        ax.set_ylabel("within 3 px (goal dotted)", fontsize=8)
+    ax.set_xlabel("training images (500 test images)", fontsize=8)
     ax.tick_params(labelsize=7)
 
 
