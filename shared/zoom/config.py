@@ -38,7 +38,9 @@ within 3 px of the tip for 98.6 % of the images, but an LLM trained to score win
 their distance to the tip (20, 30 or 40 px windows) picks worse than the single pass
 (0.675-0.769; 0.809 when it may only overrule the default by a clear margin). Nor is
 aliasing the limit: training and validation images rendered 3 x 3 supersampled (anti-
-aliased, 5x slower to render) gave 0.816 (1.14 px) against 0.811 (1.22 px).
+aliased, 5x slower to render) gave 0.816 (1.14 px) against 0.811 (1.22 px). The whole
+image's jets (the first stage's input, hand-level context) appended to the 40 x 40 stage's
+features gave 0.813, to both fine stages 0.819 at 346 images/s.
 
 Tried on a later validation run (3-4 training sets of 50 images, seeds 701 and
 9101-9103, 500 validation images, seed 9200; default 1.45-1.51 px, 0.74-0.75 within
