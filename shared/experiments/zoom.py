@@ -164,7 +164,7 @@ def kernel_ridge_regressor(alpha: float, gamma: float):
     """
     class _KernelRidge:
         def __init__(self, stage: StageConfig, seed: int) -> None:
-            self.stage = stage
+            pass  # the factory signature; kernel ridge needs neither
 
         def fit(self, X: np.ndarray, Y: np.ndarray):
             self.model_ = make_pipeline(StandardScaler(), KernelRidge(

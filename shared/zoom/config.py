@@ -3,68 +3,14 @@
 The paper's configuration (section 4), :func:`paper_config`: three stages, a coarse view
 of the whole 80 x 80 image, then 40 x 40 and 20 x 20 windows; per stage 36 Gabor
 wavelets (a 3 x 3 lattice over the central half of the window, 4 orientations 45 deg
-apart) whose wavelength shrinks with the window. The LLM sizes, ridge, jitter and
-augmentation were chosen on a validation set of hand images (seeds disjoint from the
-experiment's).
+apart) whose wavelength shrinks with the window.
 
-The default :class:`ZoomConfig` deviates from it in four measured ways (50 training
-images, validation seeds, median / within 3 px): each lattice point also carries the
-4 jets of a second, twice as long wavelength (72 features per stage; 1.94 -> 1.59 px,
-0.65 -> 0.73), and the augmentation also rotates by up to 10 deg in the image plane
-with 2000 instead of 1000 copies (then 1.35 px, 0.76). Third, every stage uses 8
-orientations 22.5 deg apart instead of 4 (144 features per stage): on the validation
-protocol below (training sets 9101-9103, 500 images of seed 9200) 0.739 -> 0.781 within
-3 px (per set 0.72/0.77/0.73 -> 0.80/0.78/0.77), median 1.51 -> 1.39 px, 893 -> 875
-images/s; with cascade seed 1 0.752 -> 0.778 (1.53 -> 1.37 px), on training set 701
-0.814 (1.22 px). All six paired comparisons improved (+0.01 to +0.08), the mean gain
-(+0.03 to +0.04) just above the spread between training sets; 8 orientations at the
-40 x 40 stage alone gave only 0.755. Fourth, the 40 x 40 and 20 x 20 stages use 60
-LLM nodes with sharper activations (``beta_train`` 12 instead of 2; :data:`FINE_LLM`):
-on the same protocol 0.781 -> 0.811 within 3 px (per set 0.80/0.78/0.77 ->
-0.80/0.82/0.81), median 1.39 -> 1.22 px; with cascade seed 1 0.778 -> 0.790, 1.37 ->
-1.28 px; the median fell in all six pairs. Neighbours measured then (within 3 px,
-training sets 9101-9103 unless said): 60 nodes ridge 3 beta 12 0.803, beta 16 0.798,
-40 nodes 0.803, 80 nodes ridge 5 0.792, ridge 0.3 0.802, a first stage of 20 nodes at
-beta 6 as well 0.796; on sets 9101-9102, beta 2-6 with 60-300 nodes 0.69-0.78, beta 20
-0.78-0.80. A strong non-LLM learner in the same cascade shows where the features end:
-RBF kernel ridge regression reached 0.83 at best (sets 9101-9102; the LLM default
-there 0.81), 0.84 with 10 x 10 raw pixels beside the jets, 0.80 on raw pixels alone;
-extra trees 0.67. Also not adopted: the 20 x 20 stage trained on the windows of all
-five fingertips (0.774; both fine stages 0.671), PCA of the features to 16-64
-components (0.68-0.72), averaging three cascades of other seeds (0.783-0.788) or the
-40 x 40 stage over five shifted windows (0.785), and a learned choice among candidates:
-the last stage started on rings of 4 and 8 px around its window gives 17 estimates, one
-within 3 px of the tip for 98.6 % of the images, but an LLM trained to score windows by
-their distance to the tip (20, 30 or 40 px windows) picks worse than the single pass
-(0.675-0.769; 0.809 when it may only overrule the default by a clear margin). Nor is
-aliasing the limit: training and validation images rendered 3 x 3 supersampled (anti-
-aliased, 5x slower to render) gave 0.816 (1.14 px) against 0.811 (1.22 px). The whole
-image's jets (the first stage's input, hand-level context) appended to the 40 x 40 stage's
-features gave 0.813, to both fine stages 0.819 at 346 images/s.
-
-Tried on a later validation run (3-4 training sets of 50 images, seeds 701 and
-9101-9103, 500 validation images, seed 9200; default 1.45-1.51 px, 0.74-0.75 within
-3 px) and not adopted, none moving "within 3 px" beyond the spread between training
-sets (+-0.03): own features per stage (:attr:`StageConfig.features`: a 4 x 4 lattice,
-a third wavelength, wider lattice, even/odd parts; 0.75-0.77, the best globally at
-318 images/s), larger stage jitter (0.64-0.66), more jitter copies or augmented images,
-rotations up to 45 deg, gamma/contrast, mirrored images (0.68-0.71), bagged LLMs (0.74),
-averaging / self-consistent choice over shifted start windows (0.55-0.75), a fourth
-stage (0.73-0.75), stages trained at out-of-fold estimates of their predecessors (0.69-
-0.73), the other fingertips' first-stage estimates as inputs (0.76), LLM sizes, ridge
-and beta (0.69-0.77). ``refine_iterations=3`` lowers the median (1.45 -> 1.32 px) but
-not the misses (0.749 -> 0.754). The misses are systematic: started at the truth the
-40 x 40 stage still errs by 1.9 px median (0.4 px on its training hands).
-
-Tried with the 8 orientations' measurement (4 orientations otherwise; default 0.739,
-1.51 px, 893 images/s) and not adopted: a 32 px second window (0.739, 1.50 px) or 48 px
-(0.749, 1.58 px, 480 images/s); the 40 x 40 window downsampled to 8 x 8 (0.775, 1.39 px,
-553 images/s) or 6 x 6 (0.771, 1.41 px), mean/std normalised, appended to its Gabor
-features (with 8 orientations as well: 0.767, 1.52 px, worse than 8 orientations
-alone); the 40 x 40 LLM trained with ``fit_method="both"`` (0.737, 1.52 px) or
-``"adaptive"`` (0.745, 1.53 px); Gaussian instead of uniform stage-2 jitter matched to
-stage 1's measured validation error (sigma x 1.5, y 3.5 px: 0.749; 3.5 / 3.5 px: 0.739;
-2.2 / 5.2 px: 0.743).
+The default :class:`ZoomConfig` deviates from it in four ways, each measured on
+validation images of seeds disjoint from the experiment's: a second, twice as long
+wavelength at every lattice point, 8 orientations instead of 4 (144 features per stage),
+rotations up to 10 deg in the placement augmentation, and 60 sharper LLM nodes in the
+40 x 40 and 20 x 20 stages (:data:`FINE_LLM`). The figures behind each choice, and the
+~40 variants tried and not adopted, are in ``docs/zoom-validation.md``.
 """
 
 from __future__ import annotations
