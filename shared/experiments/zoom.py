@@ -156,25 +156,31 @@ def knn_regressor(k: int):
     return make
 
 
-def kernel_ridge_regressor(alpha: float, gamma: float):
-    """A stage regressor factory: standardised features, RBF kernel ridge regression.
+class PerFeatureKernelRidge:
+    """Standardised features, RBF kernel ridge regression with ``gamma`` per feature.
 
-    ``gamma`` is per feature: the kernel is ``exp(-gamma / L * |z - z'|^2)`` for ``L``
-    standardised features, so one value suits every stage's feature count.
+    The kernel is ``exp(-gamma / L * |z - z'|^2)`` for ``L`` standardised features, so one
+    ``gamma`` suits every stage's feature count (sklearn's ``gamma`` is absolute).
     """
-    class _KernelRidge:
-        def __init__(self, stage: StageConfig, seed: int) -> None:
-            pass  # the factory signature; kernel ridge needs neither
 
-        def fit(self, X: np.ndarray, Y: np.ndarray):
-            self.model_ = make_pipeline(StandardScaler(), KernelRidge(
-                alpha=alpha, kernel="rbf", gamma=gamma / X.shape[1])).fit(X, Y)
-            return self
+    def __init__(self, alpha: float, gamma: float) -> None:
+        self.alpha = alpha
+        self.gamma = gamma
 
-        def predict(self, X: np.ndarray) -> np.ndarray:
-            return self.model_.predict(X)
+    def fit(self, X: np.ndarray, Y: np.ndarray) -> PerFeatureKernelRidge:
+        self.model_ = make_pipeline(StandardScaler(), KernelRidge(
+            alpha=self.alpha, kernel="rbf", gamma=self.gamma / X.shape[1])).fit(X, Y)
+        return self
 
-    return _KernelRidge
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        return self.model_.predict(X)
+
+
+def kernel_ridge_regressor(alpha: float, gamma: float):
+    """A stage regressor factory: :class:`PerFeatureKernelRidge` for every stage."""
+    def make(stage: StageConfig, seed: int) -> PerFeatureKernelRidge:
+        return PerFeatureKernelRidge(alpha, gamma)
+    return make
 
 
 class TemplateMatcher:

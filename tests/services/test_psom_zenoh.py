@@ -78,7 +78,7 @@ def test_every_exchange_is_published(system):
         seen.append((str(sample.key_expr), raw))
         # each exchange is published after its reply, so the loop below may ask several
         # times before the first arrives: wait for the failed query's exchange itself
-        if b'"nope"' in raw:
+        if messages.loads(raw).get("model") == "nope":
             got.set()
 
     subscriber = system.session.declare_subscriber(system.keys.exchange_any(), keep)
