@@ -7,10 +7,11 @@ visible), a three-stage cascade (whole image, 40 x 40, 20 x 20). The paper's 36 
 wavelets per stage (:func:`~sensorimotor.zoom.paper_config`) run as a peer; the cascade
 itself uses the measured default (a second wavelength at every lattice point and 8
 orientations, 144 features, and rotation augmentation; see
-:mod:`sensorimotor.zoom.config`). Then the
-same with 200 and 1000 training images. Every figure is also given on a larger test set
-of 500 images (50 images make a noisy p90), and split into tips on the hand's
-silhouette (background around the tip) and tips seen in front of the hand.
+:mod:`sensorimotor.zoom.config`). Then the same with 200 and 1000 training images,
+and the cascade alone at sizes between (a learning curve: how many training images the
+within-3-px goal needs). Every figure is also given on a larger test set of 500 images
+(50 images make a noisy p90), and split into tips on the hand's silhouette (background
+around the tip) and tips seen in front of the hand.
 
 Peers on the same images: a single LLM on the whole image (no zooming), OpenCV template
 matching (the best normalised correlation with any training tip patch), and the same
@@ -59,6 +60,9 @@ class ZoomExperimentConfig:
     Attributes
     ----------
     train_sizes : training set sizes (nested: the first n of one training set).
+    curve_sizes : further training sizes for the LLM cascade alone, between the others: a
+        learning curve that finds how many training images the within-3-px goal needs
+        (peers run at ``train_sizes`` only).
     test_images, large_test_images : the paper's test set and a larger one.
     finger : the landmark of the protocol (1 = index).
     fingertip_train_sizes : training sizes of the all-fingertips comparison.
@@ -76,6 +80,7 @@ class ZoomExperimentConfig:
     """
 
     train_sizes: tuple[int, ...] = (50, 200, 1000)
+    curve_sizes: tuple[int, ...] = (75, 100, 125, 150)
     test_images: int = 50
     large_test_images: int = 500
     finger: int = 1
@@ -266,7 +271,8 @@ def _data(seed: int, cfg: ZoomExperimentConfig, progress: bool) -> dict[str, Ren
     need = (cfg.finger,)
     base = seed * 1000 + 700
     return {
-        "train": render_dataset(max(cfg.train_sizes + cfg.fingertip_train_sizes), base + 1,
+        "train": render_dataset(max(cfg.train_sizes + cfg.curve_sizes
+                                    + cfg.fingertip_train_sizes), base + 1,
                                 require_visible=need, progress=progress),
         "test": render_dataset(cfg.test_images, base + 2, require_visible=need,
                                progress=progress),
@@ -323,16 +329,19 @@ def _run(seed: int, progress: bool, cfg: ZoomExperimentConfig) -> dict:
             random_state=seed).fit(X, y),
     }
     results, peers = [], []
-    jobs = [(name, n) for name in methods for n in cfg.train_sizes]
+    ours = "zoom cascade (LLM)"
+    jobs = [(ours, n) for n in sorted(set(cfg.train_sizes + cfg.curve_sizes))]
+    jobs += [(name, n) for name in methods if name != ours for n in cfg.train_sizes]
     from tqdm import tqdm
 
     for name, n in tqdm(jobs, disable=not progress, desc="zoom experiment", leave=False):
         rows = _evaluate(name, methods[name], data, cfg, n)
-        (results if name == "zoom cascade (LLM)" else peers).extend(rows)
+        (results if name == ours else peers).extend(rows)
     return {
         "experiment": "zoom",
         "results": results,
         "peers": peers,
+        "learning_curve": learning_curve(results, GOALS["within_3px"]),
         "fingertips": _fingertips(data, cfg, seed, progress),
         "sheet": _sheet(data, cfg, seed),
         "paper": PAPER,
@@ -342,6 +351,23 @@ def _run(seed: int, progress: bool, cfg: ZoomExperimentConfig) -> dict:
                  "large_test_seed": seed * 1000 + 703,
                  "index_fingertip_visible_in_every_image": True},
     }
+
+
+def learning_curve(results: list[dict], goal: float) -> dict:
+    """Within 3 px and median per training size on the largest test set, and the smallest
+    training size that meets ``goal`` within 3 px there (``None`` if none does).
+
+    The sizes are nested draws of one training set, so neighbouring sizes share most of
+    their images and one size's figure carries the draw's luck (about +-0.03).
+    """
+    big = max(r["test_images"] for r in results)
+    rows = sorted((r for r in results if r["test_images"] == big),
+                  key=lambda r: r["train_images"])
+    meets = [r["train_images"] for r in rows if r["within_3px"] >= goal]
+    return {"test_images": big, "train_images": [r["train_images"] for r in rows],
+            "within_3px": [r["within_3px"] for r in rows],
+            "median_px": [r["median_px"] for r in rows],
+            "goal_within_3px": goal, "first_train_size_meeting_goal": meets[0] if meets else None}
 
 
 def _fingertips(data: dict, cfg: ZoomExperimentConfig, seed: int, progress: bool) -> list[dict]:
@@ -404,6 +430,12 @@ def format_table(result: dict) -> str:
             f"{r['within_3px']:>7.2f}{r['images_per_s']:>8.0f}"
             f"  {s.get('median_px', float('nan')):.2f}, {s.get('within_3px', float('nan')):.2f}"
             f" / {h.get('median_px', float('nan')):.2f}, {h.get('within_3px', float('nan')):.2f}")
+    c = result["learning_curve"]
+    lines.append(f"learning curve ({c['test_images']} test images), within 3 px: " + ", ".join(
+        f"{n} train {w:.2f}" for n, w in zip(c["train_images"], c["within_3px"], strict=True))
+        + f"; the {c['goal_within_3px']:.0%} goal is first met at "
+        + (f"{c['first_train_size_meeting_goal']} training images"
+           if c["first_train_size_meeting_goal"] else "none of these sizes"))
     lines.append("all fingertips (large test set, visible tips):")
     for r in result["fingertips"]:
         lines.append(f"  {r['mode']:<27}{r['train_images']:>6} {r['finger']:<7}"

@@ -19,7 +19,7 @@ FIELDS = ("train_images", "test_images", "median_px", "mean_px", "p90_px", "max_
 @pytest.fixture(scope="module")
 def result():
     cfg = zoom.ZoomExperimentConfig(
-        train_sizes=(20, 40), test_images=10, large_test_images=20,
+        train_sizes=(20, 40), curve_sizes=(30,), test_images=10, large_test_images=20,
         fingertip_train_sizes=(20,), sheet_images=4, template_max=10,
         cascade=ZoomConfig(augment=AugmentConfig(target_images=80)))
     return zoom.run(seed=0, progress=False, config=cfg)
@@ -30,7 +30,8 @@ def test_result_document_has_the_protocol_rows(result):
     assert experiments.EXPERIMENTS["zoom"] == "sensorimotor.experiments.zoom"
     rows = result["results"]
     assert [(r["train_images"], r["test_images"]) for r in rows] == [
-        (20, 10), (20, 20), (40, 10), (40, 20)]
+        (20, 10), (20, 20), (30, 10), (30, 20), (40, 10), (40, 20)]
+    assert {p["train_images"] for p in result["peers"]} == {20, 40}  # the curve: ours only
     for r in rows + result["peers"]:
         for key in FIELDS:
             assert np.isfinite(r[key]), key
@@ -53,6 +54,23 @@ def test_all_fingertips_are_reported_in_both_modes(result):
     assert all(r["test_images"] == 20 for r in index)  # the index tip is always visible
 
 
+def test_learning_curve_reads_the_large_test_rows(result):
+    curve = result["learning_curve"]
+    assert curve["test_images"] == 20 and curve["train_images"] == [20, 30, 40]
+    large = [r for r in result["results"] if r["test_images"] == 20]
+    assert curve["within_3px"] == [r["within_3px"] for r in large]
+
+
+def test_learning_curve_names_the_first_size_that_meets_the_goal():
+    rows = [{"train_images": n, "test_images": t, "within_3px": w, "median_px": 1.0}
+            for n, t, w in ((50, 50, 0.95), (50, 500, 0.81), (100, 500, 0.91),
+                            (150, 500, 0.89), (200, 500, 0.95))]
+    curve = zoom.learning_curve(rows, 0.9)
+    assert curve["train_images"] == [50, 100, 150, 200]
+    assert curve["first_train_size_meeting_goal"] == 100  # the 50-image test row is ignored
+    assert zoom.learning_curve(rows[:2], 0.9)["first_train_size_meeting_goal"] is None
+
+
 def test_cascade_beats_chance_even_when_small(result):
     # guessing the image centre is ~20 px off for fingertips; the cascade must do better
     assert result["results"][-1]["median_px"] < 8.0
@@ -61,7 +79,7 @@ def test_cascade_beats_chance_even_when_small(result):
 def test_table_and_plot(result, tmp_path):
     table = zoom.format_table(result)
     assert "zoom cascade (LLM)" in table and "template matching" in table
-    assert "goals at 50 train images" in table
+    assert "goals at 50 train images" in table and "learning curve (20 test images)" in table
     path = tmp_path / "zoom.png"
     zoom.plot(result, str(path))
     assert path.stat().st_size > 10_000
