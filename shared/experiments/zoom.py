@@ -430,12 +430,7 @@ def format_table(result: dict) -> str:
             f"{r['within_3px']:>7.2f}{r['images_per_s']:>8.0f}"
             f"  {s.get('median_px', float('nan')):.2f}, {s.get('within_3px', float('nan')):.2f}"
             f" / {h.get('median_px', float('nan')):.2f}, {h.get('within_3px', float('nan')):.2f}")
-    c = result["learning_curve"]
-    lines.append(f"learning curve ({c['test_images']} test images), within 3 px: " + ", ".join(
-        f"{n} train {w:.2f}" for n, w in zip(c["train_images"], c["within_3px"], strict=True))
-        + f"; the {c['goal_within_3px']:.0%} goal is first met at "
-        + (f"{c['first_train_size_meeting_goal']} training images"
-           if c["first_train_size_meeting_goal"] else "none of these sizes"))
+    lines.append(_curve_line(result["learning_curve"]))
     lines.append("all fingertips (large test set, visible tips):")
     for r in result["fingertips"]:
         lines.append(f"  {r['mode']:<27}{r['train_images']:>6} {r['finger']:<7}"
@@ -447,6 +442,15 @@ def format_table(result: dict) -> str:
                  f"{g['median_px']} px, >= {g['within_3px']:.0%} within 3 px, "
                  f">= {g['images_per_s']:.0f} images/s")
     return "\n".join(lines)
+
+
+def _curve_line(curve: dict) -> str:
+    points = ", ".join(f"{n} train {w:.2f}" for n, w in
+                       zip(curve["train_images"], curve["within_3px"], strict=True))
+    first = curve["first_train_size_meeting_goal"]
+    where = f"{first} training images" if first else "none of these sizes"
+    return (f"learning curve ({curve['test_images']} test images), within 3 px: {points}; "
+            f"the {curve['goal_within_3px']:.0%} goal is first met at {where}")
 
 
 def plot(result: dict, path: str) -> None:
