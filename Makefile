@@ -1,5 +1,6 @@
 # The two set-up commands of the README:
-#   make run   - create .venv, install sensorimotor, start the system and run the demo
+#   make run   - create .venv, install sensorimotor (with the reproduce peers), start the
+#                system and run the demo
 #   make test  - create .venv, install sensorimotor with its test extras, lint and run the suite
 PYTHON ?= python3
 VENV   ?= .venv
@@ -12,7 +13,7 @@ $(BIN)/python:
 	$(BIN)/python -m pip install --upgrade pip >/dev/null
 
 install: $(BIN)/python
-	$(BIN)/pip install -e . >/dev/null
+	$(BIN)/pip install -e '.[peers]' >/dev/null
 
 install-test: $(BIN)/python
 	$(BIN)/pip install -e '.[test]' >/dev/null

@@ -43,6 +43,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+OPTIONAL_MODULES = {"gmr": "peers"}
+"""Modules of the optional extras (module -> extra) that only some commands import."""
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -53,6 +57,14 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except SensorimotorError as exc:
         print(f"sensorimotor: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        if exc.name not in OPTIONAL_MODULES:
+            raise
+        extra = OPTIONAL_MODULES[exc.name]
+        print(f"sensorimotor: error: '{args.command}' needs the optional package {exc.name!r}; "
+              f"install it with: pip install 'sensorimotor[{extra}]' (make run does)",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
