@@ -50,7 +50,8 @@ PAPER = {
     "result": "mostly within a few pixels",
 }
 
-GOALS = {"train_images": 50, "median_px": 1.5, "within_3px": 0.9, "images_per_s": 300.0}
+GOALS = {"train_images": 50, "median_px": 1.5, "within_3px": 0.9, "images_per_s": 300.0,
+         "render_images_per_s": 500.0}
 
 
 @dataclass(frozen=True)
@@ -311,7 +312,10 @@ def _evaluate(name: str, fit, data: dict, cfg: ZoomExperimentConfig, n: int) -> 
 
 
 def _run(seed: int, progress: bool, cfg: ZoomExperimentConfig) -> dict:
+    t0 = time.perf_counter()
     data = _data(seed, cfg, progress)
+    rendered = sum(len(b.images) for b in data.values())
+    render_rate = rendered / (time.perf_counter() - t0)
     zc = cfg.cascade
     methods = {
         "zoom cascade (LLM)": lambda X, y: ZoomCascade(zc, random_state=seed).fit(X, y),
@@ -349,7 +353,9 @@ def _run(seed: int, progress: bool, cfg: ZoomExperimentConfig) -> dict:
         "config": _config_dict(cfg),
         "data": {"train_seed": seed * 1000 + 701, "test_seed": seed * 1000 + 702,
                  "large_test_seed": seed * 1000 + 703,
-                 "index_fingertip_visible_in_every_image": True},
+                 "index_fingertip_visible_in_every_image": True,
+                 # every image kept, renderer start and the visibility filter included
+                 "render_images_per_s": render_rate},
     }
 
 
@@ -437,6 +443,8 @@ def format_table(result: dict) -> str:
                      f"{r['test_images']:>5}  median {r['median_px']:.2f}  <=3px "
                      f"{r['within_3px']:.2f}  p90 {r['p90_px']:.2f}")
     g, p = result["goals"], result["paper"]
+    lines.append(f"rendering the hands: {result['data']['render_images_per_s']:.0f} images/s "
+                 f"(goal {g['render_images_per_s']:.0f})")
     lines.append(f"paper: {p['train_images']} train / {p['test_images']} test images, "
                  f"\"{p['result']}\"; goals at {g['train_images']} train images: median <= "
                  f"{g['median_px']} px, >= {g['within_3px']:.0%} within 3 px, "

@@ -42,6 +42,7 @@ def test_result_document_has_the_protocol_rows(result):
     assert methods == {"single LLM, whole image", "template matching (OpenCV)",
                        "zoom cascade, kNN", "zoom cascade, paper's 36 feat.",
                        "zoom cascade, kernel ridge"}
+    assert result["data"]["render_images_per_s"] > 0
     json.dumps(result)  # JSON-ready
 
 
@@ -80,6 +81,7 @@ def test_table_and_plot(result, tmp_path):
     table = zoom.format_table(result)
     assert "zoom cascade (LLM)" in table and "template matching" in table
     assert "goals at 50 train images" in table and "learning curve (20 test images)" in table
+    assert "rendering the hands:" in table
     path = tmp_path / "zoom.png"
     zoom.plot(result, str(path))
     assert path.stat().st_size > 10_000
