@@ -33,6 +33,7 @@ from sklearn.neighbors import KNeighborsRegressor
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 from threadpoolctl import threadpool_limits
+from tqdm import tqdm
 
 from sensorimotor.hand import FINGERS, HandRenderer, RenderedBatch, render_dataset
 from sensorimotor.zoom import StageConfig, ZoomCascade, ZoomConfig, paper_config
@@ -336,8 +337,6 @@ def _run(seed: int, progress: bool, cfg: ZoomExperimentConfig) -> dict:
     ours = "zoom cascade (LLM)"
     jobs = [(ours, n) for n in sorted(set(cfg.train_sizes + cfg.curve_sizes))]
     jobs += [(name, n) for name in methods if name != ours for n in cfg.train_sizes]
-    from tqdm import tqdm
-
     for name, n in tqdm(jobs, disable=not progress, desc="zoom experiment", leave=False):
         rows = _evaluate(name, methods[name], data, cfg, n)
         (results if name == ours else peers).extend(rows)
@@ -354,7 +353,7 @@ def _run(seed: int, progress: bool, cfg: ZoomExperimentConfig) -> dict:
         "data": {"train_seed": seed * 1000 + 701, "test_seed": seed * 1000 + 702,
                  "large_test_seed": seed * 1000 + 703,
                  "index_fingertip_visible_in_every_image": True,
-                 # every image kept, renderer start and the visibility filter included
+                 # all images of the experiment, renderer start and visibility filter included
                  "render_images_per_s": render_rate},
     }
 
