@@ -17,6 +17,8 @@ import tomllib
 from importlib.metadata import packages_distributions
 from pathlib import Path
 
+from sensorimotor_services.cli.main import OPTIONAL_MODULES
+
 ROOT = Path(__file__).resolve().parents[1]
 FIRST_PARTY = {"sensorimotor", "sensorimotor_services"}
 
@@ -69,6 +71,15 @@ def test_every_other_import_is_core_or_a_peer():
     missing = _not_provided(_distributions() | _distributions("peers"), module_level=False)
     assert not missing, "imported but neither a core dependency nor a peer:\n" + "\n".join(
         missing)
+
+
+def test_the_cli_can_name_the_extra_of_every_peer_only_import():
+    # what is imported but not core must be a peer (above); the CLI's install hint must know it
+    peer_only = {line.split(": ")[1].split(" ")[0]
+                 for line in _not_provided(_distributions(), module_level=False)}
+    assert peer_only <= set(OPTIONAL_MODULES), peer_only - set(OPTIONAL_MODULES)
+    assert set(OPTIONAL_MODULES.values()) <= set(
+        tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"])
 
 
 def test_the_check_sees_an_import_that_is_not_a_dependency(tmp_path):
