@@ -126,6 +126,34 @@ def _row(errors: np.ndarray, silhouette: np.ndarray) -> dict:
     return row
 
 
+POSTURE_BREAKDOWN = (("open", 0, False), ("fist", 1, False), ("grip", 2, False),
+                     ("|roll|", 3, True), ("|pitch|", 4, True), ("scale", 5, False))
+"""Parameters whose terciles split the large test set in :func:`by_posture`: (name,
+column of ``RenderedBatch.params``, whether its magnitude is what matters)."""
+
+
+def by_posture(errors: np.ndarray, params: np.ndarray) -> dict:
+    """Within 3 px per tercile of each posture parameter: where the misses are.
+
+    Parameters
+    ----------
+    errors : shape (n,), pixel errors.
+    params : shape (n, 8), the rendered parameters (:mod:`sensorimotor.hand.postures`).
+
+    Returns
+    -------
+    ``{name: {"bounds": [lo, t1, t2, hi], "within_3px": [low, middle, high third]}}``.
+    """
+    out = {}
+    for name, col, magnitude in POSTURE_BREAKDOWN:
+        v = np.abs(params[:, col]) if magnitude else params[:, col]
+        bounds = np.quantile(v, [0.0, 1 / 3, 2 / 3, 1.0])
+        third = np.digitize(v, bounds[1:3])
+        out[name] = {"bounds": bounds.tolist(),
+                     "within_3px": [float(np.mean(errors[third == k] <= 3.0)) for k in range(3)]}
+    return out
+
+
 def _brief(errors: np.ndarray) -> dict:
     s = error_stats(errors)
     return {k: s[k] for k in ("median_px", "within_3px")} if errors.size else {}
@@ -306,6 +334,8 @@ def _evaluate(name: str, fit, data: dict, cfg: ZoomExperimentConfig, n: int) -> 
         sil = on_silhouette(test.images, test.tips[:, f], cfg.silhouette_fraction)
         rows.append({"method": name, "train_images": n, "test_images": len(test.images),
                      **_row(err, sil), "fit_s": fit_s})
+        if key == "large":
+            rows[-1]["by_posture"] = by_posture(err, test.params)
     rate = _rate(model.predict, data["large"].images)
     for r in rows:
         r["images_per_s"] = rate
@@ -436,6 +466,7 @@ def format_table(result: dict) -> str:
             f"  {s.get('median_px', float('nan')):.2f}, {s.get('within_3px', float('nan')):.2f}"
             f" / {h.get('median_px', float('nan')):.2f}, {h.get('within_3px', float('nan')):.2f}")
     lines.append(_curve_line(result["learning_curve"]))
+    lines.append(_posture_line(result["results"]))
     lines.append("all fingertips (large test set, visible tips):")
     for r in result["fingertips"]:
         lines.append(f"  {r['mode']:<27}{r['train_images']:>6} {r['finger']:<7}"
@@ -449,6 +480,15 @@ def format_table(result: dict) -> str:
                  f"{g['median_px']} px, >= {g['within_3px']:.0%} within 3 px, "
                  f">= {g['images_per_s']:.0f} images/s")
     return "\n".join(lines)
+
+
+def _posture_line(results: list[dict]) -> str:
+    """The smallest training set's within 3 px per tercile of each posture parameter."""
+    row = min((r for r in results if "by_posture" in r), key=lambda r: r["train_images"])
+    parts = [f"{name} " + "/".join(f"{w:.2f}" for w in v["within_3px"])
+             for name, v in row["by_posture"].items()]
+    return (f"within 3 px by posture ({row['train_images']} train, {row['test_images']} test; "
+            f"low/middle/high third of each parameter): " + ", ".join(parts))
 
 
 def _curve_line(curve: dict) -> str:

@@ -72,6 +72,26 @@ def test_learning_curve_names_the_first_size_that_meets_the_goal():
     assert zoom.learning_curve(rows[:2], 0.9)["first_train_size_meeting_goal"] is None
 
 
+def test_by_posture_splits_the_errors_into_thirds_of_each_parameter():
+    params = np.zeros((9, 8))
+    params[:, 1] = np.arange(9) / 10.0  # fist weight 0.0 .. 0.8
+    params[:, 3] = np.linspace(-0.4, 0.4, 9)  # roll: its magnitude is split
+    errors = np.where(params[:, 1] > 0.55, 5.0, 1.0)  # the most fist-like third missed
+    out = zoom.by_posture(errors, params)
+    assert set(out) == {"open", "fist", "grip", "|roll|", "|pitch|", "scale"}
+    assert out["fist"]["within_3px"] == [1.0, 1.0, 0.0]
+    assert out["fist"]["bounds"][0] == 0.0 and np.isclose(out["fist"]["bounds"][-1], 0.8)
+    assert out["|roll|"]["bounds"][0] == 0.0  # magnitudes, not signed angles
+    # |roll| thirds {0, .1, .1}, {.2, .2}, {.3, .3, .4, .4}; the misses have |roll| .2, .3, .4
+    assert out["|roll|"]["within_3px"] == [1.0, 0.5, 0.5]
+
+
+def test_large_test_rows_carry_the_posture_breakdown(result):
+    for r in result["results"] + result["peers"]:
+        assert ("by_posture" in r) == (r["test_images"] == 20)
+    assert "within 3 px by posture (20 train, 20 test" in zoom.format_table(result)
+
+
 def test_cascade_beats_chance_even_when_small(result):
     # guessing the image centre is ~20 px off for fingertips; the cascade must do better
     assert result["results"][-1]["median_px"] < 8.0
