@@ -245,6 +245,8 @@ class PSOM:
             x=np.empty((B, W.shape[1])), s=np.empty((B, self.d)), residual=np.empty(B),
             iterations=np.empty(B, dtype=np.int64), converged=np.empty(B, dtype=bool),
             underdetermined=(C > 0).sum(axis=1) < self.d)
+        if B == 0:
+            return result
         if n_threads is None:
             n_threads = len(os.sched_getaffinity(0)) if B >= PARALLEL_MIN_QUERIES else 1
         self._solve(X, C, S0, k, max(1, min(int(n_threads), B)), result)
@@ -255,7 +257,12 @@ class PSOM:
         """Run the compiled search on every query, into ``out``; big batches on threads."""
         active = (C > 0).any(axis=0)  # only weighted dimensions enter the search
         Wa = self._restricted(active)
-        Xa, Ca = np.ascontiguousarray(X[:, active]), np.ascontiguousarray(C[:, active])
+        Xa = np.ascontiguousarray(X[:, active])
+        # Each query's weights scaled to a largest of 1: the answer does not depend on
+        # their overall scale, but the search's absolute tolerances (gtol, the cost
+        # floor) would stop at once for weights of 1e-15 or 1e300. Residuals scaled back.
+        c_max = C.max(axis=1)  # > 0: prepare_queries refuses all-zero weights
+        Ca = np.ascontiguousarray(C[:, active] / c_max[:, None])
         b, opts = self.basis_, lm.LMOptions(max_iter=self.max_iter).as_array()
 
         def run(lo: int, hi: int) -> None:
@@ -268,16 +275,13 @@ class PSOM:
                      out.converged[lo:hi])
 
         B = X.shape[0]
-        if n_threads == 1:
-            run(0, B)
-            return
         edges = np.linspace(0, B, n_threads + 1).astype(int)
-        pieces = zip(edges[:-1], edges[1:], strict=True)
-        first, *rest = pieces
+        first, *rest = zip(edges[:-1], edges[1:], strict=True)
         futures = [_pool().submit(run, lo, hi) for lo, hi in rest]
-        run(*first)  # this thread takes a share too
+        run(*first)  # this thread takes a share too (all of it with one thread)
         for future in futures:
             future.result()
+        out.residual[:] *= c_max  # in place: the result is a frozen dataclass
 
     def _restricted(self, active: np.ndarray) -> np.ndarray:
         """The prototypes' weighted columns, flattened (N * Da,); the last few are kept."""

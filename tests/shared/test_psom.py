@@ -146,6 +146,43 @@ def test_completion_invariant_under_global_translation(shift, seed):
     np.testing.assert_allclose(a.x + t, b.x, atol=1e-6)
 
 
+@settings(max_examples=25, deadline=None)
+@given(log_scale=st.floats(-20, 20), seed=st.integers(0, 1000))
+def test_completion_invariant_under_the_scale_of_the_weights(log_scale, seed):
+    # Weights of 1e-15 once stopped the search at its start node, "converged": the
+    # search's tolerances are absolute, so the weights are normalised before it.
+    rng = np.random.default_rng(seed)
+    psom = smooth_psom(rng, d=2, D=6, n=3)
+    x = psom.value(rng.uniform(-0.8, 0.8, 2))
+    x[:2] = np.nan
+    c = np.where(np.isnan(x), 0.0, rng.uniform(0.1, 1.0, x.size))
+    a, b = psom.complete(x, c), psom.complete(x, c * 10.0 ** log_scale)
+    np.testing.assert_allclose(a.s, b.s, atol=1e-9)
+    np.testing.assert_allclose(a.x, b.x, atol=1e-9)
+    assert a.iterations == b.iterations and a.converged == b.converged
+    # the scaled weights differ from the unscaled ones in the last bit: a residual at
+    # round-off level (~1e-28) may differ relatively, so it is compared absolutely too
+    lam = 10.0 ** log_scale
+    assert np.isclose(b.residual, a.residual * lam, rtol=1e-6, atol=1e-20 * lam)
+
+
+def test_tiny_weights_still_find_the_manifold_point():
+    rng = np.random.default_rng(3)
+    psom = smooth_psom(rng, d=2, D=6, n=4)
+    s_true = np.array([0.37, -0.52])
+    x = psom.value(s_true)
+    x[:2] = np.nan
+    out = psom.complete(x, np.where(np.isnan(x), 0.0, 1e-15))
+    assert out.iterations > 0
+    np.testing.assert_allclose(out.s, s_true, atol=1e-6)
+
+
+def test_an_empty_batch_gives_an_empty_result():
+    psom = smooth_psom(np.random.default_rng(0), d=2, D=6, n=3)
+    out = psom.complete_batch(np.empty((0, 6)), np.empty((0, 6)))
+    assert out.x.shape == (0, 6) and out.s.shape == (0, 2) and out.residual.shape == (0,)
+
+
 def test_batch_equals_one_by_one():
     rng = np.random.default_rng(4)
     psom = smooth_psom(rng, d=3, D=7, n=3)
