@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sensorimotor.service.errors import InvalidMessageError, NotFoundError
+from sensorimotor.service.errors import ConflictError, InvalidMessageError, NotFoundError
 
 
 class UnknownModelError(NotFoundError):
@@ -25,3 +25,12 @@ class InvalidQueryError(InvalidMessageError):
     """A completion query does not fit the model: length, names, weights, missing values."""
 
     code = "invalid_query"
+
+
+class BuiltinModelError(ConflictError):
+    """A built-in model was to be replaced or deleted: built-ins are read-only (409)."""
+
+    def __init__(self, name: str, action: str) -> None:
+        super().__init__(f"{name!r} is a built-in model and cannot be {action}; other services "
+                         f"depend on it. Upload yours under another name (e.g. '{name}-mine')",
+                         where="model")

@@ -2,8 +2,12 @@
 
 On disk (the models folder):
 
-- ``<name>.psom.json``: an uploaded model (the ``sensorimotor.psom`` document);
-- ``<name>.deleted``: a built-in that was deleted at run time (uploading it again removes it).
+- ``<name>.psom.json``: an uploaded model (the ``sensorimotor.psom`` document).
+
+Built-in models are read-only: the arm simulator, the attention service and the demos
+depend on them, so replacing or deleting one is refused (409), and an upload goes under
+a name of its own. (Earlier versions let a built-in be replaced, or deleted with a
+``<name>.deleted`` file; such files are skipped at load with a warning.)
 
 Readers never wait for writers: the name -> model mapping is replaced as a whole
 (copy on write), so a completion that has looked its model up keeps using it even
@@ -32,7 +36,11 @@ from sensorimotor.psom import PSOM
 from sensorimotor.service import messages
 from sensorimotor.service.errors import InvalidMessageError
 from sensorimotor.service.keys import is_valid_name
-from sensorimotor_services.psom_server.errors import ModelRejectedError, UnknownModelError
+from sensorimotor_services.psom_server.errors import (
+    BuiltinModelError,
+    ModelRejectedError,
+    UnknownModelError,
+)
 from sensorimotor_services.psom_server.settings import ModelLimits
 
 log = logging.getLogger("sensorimotor.service.psom.store")
@@ -41,7 +49,7 @@ BUILTIN_MODULE = "sensorimotor.models.builtin"
 MODEL_SUFFIX = ".psom.json"
 MAX_PROTOTYPE_MAGNITUDE = 1e100
 """Largest prototype value: squared distances of larger ones overflow a float."""
-DELETED_SUFFIX = ".deleted"
+LEGACY_DELETED_SUFFIX = ".deleted"  # tombstones of earlier versions, ignored
 
 
 @dataclass(frozen=True)
@@ -218,20 +226,25 @@ class ModelStore:
 
     # -- loading --------------------------------------------------------------------------------
     def load(self) -> None:
-        """Build the built-ins, then apply the folder: uploads override, tombstones delete."""
+        """Build the built-ins, then add the folder's uploads (never over a built-in)."""
         models: dict[str, ServedModel] = {}
-        deleted = self._tombstones()
         for name, factory in self.builtins.items():
-            if name in deleted:
-                continue
             try:
                 models[name] = ServedModel.of(name, factory(), "builtin")
             except (SensorimotorError, ValueError, RuntimeError, ImportError) as exc:
                 log.warning("built-in model %s could not be built: %s", name, exc)
         if self.folder is not None:
             self.folder.mkdir(parents=True, exist_ok=True)
+            for path in sorted(self.folder.glob(f"*{LEGACY_DELETED_SUFFIX}")):
+                log.warning("ignored %s: built-in models can no longer be deleted, so %s is "
+                            "served (remove the file to silence this)", path,
+                            path.name[:-len(LEGACY_DELETED_SUFFIX)])
             for path in sorted(self.folder.glob(f"*{MODEL_SUFFIX}")):
                 name = path.name[:-len(MODEL_SUFFIX)]
+                if name in self.builtins:
+                    log.warning("skipped the stored model %s: %r is a built-in's name; rename "
+                                "the file to serve it under a name of its own", path, name)
+                    continue
                 try:
                     document = messages.loads(path.read_bytes())
                     models[name] = ServedModel.of(check_name(name),
@@ -240,33 +253,29 @@ class ModelStore:
                     log.warning("skipped the stored model %s: %s", path, exc)
         self._models = models
 
-    def _tombstones(self) -> set[str]:
-        if self.folder is None or not self.folder.is_dir():
-            return set()
-        return {p.name[:-len(DELETED_SUFFIX)] for p in self.folder.glob(f"*{DELETED_SUFFIX}")}
-
     # -- writing --------------------------------------------------------------------------------
     def put(self, name: str, document: Any) -> tuple[ServedModel, bool]:
         """Add or replace model ``name``; returns the served model and whether it is new."""
         check_name(name)
+        if name in self.builtins:
+            raise BuiltinModelError(name, "replaced")
         model = ServedModel.of(name, build_model(document, self.limits), "uploaded")
         with self._write:
             created = name not in self._models
             if self.folder is not None:
                 _write_atomic(self.folder / f"{name}{MODEL_SUFFIX}",
                               messages.dumps(model.psom.to_dict()))
-                (self.folder / f"{name}{DELETED_SUFFIX}").unlink(missing_ok=True)
             self._models = {**self._models, name: model}
         return model, created
 
     def delete(self, name: str) -> None:
-        """Remove model ``name`` (a built-in stays deleted across restarts)."""
+        """Remove the uploaded model ``name`` (from the folder too)."""
         with self._write:
             model = self.get(name)
+            if model.source == "builtin":
+                raise BuiltinModelError(name, "deleted")
             if self.folder is not None:
                 (self.folder / f"{name}{MODEL_SUFFIX}").unlink(missing_ok=True)
-                if name in self.builtins:
-                    _write_atomic(self.folder / f"{name}{DELETED_SUFFIX}", b"")
             models = dict(self._models)
             del models[model.name]
             self._models = models

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import json
+import logging
 import threading
 
 import numpy as np
 import pytest
 
 from sensorimotor.psom import PSOM, equidistant_nodes, grid_points
-from sensorimotor_services.psom_server.errors import ModelRejectedError, UnknownModelError
+from sensorimotor_services.psom_server.errors import (
+    BuiltinModelError,
+    ModelRejectedError,
+    UnknownModelError,
+)
 from sensorimotor_services.psom_server.settings import ModelLimits
 from sensorimotor_services.psom_server.store import ModelStore
 
@@ -32,23 +38,39 @@ def test_put_replace_delete_and_their_persistence(tmp_path):
     assert created and model.info()["grid_shape"] == [3] and model.dims == ("u", "v")
     _, created = store.put("line", line(2.0))
     assert not created
-    store.delete("plane")
-    with pytest.raises(UnknownModelError, match="line"):
-        store.get("plane")
+    store.put("gone", line())
+    store.delete("gone")
+    with pytest.raises(UnknownModelError, match="line, plane"):
+        store.get("gone")
     again = ModelStore(tmp_path, {"plane": builtin})
     again.load()
-    assert again.names() == ["line"]
+    assert again.names() == ["line", "plane"]
     assert again.get("line").content_hash == store.get("line").content_hash
     assert again.get("line").psom.prototypes_[2, 1] == 2.0
-    again.put("plane", line())  # a deleted built-in's name can be uploaded again
-    third = ModelStore(tmp_path, {"plane": builtin})
-    third.load()
-    assert third.get("plane").source == "uploaded"
-    third.delete("plane")
-    fourth = ModelStore(tmp_path, {"plane": builtin})
-    fourth.load()
-    assert fourth.names() == ["line"]
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_builtins_are_read_only(tmp_path):
+    store = ModelStore(tmp_path, {"plane": builtin})
+    store.load()
+    before = store.get("plane")
+    with pytest.raises(BuiltinModelError, match="'plane' is a built-in model and cannot be "
+                       "replaced.*another name") as caught:
+        store.put("plane", line())
+    assert caught.value.code == "conflict" and caught.value.status == 409
+    with pytest.raises(BuiltinModelError, match="cannot be deleted"):
+        store.delete("plane")
+    assert store.get("plane") is before and not list(tmp_path.iterdir())
+
+
+def test_files_of_earlier_versions_cannot_hide_or_shadow_a_builtin(tmp_path, caplog):
+    (tmp_path / "plane.deleted").write_bytes(b"")  # a tombstone of an earlier version
+    (tmp_path / "plane.psom.json").write_text(json.dumps(line()))  # an old replacement
+    store = ModelStore(tmp_path, {"plane": builtin})
+    with caplog.at_level(logging.WARNING):
+        store.load()
+    assert store.names() == ["plane"] and store.get("plane").source == "builtin"
+    assert "plane.deleted" in caplog.text and "rename the file" in caplog.text
 
 
 def test_a_broken_file_or_builtin_is_skipped(tmp_path):

@@ -53,7 +53,8 @@ def test_token_is_required_on_v1_routes_but_not_healthz(guarded):
 def test_503_when_the_psom_server_stops_and_recovery_when_it_returns(guarded):
     system, http = guarded
     assert http.put("/v1/models/kept-line", json=LINE).status_code == 201
-    assert http.delete("/v1/models/puma-position").status_code == 204
+    assert http.put("/v1/models/gone-line", json=LINE).status_code == 201
+    assert http.delete("/v1/models/gone-line").status_code == 204
     assert system.stop("psom") == 0
     system.wait_alive("psom", None, alive=False)
     wait_health(http, 503)
@@ -70,12 +71,16 @@ def test_503_when_the_psom_server_stops_and_recovery_when_it_returns(guarded):
     assert http.post("/v1/models/puma-ik/complete", json=QUERY).status_code == 200
     # what was changed at run time survived the restart
     names = [m["name"] for m in http.get("/v1/models").json()["models"]]
-    assert "kept-line" in names and "puma-position" not in names
+    assert "kept-line" in names and "gone-line" not in names and "puma-position" in names
     reply = http.post("/v1/models/kept-line/complete", json={"given": {"a": 0.5}}).json()
     assert reply["values"]["b"] == pytest.approx(2.0)
-    # uploading a deleted built-in's name brings that name back, as an upload
+    # built-ins are read-only, over HTTP as in the store: 409 and nothing changed
     doc = {"nodes": [[0.0, 1.0]], "prototypes": [[0.0, 0.0], [1.0, 1.0]]}
-    assert http.put("/v1/models/puma-position", json=doc).status_code == 201
+    for response in (http.put("/v1/models/puma-position", json=doc),
+                     http.delete("/v1/models/puma-position")):
+        assert response.status_code == 409
+        assert "built-in model" in response.json()["error"]["message"]
+    assert http.get("/v1/models/puma-position").json()["source"] == "builtin"
 
 
 def test_504_when_the_psom_server_is_too_slow(guarded):
