@@ -56,8 +56,10 @@ class RecorderSettings:
     models_wait : float
         Seconds to wait for the PSOM server to ask its models' hashes (0: do not ask).
     drain_quiet, drain_limit : float
-        On stop, keep receiving until no sample arrived for ``drain_quiet`` s (at most
-        ``drain_limit`` s), so that samples already on their way are not lost.
+        On stop, keep receiving until no sample published before the stop arrived for
+        ``drain_quiet`` s (at most ``drain_limit`` s), so that samples already on their
+        way are not lost; samples published after the stop are not recorded (streams
+        that never pause would otherwise keep the recording going to ``drain_limit``).
     system : dict
         Configuration of the whole system, stored in the ``configuration`` record.
     """
@@ -107,6 +109,7 @@ class Recorder(Service):
         self._models_thread: threading.Thread | None = None
         self._quit_models = threading.Event()
         self._last_sample = time.monotonic()
+        self._stop_ns: int | None = None  # wall clock of the stop; later samples are left out
         self.paths: list[Path] = []
 
     def describe(self) -> str:
@@ -127,6 +130,7 @@ class Recorder(Service):
 
     def teardown(self) -> None:
         self._quit_models.set()
+        self._stop_ns = time.time_ns()
         self._drain()
         if self._subscriber is not None:
             self._subscriber.undeclare()
@@ -153,13 +157,16 @@ class Recorder(Service):
     # -- on Zenoh's thread: copy out and queue, nothing else -------------------------------
     def _on_sample(self, sample: zenoh.Sample) -> None:
         now = time.time_ns()
+        stamp = sample.timestamp
+        stamp_ns = stamp.get_time_as_ntp64().as_nanos() if stamp is not None else None
+        stop = self._stop_ns
+        if stop is not None and stamp_ns is not None and stamp_ns > stop:
+            return  # published after the stop: neither recorded nor a reason to drain on
         self._last_sample = time.monotonic()
         if sample.kind != zenoh.SampleKind.PUT:
             return
-        stamp = sample.timestamp
-        self.sink.put(Received(
-            str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding), now,
-            stamp.get_time_as_ntp64().as_nanos() if stamp is not None else None))
+        self.sink.put(Received(str(sample.key_expr), sample.payload.to_bytes(),
+                               str(sample.encoding), now, stamp_ns))
 
     # -- metadata ---------------------------------------------------------------------------
     def _metadata(self) -> dict[str, dict[str, Any]]:

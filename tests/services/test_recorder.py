@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -143,6 +144,37 @@ def test_rotation_by_size_and_duration_flag(router, tools, tmp_path):
                                                        for _, _, m in triples]
     assert got == list(range(n))
     assert all(a[1] <= b[0] for a, b in zip(log_times, log_times[1:], strict=False))
+
+
+def test_duration_ends_on_time_while_a_stream_never_pauses(router, tools, tmp_path):
+    # The stop's drain once waited for a quiet moment, which a 10 Hz arm state never
+    # gives: --duration 5 recorded for 10 s. Samples published after the stop are now
+    # left out, so the drain ends once those sent before it have arrived.
+    path = tmp_path / "steady.mcap"
+    stream = publisher(router, f"{router.namespace}/test/steady")
+    done = threading.Event()
+
+    def publish() -> None:
+        i = 0
+        while not done.is_set():
+            stream.put(messages.dumps({"i": i}))
+            i += 1
+            done.wait(0.005)  # pacing the publisher at ~200 messages/s
+
+    thread = threading.Thread(target=publish, daemon=True)
+    thread.start()
+    try:
+        process = start_recorder(router, tools, path, "--duration", "2")
+        started = time.monotonic()
+        assert process.wait(30) == 0
+        took = time.monotonic() - started
+    finally:
+        done.set()
+        thread.join(5)
+    assert took < 2.0 + 2.0, f"--duration 2 took {took:.1f} s"
+    times = [m.publish_time for _, _, m in mcap_triples(path)]
+    assert len(times) > 100
+    assert (max(times) - min(times)) / 1e9 < 2.0 + 1.0
 
 
 def test_info_command_on_a_recording(tmp_path):
