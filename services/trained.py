@@ -99,6 +99,7 @@ class Trained(Generic[M]):
                 self._obtain()
                 if self.model is not None and on_ready is not None:
                     on_ready(self.model)
+            self._started = time.monotonic()  # "so far" counts from here, not from __init__
             self._thread = threading.Thread(target=work, name=f"{self.kind}-training",
                                             daemon=True)
             self._thread.start()

@@ -191,6 +191,26 @@ def test_newest_frames_drop_what_waits_and_count_everything():
     assert frames.counters() == {"received": 8, "processed": 2, "dropped": 5, "failed": 1}
 
 
+def test_training_time_counts_from_the_start_not_from_construction(tmp_path, monkeypatch):
+    # the attention service starts training on its first frame, maybe minutes after it
+    # began: the 503 once said "122 s so far" for a model that took 11 s
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    gate = threading.Event()
+    model = Trained("test", {"n": 3}, lambda: gate.wait(10) and {}, lambda m, f: None,
+                    lambda f: {})
+    now = [1000.0]  # a clock that moves only when told (the training thread reads it too)
+    monkeypatch.setattr("sensorimotor_services.trained.time.monotonic", lambda: now[0])
+    model.start()
+    now[0] = 1003.0
+    try:
+        with pytest.raises(ServiceUnavailableError, match=r"\(3 s so far\)"):
+            model.get()
+    finally:
+        monkeypatch.undo()
+        gate.set()
+        model.ready.wait(10)
+
+
 def test_trained_model_is_unavailable_until_ready_then_cached(tmp_path, monkeypatch):
     monkeypatch.setenv(CACHE_ENV, str(tmp_path))
     gate = threading.Event()
