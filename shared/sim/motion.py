@@ -33,8 +33,10 @@ def check_joints(joints, limits: np.ndarray, what: str = "joints") -> np.ndarray
     out = np.flatnonzero((q < lo - 1e-9) | (q > hi + 1e-9))
     if out.size:
         j = int(out[0])
+        with np.errstate(over="ignore"):  # 1e308 rad has no finite degrees
+            deg = np.rad2deg(q[j])
         raise JointCommandError(
-            f"{what}[{j}] = {q[j]:.4f} rad ({np.rad2deg(q[j]):.1f} deg) is outside the limits "
+            f"{what}[{j}] = {q[j]:.6g} rad ({deg:.6g} deg) is outside the limits "
             f"[{lo[j]:.4f}, {hi[j]:.4f}] rad ([{np.rad2deg(lo[j]):.1f}, "
             f"{np.rad2deg(hi[j]):.1f}] deg)", where=f"{what}[{j}]")
     return np.clip(q, lo, hi)

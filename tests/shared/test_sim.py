@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import warnings
 
 import numpy as np
 import pybullet as p
@@ -57,6 +58,10 @@ def test_check_joints_names_the_fault():
         assert info.value.where == where
     with pytest.raises(JointCommandError, match=r"outside the limits \[-1.0000, 1.0000\]"):
         check_joints([1.5, 1.0, -1.0], LIMITS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow warning in the service's log either
+        with pytest.raises(JointCommandError, match=r"joints\[0\] = 1e\+308 rad \(inf deg\)"):
+            check_joints([1e308, 1.0, -1.0], LIMITS)
 
 
 def test_world_fk_matches_the_kinematics_in_the_world_frame(world):
