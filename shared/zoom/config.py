@@ -10,7 +10,7 @@ validation images of seeds disjoint from the experiment's: a second, twice as lo
 wavelength at every lattice point, 8 orientations instead of 4 (144 features per stage),
 rotations up to 10 deg in the placement augmentation, and 60 sharper LLM nodes in the
 40 x 40 and 20 x 20 stages (:data:`FINE_LLM`). The figures behind each choice, and the
-~40 variants tried and not adopted, are in ``docs/zoom-validation.md``.
+~50 variants tried and not adopted, are in ``docs/zoom-validation.md``.
 """
 
 from __future__ import annotations
