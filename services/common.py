@@ -6,11 +6,13 @@ from __future__ import annotations
 import argparse
 import ctypes
 import logging
+import math
 import os
 import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -50,6 +52,30 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
                        "lease, access control (default $SENSORIMOTOR_ZENOH_CONFIG)")
     group.add_argument("--log-level", default="INFO",
                        choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="default INFO")
+
+
+def _number_type(convert: type[int] | type[float], wanted: str,
+                 accept: Callable[[float], bool]) -> Callable[[str], int | float]:
+    """An argparse ``type``: a finite number that ``accept`` takes (the error names the
+    option and says what was ``wanted``)."""
+    def check(text: str) -> int | float:
+        try:
+            value = convert(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {wanted}, got {text!r}") from None
+        if not (math.isfinite(value) and accept(value)):
+            raise argparse.ArgumentTypeError(f"expected {wanted}, got {text}")
+        return value
+
+    check.__name__ = wanted  # argparse's own messages name the type by it
+    return check
+
+
+positive_int = _number_type(int, "a positive integer", lambda v: v > 0)
+non_negative_int = _number_type(int, "an integer of 0 or more", lambda v: v >= 0)
+positive_float = _number_type(float, "a number above 0", lambda v: v > 0)
+non_negative_float = _number_type(float, "a number of 0 or more", lambda v: v >= 0)
+tcp_port = _number_type(int, "a port number (1-65535)", lambda v: 1 <= v <= 65535)
 
 
 def is_loopback_endpoint(endpoint: str) -> bool:

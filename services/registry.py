@@ -12,8 +12,9 @@ and optionally:
 - ``add_up_arguments(parser)``: options ``sensorimotor up`` takes on its behalf
   (e.g. ``--port`` for the gateway); names must not clash with other services';
 - ``up_argv(args) -> list[str]``: the ``serve`` arguments ``up`` passes it, from those;
-- ``in_up(args) -> bool``: whether ``up`` starts it without ``--services`` (default yes;
-  e.g. a recorder only when ``--record`` is given).
+  it may raise ``ConfigError`` (``up`` asks every service before it starts any);
+- ``in_up(args) -> bool``: makes the service opt-in: ``up`` starts it when this says
+  yes, with or without ``--services`` (e.g. the recorder when ``--record`` is given).
 
 Every service declares the liveliness token ``<ns>/alive/NAME`` once it is ready; that
 is how ``up`` knows it started. The Zenoh router is not a service: it is

@@ -17,7 +17,7 @@ import tomllib
 from importlib.metadata import packages_distributions
 from pathlib import Path
 
-from sensorimotor_services.cli.main import OPTIONAL_MODULES
+from sensorimotor_services.cli.user_errors import OPTIONAL_MODULES
 
 ROOT = Path(__file__).resolve().parents[1]
 FIRST_PARTY = {"sensorimotor", "sensorimotor_services"}

@@ -28,8 +28,8 @@ class ArmSimSettings(BaseSettings):
     hand_rate_hz: float = Field(0.0, ge=0, le=60, description="hand images per second (0, the "
                                 "default: none; each image makes the attention service ask the "
                                 "PSOM server for a posture, so it is off unless asked for)")
-    hand_seed: int = Field(0, description="seed of the hand's random posture walk")
-    scene_seed: int = Field(0, description="seed of the toy layout")
+    hand_seed: int = Field(0, ge=0, description="seed of the hand's random posture walk")
+    scene_seed: int = Field(0, ge=0, description="seed of the toy layout")
     objects: str = Field("", description="comma-separated toy classes on the table (default: "
                          f"n_objects drawn from {', '.join(CLASS_NAMES)})")
     n_objects: int = Field(4, ge=1, le=6, description="toys drawn when 'objects' is empty")

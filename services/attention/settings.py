@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from pydantic import Field
+from pydantic import DirectoryPath, Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 TRAINING_CODE = ("sensorimotor.zoom.cascade", "sensorimotor.zoom.features",
@@ -23,11 +21,19 @@ class AttentionSettings(BaseSettings):
     cameras: str = Field("hand", description="comma-separated hand cameras to watch")
     posture_model: str = Field("hand-posture", description="PSOM model: fingertips -> posture")
     posture_timeout_s: float = Field(5.0, gt=0, description="wait this long for the PSOM server")
-    model_dir: Path | None = Field(None, description="load a trained zoom cascade from here "
-                                   "(default: the cache, else train and cache)")
+    model_dir: DirectoryPath | None = Field(None, description="load a trained zoom cascade "
+                                            "from this existing folder (default: the cache, "
+                                            "else train and cache)")
     train_images: int = Field(200, ge=10, le=5000, description="rendered training hands")
     augment_to: int = Field(800, ge=0, description="augmented training images (0: none)")
-    seed: int = Field(0, description="seed of the training hands and the cascade")
+    seed: int = Field(0, ge=0, description="seed of the training hands and the cascade")
+
+    @field_validator("cameras")
+    @classmethod
+    def _some_camera(cls, cameras: str) -> str:
+        if not any(c.strip() for c in cameras.split(",")):
+            raise ValueError("name at least one hand camera to watch, e.g. hand")
+        return cameras
 
     def recipe(self) -> dict:
         """What shapes the trained cascade (its cache key): these settings and the code."""

@@ -6,6 +6,7 @@ import numpy as np
 
 from sensorimotor.kinematics import puma
 from sensorimotor.models import builtin
+from sensorimotor_services.common import non_negative_int, positive_int
 
 
 def register(subparsers) -> None:
@@ -17,8 +18,10 @@ def register(subparsers) -> None:
         description="Build the 729-node PUMA PSOM from forward kinematics and complete a few "
                     "partial vectors: joint angles from a pose (inverse kinematics), and a pose "
                     "from joint angles (forward), errors checked by forward kinematics.")
-    p.add_argument("--targets", type=int, default=5, help="random target poses (default 5)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--targets", type=positive_int, default=5, metavar="N",
+                   help="random target poses (default 5)")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="N",
+                   help="random seed (default 0)")
     p.set_defaults(func=completion_demo)
     from sensorimotor_services.demos import reach
 

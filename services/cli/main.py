@@ -4,6 +4,9 @@ Each sub-command lives in its own module of this package and exposes
 ``register(subparsers)``; that function adds its parser and sets ``func`` (called
 with the parsed namespace, returning an exit code). Adding a command means adding
 a module and one line to :data:`COMMAND_MODULES`.
+
+Errors the user can fix end the command with one line on stderr and exit status 2
+(:mod:`.user_errors`); anything else is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -12,8 +15,11 @@ import argparse
 import importlib
 import sys
 
+from pydantic import ValidationError
+
 from sensorimotor import __version__
 from sensorimotor.errors import SensorimotorError
+from sensorimotor_services.cli.user_errors import user_error
 
 COMMAND_MODULES = (
     "sensorimotor_services.cli.demo",
@@ -43,10 +49,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-OPTIONAL_MODULES = {"gmr": "peers"}
-"""Modules of the optional extras (module -> extra) that only some commands import."""
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -55,16 +57,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except SensorimotorError as exc:
-        print(f"sensorimotor: error: {exc}", file=sys.stderr)
-        return 2
-    except ModuleNotFoundError as exc:
-        if exc.name not in OPTIONAL_MODULES:
+    except (SensorimotorError, ModuleNotFoundError, ValidationError, OSError) as exc:
+        message = user_error(exc, args)
+        if message is None:
             raise
-        extra = OPTIONAL_MODULES[exc.name]
-        print(f"sensorimotor: error: '{args.command}' needs the optional package {exc.name!r}; "
-              f"install it with: pip install 'sensorimotor[{extra}]' (make run does)",
-              file=sys.stderr)
+        print(f"sensorimotor: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

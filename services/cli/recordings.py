@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
-from sensorimotor.recording import recover
+from sensorimotor.recording import NotARecordingError, recover, resolve_parts
 from sensorimotor.recording.info import format_info, summarize
 from sensorimotor_services.recorder.golden import SETS, make_golden
 
@@ -43,13 +44,24 @@ def register(subparsers) -> None:
     gold.set_defaults(func=_golden)
 
 
+def refuse_empty(path: str | Path) -> None:
+    """Raise :class:`NotARecordingError` if the recording (every part of it) has no bytes:
+    an empty file is no MCAP recording, not one to recover."""
+    parts = resolve_parts(path)
+    if all(part.stat().st_size == 0 for part in parts):
+        detail = "the file is empty" if len(parts) == 1 else f"its {len(parts)} parts are empty"
+        raise NotARecordingError(path, detail)
+
+
 def _info(args) -> int:
+    refuse_empty(args.file)
     info = summarize(args.file)
     print(json.dumps(info.as_dict(), indent=2) if args.json else format_info(info))
     return 0
 
 
 def _recover(args) -> int:
+    refuse_empty(args.file)
     report = recover(args.file, args.output)
     state = "was complete" if report.was_complete else (
         f"had no footer ({report.problem}; {report.lost_bytes} bytes after the last "

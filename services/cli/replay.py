@@ -17,7 +17,14 @@ from pathlib import Path
 from sensorimotor.recording import open_recording
 from sensorimotor.recording.compare import DEFAULT_ATOL, DEFAULT_RTOL, VARYING_FIELDS, Tolerance
 from sensorimotor.service.config import open_session
-from sensorimotor_services.common import add_zenoh_arguments, setup_logging, zenoh_settings_from
+from sensorimotor_services.cli.recordings import refuse_empty
+from sensorimotor_services.common import (
+    add_zenoh_arguments,
+    non_negative_float,
+    positive_float,
+    setup_logging,
+    zenoh_settings_from,
+)
 from sensorimotor_services.recorder.plan import make_plan
 from sensorimotor_services.recorder.replay import ReplayOptions, replay
 from sensorimotor_services.recorder.system import LocalSystem
@@ -35,9 +42,9 @@ def register(subparsers) -> None:
                     "recorded one: numbers within --rtol/--atol, everything else exactly, "
                     "time stamps and latencies for presence only. Exit 0 if all match.")
     parser.add_argument("file", metavar="FILE")
-    parser.add_argument("--rtol", type=float, default=DEFAULT_RTOL,
+    parser.add_argument("--rtol", type=non_negative_float, default=DEFAULT_RTOL,
                         help=f"relative tolerance for numbers (default {DEFAULT_RTOL:g})")
-    parser.add_argument("--atol", type=float, default=DEFAULT_ATOL,
+    parser.add_argument("--atol", type=non_negative_float, default=DEFAULT_ATOL,
                         help=f"absolute tolerance for numbers (default {DEFAULT_ATOL:g})")
     parser.add_argument("--ignore", action="append", default=[], metavar="KEY",
                         help="also skip the values of object keys matching KEY (shell "
@@ -57,11 +64,11 @@ def register(subparsers) -> None:
     parser.add_argument("--input", action="append", default=[], metavar="KEYEXPR",
                         help="a stream (key expression under the namespace) to publish again "
                         "and compare the services' answers to (repeatable)")
-    parser.add_argument("--speed", type=float, default=1.0,
+    parser.add_argument("--speed", type=non_negative_float, default=1.0,
                         help="pace of replayed inputs relative to the recording (0: no pacing)")
-    parser.add_argument("--settle", type=float, default=5.0, metavar="S",
+    parser.add_argument("--settle", type=non_negative_float, default=5.0, metavar="S",
                         help="wait this long after the last input for answers (default 5)")
-    parser.add_argument("--timeout", type=float, default=30.0, metavar="S",
+    parser.add_argument("--timeout", type=positive_float, default=30.0, metavar="S",
                         help="wait this long for each answer (default 30)")
     parser.add_argument("-v", "--verbose", action="store_true",
                         help="also list matching and left-out exchanges")
@@ -71,6 +78,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     setup_logging("WARNING" if args.log_level == "INFO" else args.log_level)
+    refuse_empty(args.file)
     recording = open_recording(args.file)
     options = ReplayOptions(
         tolerance=Tolerance(args.rtol, args.atol, VARYING_FIELDS + tuple(args.ignore)),

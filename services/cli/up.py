@@ -4,6 +4,11 @@ It starts a Zenoh router (``sensorimotor serve router``), then each service
 (``sensorimotor serve NAME``) in the order of the registry, waits until each holds
 its liveliness token, prints where to reach the system, and on Ctrl-C (or SIGTERM)
 stops the services, then the router. Children also end if ``up`` itself is killed.
+
+Which services: ``--services LIST``, else every one whose ``in_up`` does not say no;
+a service with ``in_up`` is opt-in, started when its own option asks for it (the
+recorder with ``--record``), with or without ``--services``. Every service's
+arguments are worked out, and refused if wrong, before any process starts.
 """
 
 from __future__ import annotations
@@ -43,13 +48,17 @@ STOP_TIMEOUT = 10.0
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "up", help="start the whole system here (router, PSOM server, gateway)",
-        description="Start a Zenoh router and every service, each in its own process; "
-                    "print the gateway URL and the Zenoh endpoint; Ctrl-C stops everything.")
     names = registry.available()
+    always = [n for n in names if not hasattr(registry.load(n), "in_up")]
+    parser = subparsers.add_parser(
+        "up", help="start the whole system here (a Zenoh router and every service, each in "
+                   "its own process)",
+        description=f"Start a Zenoh router and the services ({', '.join(always)}; the recorder "
+                    "too with --record), each in its own process; print the gateway URL and "
+                    "the Zenoh endpoint; Ctrl-C stops everything.")
     parser.add_argument("--services", metavar="LIST",
-                        help=f"comma-separated subset to start (default: {','.join(names)})")
+                        help=f"comma-separated subset to start (default: {','.join(always)}); "
+                        "--record adds the recorder, to the default or to LIST")
     parser.add_argument("--zenoh-endpoint", default=DEFAULT_ROUTER_ENDPOINT, metavar="ENDPOINT",
                         help=f"where the router listens (default {DEFAULT_ROUTER_ENDPOINT})")
     parser.add_argument("--namespace", default=DEFAULT_NAMESPACE,
@@ -78,6 +87,7 @@ class Child:
 
 
 def _chosen(args: argparse.Namespace) -> list[str]:
+    """``--services`` (default: all but the opt-in ones), and the opt-in ones asked for."""
     known = registry.available()
     if not args.services:
         return [n for n in known
@@ -86,7 +96,22 @@ def _chosen(args: argparse.Namespace) -> list[str]:
     unknown = [s for s in wanted if s not in known]
     if unknown:
         raise ConfigError(f"unknown service(s) {unknown}; known: {', '.join(known)}")
-    return [n for n in known if n in wanted]
+    return [n for n in known if n in wanted or _asked_for(n, args)]
+
+
+def _asked_for(name: str, args: argparse.Namespace) -> bool:
+    """Whether an opt-in service (one with ``in_up``) was asked for by its own option."""
+    module = registry.load(name)
+    return hasattr(module, "in_up") and module.in_up(args)
+
+
+def _serve_argvs(args: argparse.Namespace, names: list[str]) -> dict[str, list[str]]:
+    """The ``serve`` arguments of each service (its ``up_argv`` refuses what cannot work)."""
+    argvs = {}
+    for name in names:
+        module = registry.load(name)
+        argvs[name] = module.up_argv(args) if hasattr(module, "up_argv") else []
+    return argvs
 
 
 def _spawn(argv: list[str]) -> subprocess.Popen:
@@ -119,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
     endpoint = check_endpoint(args.zenoh_endpoint)
     namespace = check_namespace(args.namespace)
     names = _chosen(args)
+    argvs = _serve_argvs(args, names)
     stop = threading.Event()
     stop_on_signals(stop)
     children: list[Child] = []
@@ -133,10 +159,8 @@ def run(args: argparse.Namespace) -> int:
         _wait_for_port(endpoint, router, 10.0)
         with open_session(own) as session, AliveServices(session, own.keys) as alive:
             for name in names:
-                module = registry.load(name)
-                extra = module.up_argv(args) if hasattr(module, "up_argv") else []
                 children.append(Child(name, _spawn(["serve", name, "--connect", endpoint,
-                                                    *common, *extra])))
+                                                    *common, *argvs[name]])))
             _wait_started(children, alive, names, stop)
             if not stop.is_set():
                 _banner(args, endpoint, namespace, names, children)

@@ -23,6 +23,7 @@ completion), ``move_ms`` (command to settled, bounded joint speed).
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import threading
@@ -379,9 +380,22 @@ def _cpus() -> int:
 
 
 # -- the command ---------------------------------------------------------------------------
+def constraint_option(text: str) -> Constraint:
+    """argparse ``type`` of ``--constraint`` (its error names the option)."""
+    try:
+        return Constraint.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_arguments(parser) -> None:
     """Options of ``sensorimotor demo reach``."""
-    from sensorimotor_services.common import add_zenoh_arguments
+    from sensorimotor_services.common import (
+        add_zenoh_arguments,
+        non_negative_float,
+        non_negative_int,
+        positive_float,
+    )
 
     parser.add_argument("--json", metavar="FILE", help="write the results as JSON")
     parser.add_argument("--plot", metavar="FILE",
@@ -392,15 +406,16 @@ def add_arguments(parser) -> None:
                         choices=("puma-position", "puma-ik"),
                         help="PSOM for the PUMA: 3-D positioning (default) or the 6-axis one "
                         "given the position only")
-    parser.add_argument("--constraint", default="joint_variance=0:0.01", metavar="C",
+    parser.add_argument("--constraint", type=constraint_option,
+                        default="joint_variance=0:0.01", metavar="C",
                         help="soft constraint of the redundant arm, NAME=VALUE:WEIGHT "
                         "(default joint_variance=0:0.01, the paper's; e.g. "
                         "distal_from_vertical=0:0.01 points the last link down)")
-    parser.add_argument("--clearance", type=float, default=0.10, metavar="M",
+    parser.add_argument("--clearance", type=non_negative_float, default=0.10, metavar="M",
                         help="reach this far above each object (default 0.10 m)")
-    parser.add_argument("--max-objects", type=int, default=0, metavar="N",
+    parser.add_argument("--max-objects", type=non_negative_int, default=0, metavar="N",
                         help="reach at most N objects per arm (default all)")
-    parser.add_argument("--timeout", type=float, default=180.0, metavar="S",
+    parser.add_argument("--timeout", type=positive_float, default=180.0, metavar="S",
                         help="wait at most this long for a fresh vision frame (default 180 s, "
                         "room for a first start that trains the classifier)")
     parser.add_argument("--start", action="store_true",
@@ -419,7 +434,7 @@ def main(args) -> int:
 
     options = ReachOptions(arms=tuple(a.strip() for a in args.arms.split(",") if a.strip()),
                            puma_model=args.puma_model,
-                           constraint=Constraint.parse(args.constraint),
+                           constraint=args.constraint,
                            clearance=args.clearance, max_objects=args.max_objects,
                            timeout=args.timeout, snapshots=bool(args.plot))
     if args.start:

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from sensorimotor.service.config import ZenohSettings
+from sensorimotor_services.common import positive_int
 
 DESCRIPTION = "the PSOM associative-memory server (completions, model uploads)"
 
@@ -18,8 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "$SENSORIMOTOR_PSOM_MODELS_DIR or ~/.local/share/sensorimotor/models)")
     parser.add_argument("--no-builtins", action="store_true",
                         help="do not serve the built-in models")
-    parser.add_argument("--workers", type=int, help="threads for single queries (default 4)")
-    parser.add_argument("--batch-processes", type=int,
+    parser.add_argument("--workers", type=positive_int, metavar="N",
+                        help="threads for single queries (default 4)")
+    parser.add_argument("--batch-processes", type=positive_int, metavar="N",
                         help="processes for batches (default 1)")
 
 
@@ -33,13 +35,17 @@ def up_argv(args: argparse.Namespace) -> list[str]:
 
 
 def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
-    from sensorimotor.psom import compile_search
-    from sensorimotor_services.psom_server.server import PsomServer
-    from sensorimotor_services.psom_server.settings import load_settings
+    # the settings first, so that a wrong one is refused before numba compiles anything
+    from sensorimotor_services.psom_server.settings import ModelLimits, load_settings
 
     settings = load_settings(models_dir=args.models_dir, workers=args.workers,
                              batch_processes=args.batch_processes,
                              builtins=False if args.no_builtins else None)
+    ModelLimits()  # the server reads them from the environment too: refuse wrong ones now
+    settings.resolved_models_dir().mkdir(parents=True, exist_ok=True)  # or say why it cannot
+    from sensorimotor.psom import compile_search
+    from sensorimotor_services.psom_server.server import PsomServer
+
     started = time.monotonic()
     compile_search()  # before liveliness: no query waits for numba (cached after a first run)
     if time.monotonic() - started > 2.0:

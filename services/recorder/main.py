@@ -10,6 +10,8 @@ import threading
 from pathlib import Path
 
 from sensorimotor.service.config import ZenohSettings
+from sensorimotor.service.errors import ConfigError
+from sensorimotor_services.common import non_negative_int, positive_float
 from sensorimotor_services.recorder.service import Recorder, RecorderSettings
 
 DESCRIPTION = "the recorder: every message and exchange of the namespace into an MCAP file"
@@ -17,46 +19,64 @@ DESCRIPTION = "the recorder: every message and exchange of the namespace into an
 
 def add_recorder_options(parser) -> None:
     """The recorder's own options (``record``, ``serve recorder`` and ``up --record``)."""
-    parser.add_argument("--flush-interval", type=float, default=0.5, metavar="S",
+    parser.add_argument("--flush-interval", type=positive_float, default=0.5, metavar="S",
                         help="longest time a message stays in memory (default 0.5 s: with the "
                         "queue and scheduling delays of a busy machine a kill then loses at "
                         "most the last second)")
-    parser.add_argument("--rotate-size", type=float, metavar="MB",
+    parser.add_argument("--rotate-size", type=positive_float, metavar="MB",
                         help="start a new part FILE_NNNN.mcap at this size")
-    parser.add_argument("--rotate-duration", type=float, metavar="S",
+    parser.add_argument("--rotate-duration", type=positive_float, metavar="S",
                         help="start a new part after this many seconds")
     parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                         help="chunk compression (default zstd)")
-    parser.add_argument("--nice", type=int, default=10, metavar="N",
+    parser.add_argument("--nice", type=non_negative_int, default=10, metavar="N",
                         help="lower the recorder's CPU priority by N (default 10), so that on "
                         "a busy machine it yields to the exchanges it records (it queues "
                         "and drops nothing meanwhile); 0 keeps it equal")
 
 
+def json_object(text: str) -> dict:
+    """argparse ``type``: a JSON object (the error says where the JSON is wrong)."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({exc}): {text!r}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object {{...}}, got {text!r}")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", metavar="FILE", type=Path, help="the MCAP file to write")
-    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
-    parser.add_argument("--system-config", metavar="JSON", default="{}",
-                        help="configuration of the whole system, kept in the file's metadata")
+    parser.add_argument("--duration", type=positive_float, metavar="S",
+                        help="stop after S seconds")
+    parser.add_argument("--system-config", metavar="JSON", type=json_object, default="{}",
+                        help="configuration of the whole system (a JSON object), kept in the "
+                        "file's metadata")
     add_recorder_options(parser)
 
 
 def add_up_arguments(parser) -> None:
     parser.add_argument("--record", metavar="FILE", type=Path,
-                        help="also start the recorder, writing everything to FILE (MCAP)")
-    parser.add_argument("--record-rotate-size", type=float, metavar="MB", dest="rotate_size",
+                        help="also start the recorder (added to --services too), writing "
+                        "everything to FILE (MCAP)")
+    parser.add_argument("--record-rotate-size", type=positive_float, metavar="MB",
+                        dest="rotate_size",
                         help="with --record: start a new part FILE_NNNN.mcap at this size")
-    parser.add_argument("--record-rotate-duration", type=float, metavar="S",
+    parser.add_argument("--record-rotate-duration", type=positive_float, metavar="S",
                         dest="rotate_duration",
                         help="with --record: start a new part after this many seconds")
 
 
 def in_up(args: argparse.Namespace) -> bool:
-    """``up`` starts the recorder only with ``--record``."""
+    """``up`` starts the recorder only with ``--record`` (which also adds it to ``--services``)."""
     return getattr(args, "record", None) is not None
 
 
 def up_argv(args: argparse.Namespace) -> list[str]:
+    if args.record is None:
+        raise ConfigError("the recorder needs --record FILE, the MCAP file to write "
+                          "(e.g. --record run.mcap)")
     system = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()
               if k != "func" and isinstance(v, str | int | float | bool | Path | type(None))}
     argv = [str(args.record), "--system-config", json.dumps(system)]
@@ -73,7 +93,7 @@ def settings_from(args: argparse.Namespace) -> RecorderSettings:
         path=Path(args.file), flush_interval=args.flush_interval,
         rotate_bytes=int(args.rotate_size * 1e6) if args.rotate_size else None,
         rotate_seconds=args.rotate_duration, compression=args.compression,
-        system=json.loads(getattr(args, "system_config", "{}") or "{}"))
+        system=getattr(args, "system_config", None) or {})
 
 
 def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:

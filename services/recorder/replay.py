@@ -39,6 +39,8 @@ from sensorimotor_services.recorder.topics import INPUT_TOPICS
 
 JSON = zenoh.Encoding.APPLICATION_JSON
 REPLAY_PARAMETER = "origin=replay"
+ZENOH_TIMEOUT = {"error": "Timeout"}
+"""What a query that ran into its timeout gets: Zenoh's own error reply (not a service's)."""
 
 
 @dataclass(frozen=True)
@@ -144,6 +146,7 @@ class _Runner:
         payload = (None if request is None else
                    request.encode() if isinstance(request, str) else _dumps(request))
         selector = self.key(d["key"]) + (f"?{d['parameters']}" if d.get("parameters") else "")
+        started = time.monotonic()
         replies = self.session.get(selector, payload=payload, encoding=JSON,
                                    timeout=self.options.timeout)
         got: dict[str, Any] | None = None
@@ -152,13 +155,23 @@ class _Runner:
                 ok = reply.ok
                 raw = ok.payload.to_bytes() if ok is not None else reply.err.payload.to_bytes()
                 got = {"reply" if ok is not None else "error": _loads(raw)}
-        if got is None:
-            return Outcome(step.label, "zenoh", "error", detail=(
-                f"nobody answered {selector} within {self.options.timeout:g} s: is the "
-                f"{d.get('service', '')} service running in namespace {self.namespace}?"),
+        if got is None or got == ZENOH_TIMEOUT:
+            return Outcome(step.label, "zenoh", "error", detail=self._no_reply(
+                selector, d.get("service", ""), got is None, time.monotonic() - started),
                 log_time=step.message.log_time)
         recorded = {"reply": d["reply"]} if "reply" in d else {"error": d.get("error")}
         return self._outcome(step, recorded, got)
+
+    def _no_reply(self, selector: str, service: str, ended: bool, waited: float) -> str:
+        """Why a query got no answer: it ended without any reply (Zenoh ends a query that
+        no queryable matches early, not at its timeout), or it ran into the timeout."""
+        timeout = self.options.timeout
+        if ended:
+            return (f"the query {selector} ended after {waited:.1f} s without a reply, "
+                    f"before the {timeout:g} s timeout: no queryable answers it; is the "
+                    f"{service} service running in namespace {self.namespace}?")
+        return (f"no reply to {selector} within the {timeout:g} s timeout: the {service} "
+                "service answers too slowly or is stuck (--timeout S waits longer)")
 
     def _http(self, step: Step) -> Outcome:
         d = step.document

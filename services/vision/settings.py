@@ -5,9 +5,7 @@ The camera geometry it trains for defaults to the arm simulator's table camera.
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from pydantic import Field
+from pydantic import DirectoryPath, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 TRAINING_CODE = ("sensorimotor.vision.tabletop", "sensorimotor.vision.pipeline",
@@ -26,10 +24,11 @@ class VisionSettings(BaseSettings):
 
     cameras: str = Field("table", description="comma-separated cameras to watch, or * for all")
     table_height: float = Field(0.625, description="z of the table plane (m)")
-    model_dir: Path | None = Field(None, description="load a trained tabletop vision from here "
-                                   "(default: the cache, else train and cache)")
+    model_dir: DirectoryPath | None = Field(None, description="load a trained tabletop vision "
+                                            "from this existing folder (default: the cache, "
+                                            "else train and cache)")
     train_views_per_class: int = Field(20, ge=2, le=500, description="training views per class")
-    seed: int = Field(0, description="seed of the training layouts")
+    seed: int = Field(0, ge=0, description="seed of the training layouts")
     camera_width: int = Field(160, ge=16, le=1024)
     camera_height: int = Field(120, ge=16, le=1024)
     camera_fov_deg: float = Field(45.0, gt=1, lt=170)

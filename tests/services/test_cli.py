@@ -34,3 +34,186 @@ def test_any_other_missing_module_is_a_bug_and_is_not_hidden(monkeypatch):
 def test_no_command_prints_the_help(capsys):
     assert cli.main([]) == 2
     assert "reproduce" in capsys.readouterr().out
+
+
+# -- wrong options: argparse errors naming the option, before anything runs ----------------
+
+@pytest.mark.parametrize(("argv", "option"), [
+    (["up", "--hand-rate", "-2"], "--hand-rate"),
+    (["up", "--record", "r.mcap", "--record-rotate-size", "0"], "--record-rotate-size"),
+    (["serve", "arm-sim", "--camera-rate", "-1"], "--camera-rate"),
+    (["serve", "arm-sim", "--max-speed", "0"], "--max-speed"),
+    (["serve", "arm-sim", "--scene-seed", "-5"], "--scene-seed"),
+    (["serve", "arm-sim", "--state-rate", "nan"], "--state-rate"),
+    (["serve", "vision", "--train-views", "0"], "--train-views"),
+    (["serve", "attention", "--train-images", "-1"], "--train-images"),
+    (["serve", "psom", "--workers", "0"], "--workers"),
+    (["serve", "psom", "--batch-processes", "-1"], "--batch-processes"),
+    (["serve", "psom", "--workers", "many"], "--workers"),
+    (["record", "F", "--system-config", "{bad"], "--system-config"),
+    (["record", "F", "--system-config", "[1]"], "--system-config"),
+    (["record", "F", "--duration", "-1"], "--duration"),
+    (["record", "F", "--rotate-size", "0"], "--rotate-size"),
+    (["serve", "recorder", "F", "--duration", "0"], "--duration"),
+    (["demo", "reach", "--clearance", "-5"], "--clearance"),
+    (["demo", "completion", "--targets", "0"], "--targets"),
+    (["demo", "completion", "--targets", "-3"], "--targets"),
+    (["replay", "F", "--timeout", "0"], "--timeout"),
+    (["up", "--port", "99999"], "--port"),
+    (["serve", "gateway", "--port", "0"], "--port"),
+])
+def test_a_wrong_number_is_refused_naming_the_option(argv, option, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(argv)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert f"error: argument {option}: expected " in err or f"argument {option}: not valid" in err
+    assert "Traceback" not in err
+
+
+def test_a_wrong_constraint_is_refused_with_its_format(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["demo", "reach", "--constraint", "garbage"])
+    assert exit_.value.code == 2
+    assert ("argument --constraint: a constraint is NAME=VALUE:WEIGHT"
+            in capsys.readouterr().err)
+
+
+def test_the_number_types_give_back_the_value():
+    from sensorimotor_services.common import (
+        non_negative_float,
+        non_negative_int,
+        positive_float,
+        positive_int,
+    )
+
+    assert (positive_int("3"), non_negative_int("0")) == (3, 0)
+    assert (positive_float("0.5"), non_negative_float("0")) == (0.5, 0.0)
+
+
+# -- wrong settings (options within range checks of the settings, or the environment) ------
+
+@pytest.mark.parametrize(("argv", "env", "expected"), [
+    (["serve", "psom"], {"SENSORIMOTOR_PSOM_WORKERS": "abc"},
+     "invalid setting workers (from its option or SENSORIMOTOR_PSOM_WORKERS): Input should "
+     "be a valid integer"),
+    (["serve", "psom"], {"SENSORIMOTOR_PSOM_MAX_NODES": "1"},
+     "invalid setting max_nodes (from its option or SENSORIMOTOR_PSOM_MAX_NODES)"),
+    (["serve", "vision", "--train-views", "1"], {},
+     "invalid setting train_views_per_class"),
+    (["serve", "vision", "--model-dir", "/nonexistent"], {},
+     "invalid setting model_dir (from its option or SENSORIMOTOR_VISION_MODEL_DIR): Path does "
+     "not point to a directory; got '/nonexistent'"),
+    (["serve", "attention", "--model-dir", "/nonexistent"], {},
+     "invalid setting model_dir (from its option or SENSORIMOTOR_ATTENTION_MODEL_DIR)"),
+    (["serve", "gateway"], {"SENSORIMOTOR_GATEWAY_PORT": "abc"},
+     "invalid setting port (from its option or SENSORIMOTOR_GATEWAY_PORT): Input should be a "
+     "valid integer"),
+    (["serve", "attention", "--cameras", " , "], {},
+     "invalid setting cameras (from its option or SENSORIMOTOR_ATTENTION_CAMERAS): name at "
+     "least one hand camera"),
+])
+def test_a_wrong_setting_is_one_line_naming_it(argv, env, expected, monkeypatch, capsys):
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"sensorimotor: error: {expected}" in err
+    assert "Traceback" not in err
+
+
+def test_a_validation_error_that_is_not_about_settings_is_a_bug_and_is_not_hidden(monkeypatch):
+    from pydantic import BaseModel, ValidationError
+
+    class Reply(BaseModel):
+        x: int
+
+    def run(seed: int, progress: bool) -> dict:
+        return Reply(x="not a number").model_dump()
+
+    monkeypatch.setattr(experiments, "load", lambda name: types.SimpleNamespace(run=run))
+    with pytest.raises(ValidationError):
+        cli.main(["reproduce", "hand-posture", "--no-progress"])
+
+
+# -- paths the user gave ------------------------------------------------------------------
+
+def _recording(path):
+    from sensorimotor.recording import RecordingWriter
+
+    with RecordingWriter(path) as writer:
+        writer.write_json("ns/topic", {"a": 1}, log_time=1)
+    return path
+
+
+def test_an_unusable_output_path_is_one_line(tmp_path, capsys):
+    source = _recording(tmp_path / "source.mcap")
+    output = tmp_path / "missing" / "x.mcap"
+    assert cli.main(["recordings", "recover", str(source), "-o", str(output)]) == 2
+    err = capsys.readouterr().err
+    assert f"sensorimotor: error: cannot use {output}: No such file or directory" in err
+
+
+def test_a_models_dir_that_cannot_be_a_folder_is_one_line(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    models = tmp_path / "file" / "models"
+    assert cli.main(["serve", "psom", "--models-dir", str(models)]) == 2
+    assert f"sensorimotor: error: cannot use {models}: Not a directory" in capsys.readouterr().err
+
+
+def test_an_os_error_on_a_path_nobody_gave_is_a_bug_and_is_not_hidden(monkeypatch):
+    def run(seed: int, progress: bool) -> dict:
+        raise FileNotFoundError(2, "No such file or directory", "/elsewhere/data.npz")
+
+    monkeypatch.setattr(experiments, "load", lambda name: types.SimpleNamespace(run=run))
+    with pytest.raises(FileNotFoundError):
+        cli.main(["reproduce", "hand-posture", "--no-progress"])
+
+
+@pytest.mark.parametrize("argv", [["recordings", "info"], ["recordings", "recover"],
+                                  ["replay"]])
+def test_an_empty_file_is_not_a_recording(argv, tmp_path, capsys):
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    assert cli.main([*argv, str(empty)]) == 2
+    assert (f"sensorimotor: error: {empty} is not an MCAP recording (the file is empty)"
+            in capsys.readouterr().err)
+
+
+# -- up: which services, and its help --------------------------------------------------
+
+def _up_args(*argv: str):
+    return cli.build_parser().parse_args(["up", *argv])
+
+
+def test_up_record_adds_the_recorder_to_the_chosen_services():
+    from sensorimotor_services.cli import up
+
+    assert up._chosen(_up_args("--services", "psom,gateway", "--record", "r.mcap")) == [
+        "psom", "gateway", "recorder"]
+    assert up._chosen(_up_args("--services", "psom,gateway")) == ["psom", "gateway"]
+    assert "recorder" in up._chosen(_up_args("--record", "r.mcap"))
+    assert "recorder" not in up._chosen(_up_args())
+
+
+def test_up_refuses_the_recorder_without_a_file_before_starting_anything(monkeypatch, capsys):
+    from sensorimotor_services.cli import up
+
+    def spawn(argv):
+        raise AssertionError(f"started {argv}")
+
+    monkeypatch.setattr(up, "_spawn", spawn)
+    assert cli.main(["up", "--services", "psom,recorder"]) == 2
+    assert "sensorimotor: error: the recorder needs --record FILE" in capsys.readouterr().err
+
+
+def test_up_help_says_what_starts(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["up", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: psom,gateway,arm-sim,vision,attention); --record adds the recorder" in text
+    assert "the recorder too with --record" in text
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    help_line = " ".join(capsys.readouterr().out.split())
+    assert "up start the whole system here (a Zenoh router and every service" in help_line

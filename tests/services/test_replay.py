@@ -284,3 +284,46 @@ def test_plan_pairs_gateway_queries_by_request_id_even_when_times_overlap(tmp_pa
                                          "request=b"] + " "
     assert "for exchange #1 " in reasons["exchange #4 Zenoh ns/psom/m/complete?origin=gateway;"
                                          "request=a"] + " "
+
+
+def test_a_query_nothing_serves_is_said_to_have_ended_early_not_timed_out(tmp_path):
+    def exchange(start, end):
+        return {"service": "psom", "operation": "complete", "key": "ns/psom/m/complete",
+                "parameters": "", "model": "m", "request": {"x": [1, None]}, "reply": {},
+                "request_time": time_msg(start), "reply_time": time_msg(end),
+                "latency_ms": (end - start) / 1e6}
+
+    path = tmp_path / "lonely.mcap"
+    with RecordingWriter(path, metadata={"configuration": {"namespace": "ns"}}) as w:
+        w.write_json("ns/exchange/psom/complete", exchange(10, 20), log_time=20)
+    alone = ZenohSettings(mode="peer", connect=(), namespace="nobody-here")
+    with open_session(alone) as session:
+        report = replay(open_recording(path), session, namespace="nobody-here",
+                        options=ReplayOptions(timeout=30, via="zenoh"))
+    [outcome] = report.outcomes
+    assert outcome.status == "error"
+    assert "the query nobody-here/psom/m/complete ended after" in outcome.detail
+    assert "without a reply, before the 30 s timeout: no queryable answers it" in outcome.detail
+    assert "within" not in outcome.detail
+
+
+def test_a_query_left_unanswered_is_said_to_have_timed_out(tmp_path):
+    path = tmp_path / "held.mcap"
+    with RecordingWriter(path, metadata={"configuration": {"namespace": "ns"}}) as w:
+        w.write_json("ns/exchange/psom/complete", {
+            "service": "psom", "operation": "complete", "key": "ns/psom/m/complete",
+            "parameters": "", "model": "m", "request": {"x": [1]}, "reply": {},
+            "request_time": time_msg(10), "reply_time": time_msg(20), "latency_ms": 0},
+            log_time=20)
+    held = []  # queries kept open without a reply, until the timeout ends them
+    alone = ZenohSettings(mode="peer", connect=(), namespace="holder")
+    with open_session(alone) as session:
+        queryable = session.declare_queryable("holder/psom/m/complete", held.append)
+        report = replay(open_recording(path), session, namespace="holder",
+                        options=ReplayOptions(timeout=1, via="zenoh"))
+        queryable.undeclare()
+        held.clear()
+    [outcome] = report.outcomes
+    assert held == [] and outcome.status == "error"
+    assert "no reply to holder/psom/m/complete within the 1 s timeout" in outcome.detail
+    assert "ended" not in outcome.detail
