@@ -70,5 +70,12 @@ def create_app(settings: GatewaySettings, zenoh_settings: ZenohSettings, *,
     for sensor_routes in (arms, vision, attention):
         app.include_router(sensor_routes.router, dependencies=protected)
     app.add_middleware(GatewayMiddleware, settings=settings,
-                       link_of=lambda scope: link if link.session is not None else None)
+                       link_of=lambda scope: link if link.session is not None else None,
+                       open_paths=open_paths(app))
     return app
+
+
+def open_paths(app: FastAPI) -> tuple[str, ...]:
+    """The paths served without the token: the health check and the docs."""
+    docs = (app.openapi_url, app.docs_url, app.swagger_ui_oauth2_redirect_url, app.redoc_url)
+    return (*(route.path for route in health.router.routes), *(p for p in docs if p))

@@ -15,15 +15,9 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from sensorimotor.service.errors import NotFoundError, ServiceError
 from sensorimotor.service.keys import NAME_PATTERN, is_valid_name
+from sensorimotor_services.gateway.guards import unauthorized
 from sensorimotor_services.gateway.link import ZenohLink
 from sensorimotor_services.gateway.settings import GatewaySettings
-
-
-class UnauthorizedError(ServiceError):
-    """The bearer token is missing or wrong."""
-
-    code = "unauthorized"
-    status = 401
 
 
 class InvalidNameError(ServiceError):
@@ -48,14 +42,18 @@ _bearer = HTTPBearer(auto_error=False, description="the API token (SENSORIMOTOR_
 
 async def require_token(settings: SettingsDep, credentials: Annotated[
         HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> None:
-    """Check the bearer token when the gateway has one (always, off loopback)."""
+    """Check the bearer token when the gateway has one (always, off loopback).
+
+    The middleware's :class:`~.guards.TokenGuard` has refused a wrong token already, before
+    the body was read; this declares the bearer scheme in the OpenAPI document (the docs'
+    "Authorize" button) and checks again.
+    """
     if settings.api_token is None:
         return
     expected = settings.api_token.get_secret_value().encode()
     given = credentials.credentials.encode() if credentials is not None else b""
     if credentials is None or not hmac.compare_digest(given, expected):
-        raise UnauthorizedError("send the API token as 'Authorization: Bearer <token>'",
-                                where="Authorization")
+        raise unauthorized()
 
 
 _NAME_DOC = "model name: 1-64 letters, digits, '_', '.' or '-'"

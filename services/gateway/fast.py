@@ -7,18 +7,18 @@ link, bearer token, body), then route matching across the six routers. This path
 the same checks directly and costs ~40 us.
 
 It answers only requests that the FastAPI route would answer with a Zenoh query: the
-exact path, a JSON content type, a valid model name, the right token (when one is set),
-and a body that parses (``json.loads``, as FastAPI does) and validates against the very
-pydantic type the route declares (:data:`~.models.CompletionQuery`, strict). Anything
-else (a bad body, a missing token, a trailing slash, another route) goes on to FastAPI,
-which answers it as before, so every error, 401, 404, 413 and 422 keeps the body it had.
+exact path, a JSON content type, a valid model name, and a body that parses
+(``json.loads``, as FastAPI does) and validates against the very pydantic type the route
+declares (:data:`~.models.CompletionQuery`, strict). The token was checked before, by the
+middleware (:class:`~.guards.TokenGuard`): a request without it never gets here. Anything
+else (a bad body, another content type, a trailing slash, another route) goes on to
+FastAPI, which answers it as before, so every error, 404, 415 and 422 keeps its body.
 After the query the replies are those of the route: the service's JSON with 200, or the
 ``error`` message of a :class:`ServiceError` (503, 504, 404 for an unknown model, ...).
 """
 
 from __future__ import annotations
 
-import hmac
 import json
 import re
 from collections.abc import Callable
@@ -41,8 +41,6 @@ class CompletionFastPath:
 
     def __init__(self, settings: GatewaySettings) -> None:
         self.settings = settings
-        token = settings.api_token.get_secret_value() if settings.api_token else None
-        self._token = None if token is None else token.encode()
         self.served = 0
         """Requests answered here (tests check that the path is taken)."""
 
@@ -53,23 +51,11 @@ class CompletionFastPath:
         match = _COMPLETE_PATH.match(scope["path"])
         if match is None or not is_valid_name(match.group(1)):
             return None
-        content_type = authorization = None
-        for name, value in scope.get("headers", ()):
-            if name == b"content-type" and content_type is None:
-                content_type = value
-            elif name == b"authorization" and authorization is None:
-                authorization = value
+        content_type = next((v for k, v in scope.get("headers", ()) if k == b"content-type"),
+                            None)
         if content_type is None or content_type.split(b";")[0].strip().lower() != _JSON:
             return None
-        if self._token is not None and not self._token_ok(authorization):
-            return None
         return match.group(1)
-
-    def _token_ok(self, authorization: bytes | None) -> bool:
-        if not authorization:
-            return False
-        scheme, _, given = authorization.partition(b" ")
-        return scheme.lower() == b"bearer" and hmac.compare_digest(given.strip(), self._token)
 
     @staticmethod
     def valid(body: bytes) -> bool:

@@ -18,8 +18,11 @@ from sensorimotor.service.errors import (
     ServiceError,
 )
 from sensorimotor.service.messages import format_path
+from sensorimotor_services.gateway.models import FORM_ERROR
 
 log = logging.getLogger("sensorimotor.service.gateway")
+_NO_INPUT = ("missing", "extra_forbidden", FORM_ERROR)
+"""Error types whose message is clear without the input (``got ...``)."""
 
 
 def error_response(error: ServiceError, headers: dict[str, str] | None = None) -> Response:
@@ -51,7 +54,7 @@ def _message(error: dict) -> str:
     if error.get("type") == "json_invalid":
         return f"the body is not valid JSON ({error.get('ctx', {}).get('error', 'parse error')})"
     message = str(error.get("msg", "invalid value"))
-    if error.get("type") not in ("missing", "extra_forbidden") and "input" in error:
+    if error.get("type") not in _NO_INPUT and "input" in error:
         given = repr(error["input"])
         message += f", got {given if len(given) <= 60 else given[:57] + '...'}"
     return message

@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterator
 import uvicorn
 
 from sensorimotor.service.config import ZenohSettings
-from sensorimotor.service.errors import ConfigError
+from sensorimotor_services.common import tcp_port
 
 DESCRIPTION = "the HTTP gateway (FastAPI): completions and models over HTTP"
 DEFAULT_PORT = 8000
@@ -20,11 +20,11 @@ DEFAULT_PORT = 8000
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", help="address to bind (default 127.0.0.1; any other needs "
                         "SENSORIMOTOR_API_TOKEN)")
-    parser.add_argument("--port", type=int, help=f"port (default {DEFAULT_PORT})")
+    parser.add_argument("--port", type=tcp_port, help=f"port (default {DEFAULT_PORT})")
 
 
 def add_up_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--port", type=int, default=DEFAULT_PORT,
+    parser.add_argument("--port", type=tcp_port, default=DEFAULT_PORT,
                         help=f"the gateway's HTTP port (default {DEFAULT_PORT})")
     parser.add_argument("--host", default="127.0.0.1", help="the gateway's address")
 
@@ -68,15 +68,12 @@ class _Server(uvicorn.Server):
 
 def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
     # imported here so that 'sensorimotor --help' and other commands do not load FastAPI
-    from pydantic import ValidationError
-
     from sensorimotor_services.gateway.app import create_app
     from sensorimotor_services.gateway.settings import load_settings
 
-    try:
-        settings = load_settings(host=args.host, port=args.port)
-    except ValidationError as exc:
-        raise ConfigError("; ".join(e["msg"] for e in exc.errors())) from None
+    # a wrong setting (SENSORIMOTOR_GATEWAY_*, the token) ends the command in one line that
+    # names it: sensorimotor_services.cli.user_errors
+    settings = load_settings(host=args.host, port=args.port)
     app = create_app(settings, zenoh_settings, announce=False)
     # loop "auto" takes uvloop (a dependency for this): measured 0.54 -> 0.48 ms of gateway
     # CPU per HTTP completion; the HTTP parser is httptools (also a dependency)
@@ -86,3 +83,4 @@ def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
     server = _Server(config, app.state.link.announce)
     server.run()
     return 0 if server.started else 1
+

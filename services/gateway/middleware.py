@@ -1,8 +1,10 @@
-"""The gateway's one ASGI middleware: body limits (413) and the record of each HTTP exchange.
+"""The gateway's one ASGI middleware: the token (401), body limits (413), the exchange record.
 
-uvicorn has no body-size limit of its own, so the body is read here, up to the
-limit of its route (model uploads and batches may be larger than the rest), and
-handed to the application; a larger one gets 413 without being read to the end.
+A request without the right token (when the gateway has one) gets 401 before its body
+is read (:class:`~.guards.TokenGuard`). uvicorn has no body-size limit of its own, so
+the body is read here, up to the limit of its route (model uploads and batches may be
+larger than the rest), and handed to the application; a larger one gets 413 without
+being read to the end.
 When someone subscribes to the gateway's exchange key, each request and response
 (method, path, status, bodies, latency, request id) is published once the response is
 sent. Each request gets an id that its Zenoh queries carry (see :mod:`.link`).
@@ -16,8 +18,9 @@ from collections.abc import Awaitable, Callable
 from typing import Any
 
 from sensorimotor.service import messages
-from sensorimotor.service.errors import PayloadTooLargeError
+from sensorimotor.service.errors import PayloadTooLargeError, ServiceError
 from sensorimotor_services.gateway.fast import CompletionFastPath
+from sensorimotor_services.gateway.guards import TokenGuard
 from sensorimotor_services.gateway.link import current_request, new_request_id
 from sensorimotor_services.gateway.settings import GatewaySettings
 
@@ -36,13 +39,16 @@ def body_limit(settings: GatewaySettings, method: str, path: str) -> int:
 
 
 class GatewayMiddleware:
-    """Reads the body within its limit, runs the app, records the exchange."""
+    """Checks the token, reads the body within its limit, runs the app, records the exchange."""
 
     def __init__(self, app: ASGIApp, settings: GatewaySettings,
-                 link_of: Callable[[dict], Any]) -> None:
+                 link_of: Callable[[dict], Any], open_paths: tuple[str, ...] = ()) -> None:
+        """``open_paths`` are served without the token (the health check, the docs)."""
         self.app = app
         self.settings = settings
         self.link_of = link_of
+        token = settings.api_token.get_secret_value() if settings.api_token else None
+        self.guard = TokenGuard(token, open_paths)
         self.fast = CompletionFastPath(settings)
 
     async def __call__(self, scope: dict, receive: Callable, send: Callable) -> None:
@@ -50,7 +56,6 @@ class GatewayMiddleware:
             await self.app(scope, receive, send)
             return
         started = time.time_ns()
-        limit = body_limit(self.settings, scope["method"], scope["path"])
         link = self.link_of(scope)
         recording = link is not None and self.settings.record_http and link.recording()
         status = 500
@@ -65,20 +70,7 @@ class GatewayMiddleware:
             await send(message)
 
         request_id = new_request_id()
-        fast_model = self.fast.model_of(scope) if link is not None else None
-        body = await _read_body(scope, receive, limit)
-        if body is None:
-            await _too_large(send_and_keep, limit)
-            body = b""
-        else:
-            token = current_request.set(request_id)
-            try:
-                if fast_model is not None and self.fast.valid(body):
-                    await self.fast.answer(link, fast_model, body, send_and_keep)
-                else:
-                    await self.app(scope, _replay(body, receive), send_and_keep)
-            finally:
-                current_request.reset(token)
+        body = await self._answer(scope, receive, send_and_keep, link, request_id)
         if recording:
             replied = time.time_ns()
             link.record({
@@ -87,6 +79,30 @@ class GatewayMiddleware:
                 "request_time": messages.stamp(started), "reply_time": messages.stamp(replied),
                 "latency_ms": (replied - started) / 1e6, "request_id": request_id,
             }, body, bytes(reply))
+
+    async def _answer(self, scope: dict, receive: Callable, send: Callable, link: Any,
+                      request_id: str) -> bytes:
+        """Answer the request: 401 before reading the body, 413, or on the fast path or
+        through the application; return the body read (empty when refused)."""
+        refusal = self.guard.refusal(scope)
+        if refusal is not None:
+            await _send_error(send, refusal, [(b"www-authenticate", b"Bearer")])
+            return b""
+        limit = body_limit(self.settings, scope["method"], scope["path"])
+        fast_model = self.fast.model_of(scope) if link is not None else None
+        body = await _read_body(scope, receive, limit)
+        if body is None:
+            await _too_large(send, limit)
+            return b""
+        token = current_request.set(request_id)
+        try:
+            if fast_model is not None and self.fast.valid(body):
+                await self.fast.answer(link, fast_model, body, send)
+            else:
+                await self.app(scope, _replay(body, receive), send)
+        finally:
+            current_request.reset(token)
+        return body
 
 
 async def _read_body(scope: dict, receive: Callable, limit: int) -> bytes | None:
@@ -130,8 +146,14 @@ def _replay(body: bytes, receive: Callable) -> Callable:
 async def _too_large(send: Callable, limit: int) -> None:
     error = PayloadTooLargeError(f"the body is larger than this route's limit of {limit} bytes; "
                                  "send less (e.g. split a batch) or raise the limit")
+    await _send_error(send, error, [(b"connection", b"close")])
+
+
+async def _send_error(send: Callable, error: ServiceError,
+                      headers: list[tuple[bytes, bytes]]) -> None:
+    """Answer with ``error``'s body (schema ``error``), as the exception handlers do."""
     payload = messages.dumps(error.to_body())
     await send({"type": "http.response.start", "status": error.status, "headers": [
         (b"content-type", b"application/json"), (b"content-length", str(len(payload)).encode()),
-        (b"connection", b"close")]})
+        *headers]})
     await send({"type": "http.response.body", "body": payload})

@@ -19,6 +19,7 @@ from pydantic import (
     Strict,
     Tag,
 )
+from pydantic_core import PydanticCustomError
 
 MAX_BATCH = 10_000
 
@@ -34,10 +35,25 @@ def _integer(value: Any) -> Any:
 
 
 Integer = Annotated[int, BeforeValidator(_integer), Strict()]
+"""An integer without bounds; for bounds use :func:`integer`."""
+
+
+def integer(**field: Any) -> Any:
+    """:data:`Integer` with bounds and ``Field`` options: ``integer(ge=1, le=64)``.
+
+    The bounds come before the coercion so that they belong to the int schema itself and
+    show in the JSON Schema as ``minimum``/``maximum``: after it (as in
+    ``Annotated[Integer, Field(ge=1)]``) they are checked alike but appear as the
+    non-standard ``ge``/``le``, which /docs and generated clients ignore.
+    """
+    return Annotated[int, Strict(), Field(**field), BeforeValidator(_integer)]
+
+
 Bool = Annotated[bool, Strict()]
 Text = Annotated[str, Strict()]
-NStarts = Annotated[Integer, Field(ge=1, le=64, description="start from the n best grid nodes "
-                                   "and keep the best answer")]
+NStarts = integer(ge=1, le=64, description="start from the n best grid nodes and keep the "
+                  "best answer")
+NodesPerAxis = integer(ge=2)
 
 
 class _Message(BaseModel):
@@ -71,9 +87,25 @@ def _form(value: Any) -> str:
     return "named" if isinstance(value, dict) and "given" in value else "positional"
 
 
+FORM_ERROR = "query_form"
+"""The error type of a query with both forms' fields or neither (its message says it all)."""
+
+
+def _one_form(value: Any) -> Any:
+    """Refuse a query that has both ``x`` and ``given``, or neither, naming both forms
+    (the discriminator alone would say "x: Extra inputs are not permitted" for the one,
+    "x: Field required" for the other)."""
+    if isinstance(value, dict) and ("x" in value) == ("given" in value):
+        raise PydanticCustomError(FORM_ERROR, (
+            "give either x (with c) or given (with weights), not both" if "x" in value else
+            "give x (the D components, null where missing; optional weights c) or given "
+            "(values by dimension name; optional weights)"))
+    return value
+
+
 CompletionQuery = Annotated[
     Annotated[PositionalQuery, Tag("positional")] | Annotated[NamedQuery, Tag("named")],
-    Discriminator(_form),
+    Discriminator(_form), BeforeValidator(_one_form),
 ]
 
 
@@ -121,7 +153,7 @@ class ModelInfo(_Message):
     name: Text
     intrinsic_dim: Integer = Field(ge=1, description="d, the manifold's dimension")
     embedding_dim: Integer = Field(ge=1, description="D, the length of a completed vector")
-    grid_shape: list[Annotated[Integer, Field(ge=2)]]
+    grid_shape: list[NodesPerAxis]
     dims: list[Text] = Field(description="names of the D dimensions")
     n_nodes: Integer = Field(ge=2)
     content_hash: Text

@@ -1,7 +1,7 @@
 """The gateway's pydantic models for arms, cameras, vision and attention.
 
 Like :mod:`~sensorimotor_services.gateway.models` they mirror JSON Schemas in
-``schemas/`` (the source of truth; ``tests/services/test_gateway_sensor_routes.py``
+``schemas/`` (the source of truth; ``tests/services/test_arm_sim.py``
 checks that both accept and refuse the same documents) and validate strictly:
 booleans and strings are not numbers, NaN and infinities are refused, unknown fields too.
 """
@@ -12,11 +12,15 @@ from typing import Annotated, Any, Literal
 
 from pydantic import ConfigDict, Field
 
-from sensorimotor_services.gateway.models import Bool, Integer, Number, Text, _Message
+from sensorimotor_services.gateway.models import Bool, Integer, Number, Text, _Message, integer
 
 Joints = Annotated[list[Number], Field(min_length=1, max_length=16,
                                        description="joint angles (rad), base joint first")]
 Positive = Annotated[Number, Field(gt=0)]
+Count = integer(ge=0)
+Nanoseconds = integer(ge=0, le=999_999_999)
+Pixels = integer(ge=1, le=4096)
+RowBytes = integer(ge=1)
 HOME = [0.0, 0.7853981633974483, -3.141592653589793, 0.0, 0.7853981633974483, 0.0]
 """The PUMA's home pose (the docs' example; arm names go in the path, e.g. puma)."""
 
@@ -59,8 +63,8 @@ class Pose(_Message):
 
 
 class Time(_Message):
-    sec: Annotated[Integer, Field(ge=0)]
-    nsec: Annotated[Integer, Field(ge=0, le=999_999_999)]
+    sec: Count
+    nsec: Nanoseconds
 
 
 class Intrinsics(_Message):
@@ -75,11 +79,11 @@ class CameraImage(_Message):
     timestamp: Time
     frame_id: Text = None  # type: ignore[assignment]
     camera: Annotated[Text, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")]
-    sequence: Annotated[Integer, Field(ge=0)]
-    width: Annotated[Integer, Field(ge=1, le=4096)]
-    height: Annotated[Integer, Field(ge=1, le=4096)]
+    sequence: Count
+    width: Pixels
+    height: Pixels
     encoding: Literal["rgb8", "mono8"]
-    step: Annotated[Integer, Field(ge=1)]
+    step: RowBytes
     data: Text = Field(description="row-major pixels, base64")
     intrinsics: Intrinsics = None  # type: ignore[assignment]
     pose: Pose = Field(None, description="the optical frame in the world")  # type: ignore[assignment]

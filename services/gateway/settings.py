@@ -1,8 +1,8 @@
 """Settings of the gateway, from the environment (``SENSORIMOTOR_GATEWAY_*``), built by a factory.
 
 The API token comes from ``SENSORIMOTOR_API_TOKEN``. It is required when the gateway
-binds to anything but loopback, and then checked as a bearer token on every
-``/v1`` route (``/healthz`` and the docs stay open).
+binds to anything but loopback, and then checked as a bearer token on every route but
+``/healthz`` and the docs; one that is no real secret (:func:`token_problem`) is refused.
 """
 
 from __future__ import annotations
@@ -14,7 +14,14 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 MIB = 1024 * 1024
 TOKEN_ENV = "SENSORIMOTOR_API_TOKEN"
-_PLACEHOLDERS = {"changeme", "change-me", "secret", "token", "password", "test", "example"}
+MIN_TOKEN_LENGTH = 16
+MIN_TOKEN_SYMBOLS = 4
+"""A token needs this many different characters (a random 16-hex-digit one has fewer
+with probability about 1e-9)."""
+PLACEHOLDERS = ("changeme", "change-me", "password", "secret", "token", "example", "test")
+"""Words a real secret does not contain (``openssl rand -hex 16`` cannot make any)."""
+_HOW = (f"set it to a random secret of at least {MIN_TOKEN_LENGTH} characters, e.g. "
+        "$(openssl rand -hex 16)")
 
 
 def is_loopback(host: str) -> bool:
@@ -52,10 +59,33 @@ class GatewaySettings(BaseSettings):
         if not is_loopback(self.host) and not token:
             raise ValueError(
                 f"binding the gateway to {self.host} exposes it beyond this machine: set "
-                f"{TOKEN_ENV} to a secret of at least 16 characters (or bind 127.0.0.1)")
-        if token is not None and (len(token) < 16 or token.lower() in _PLACEHOLDERS):
-            raise ValueError(f"{TOKEN_ENV} must be a real secret of at least 16 characters")
+                f"{TOKEN_ENV} to a secret of at least {MIN_TOKEN_LENGTH} characters (or bind "
+                "127.0.0.1)")
+        problem = None if token is None else token_problem(token)
+        if problem is not None:
+            raise ValueError(f"{TOKEN_ENV} {problem}: {_HOW}")
         return self
+
+
+def token_problem(token: str) -> str | None:
+    """Why ``token`` is no real secret (blank, short, spaced, trivial, a placeholder); None
+    when it will do."""
+    stripped = token.strip()
+    if not stripped:
+        return "is blank"
+    if stripped != token:
+        return ("has whitespace around it (HTTP strips it from headers, so no client could "
+                "send it; a newline from a file?)")
+    if any(c.isspace() for c in token):
+        return "has whitespace in it (a bearer token cannot)"
+    if len(token) < MIN_TOKEN_LENGTH:
+        return f"has {len(token)} characters, fewer than {MIN_TOKEN_LENGTH}"
+    if len(set(token)) < MIN_TOKEN_SYMBOLS:
+        return f"uses only {len(set(token))} different character(s), a guessable secret"
+    word = next((w for w in PLACEHOLDERS if w in token.lower()), None)
+    if word is not None:
+        return f"contains the placeholder word {word!r}"
+    return None
 
 
 def load_settings(**overrides) -> GatewaySettings:

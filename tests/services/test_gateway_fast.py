@@ -22,7 +22,7 @@ from sensorimotor_services.gateway.fast import CompletionFastPath
 from sensorimotor_services.gateway.middleware import GatewayMiddleware
 from sensorimotor_services.gateway.settings import load_settings
 
-TOKEN = "fast-path-test-token-0123456789"
+TOKEN = "68b928efa09b1dec518de0aa69e2fcb6"  # random: a placeholder word would be refused
 REPLY = (b'{"x":[0.5,0.25],"values":{"u":0.5,"u2":0.25},"s":[0.5],"residual":0.0,'
          b'"iterations":3,"converged":true,"underdetermined":false}')
 VALID = [{"x": [0.5, None]}, {"x": [0.5, 0.2], "c": [1, 0.5]}, {"given": {"u": 0.5}},
@@ -70,9 +70,9 @@ def _served(app) -> int:
     return middleware.fast.served
 
 
-def _call(app, path: str, body: bytes, headers: dict[str, str]) -> tuple:
+def _call(app, path: str, body: bytes, headers: dict[str, str], method: str = "POST") -> tuple:
     scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
-             "method": "POST", "scheme": "http", "path": path, "raw_path": path.encode(),
+             "method": method, "scheme": "http", "path": path, "raw_path": path.encode(),
              "query_string": b"", "root_path": "", "client": ("127.0.0.1", 1),
              "server": ("127.0.0.1", 8000),
              "headers": [(k.encode(), v.encode()) for k, v in headers.items()]
@@ -183,3 +183,65 @@ def test_fast_and_fastapi_agree_on_any_document(document):
     fast, slow, _ = _both(None, "/v1/models/parabola/complete", json.dumps(document).encode(),
                           JSON_HEADERS)
     assert fast == slow
+
+
+# -- checks before the body: content type (415), token (401) -------------------------------------
+NOT_JSON = [{"content-type": "application/x-www-form-urlencoded"},  # what curl -d sends
+            {"content-type": "text/plain"}, {}]
+
+
+@pytest.mark.parametrize("headers", NOT_JSON)
+@pytest.mark.parametrize("path", ["/v1/models/parabola/complete",
+                                  "/v1/models/parabola/complete-batch"])
+def test_a_body_not_sent_as_json_gets_415_on_both_paths(path, headers):
+    fast, slow, served = _both(None, path, b'{"given": {"u": 0.5}}', headers)
+    assert served == 0 and fast == slow and fast[0] == 415
+    error = messages.validate("error", json.loads(fast[2]))["error"]
+    assert error["code"] == "unsupported_media_type" and error["where"] == "Content-Type"
+    assert "send Content-Type: application/json" in error["message"]
+
+
+def test_json_with_parameters_or_a_json_suffix_is_json():
+    for content_type in ("application/json; charset=utf-8", "Application/JSON",
+                         "application/merge-patch+json"):
+        fast, slow, _ = _both(None, "/v1/models/parabola/complete", b'{"given": {"u": 0.5}}',
+                              {"content-type": content_type})
+        assert fast == slow and fast[0] == 200, content_type
+
+
+GARBAGE = [b"{not json", b"", b'{"x": []}', b"[" * 5000, b'{"x": [1]}']
+
+
+@pytest.mark.parametrize("body", GARBAGE)
+@pytest.mark.parametrize("headers", [JSON_HEADERS, {"content-type": "text/plain"},
+                                     {**JSON_HEADERS, "authorization": "Bearer not-the-token"}])
+def test_without_the_token_the_answer_is_401_whatever_the_body(body, headers):
+    fast, slow, served = _both(TOKEN, "/v1/models/parabola/complete", body, headers)
+    assert served == 0 and fast == slow and fast[0] == 401
+    assert (b"www-authenticate", b"Bearer") in fast[1]
+    assert json.loads(fast[2])["error"]["code"] == "unauthorized"
+
+
+def test_without_the_token_an_oversized_body_is_401_not_413():
+    app, _ = _app(TOKEN)
+    big = b" " * (2 << 20)  # over the default limit of 1 MiB
+    assert _call(app, "/v1/models/parabola/complete", big, JSON_HEADERS)[0] == 401
+    assert _call(app, "/v1/models/parabola/complete", big,
+                 {**JSON_HEADERS, "authorization": f"Bearer {TOKEN}"})[0] == 413
+
+
+def test_with_the_token_the_body_is_checked():
+    headers = {**JSON_HEADERS, "authorization": f"Bearer {TOKEN}"}
+    fast, slow, _ = _both(TOKEN, "/v1/models/parabola/complete", b"{not json", headers)
+    assert fast == slow and fast[0] == 422
+    fast, slow, _ = _both(TOKEN, "/v1/models/parabola/complete", b"{}",
+                          {"content-type": "text/plain", "authorization": f"Bearer {TOKEN}"})
+    assert fast == slow and fast[0] == 415
+
+
+@pytest.mark.parametrize("path", ["/healthz", "/docs", "/openapi.json", "/redoc"])
+def test_health_and_docs_stay_open_with_a_token(path):
+    app, _ = _app(TOKEN)
+    assert _call(app, path, b"", {}, "GET")[0] == 200
+    assert _call(app, "/v1/models", b"", {}, "GET")[0] == 401
+    assert _call(app, "/v1/nothing", b"", {}, "GET")[0] == 401  # no route list for strangers

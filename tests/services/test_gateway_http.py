@@ -147,7 +147,8 @@ BAD_QUERIES = [
     ({"x": [0.1] * 15, "c": [False] * 15}, 422, "invalid_request", "c[0]"),
     ({"x": [0.1] * 15, "extra": 1}, 422, "invalid_request", "extra"),
     ({"x": [0.1] * 15, "n_starts": 0}, 422, "invalid_request", "n_starts"),
-    ({}, 422, "invalid_request", "x"),
+    ({}, 422, "invalid_request", None),
+    ({"given": {"x": 0.5}, "x": [0.1] * 15}, 422, "invalid_request", None),
     ([1, 2, 3], 422, "invalid_request", None),
     (b"[" * 5000 + b"]" * 5000, 422, "invalid_request", None),
 ]
@@ -157,6 +158,25 @@ BAD_QUERIES = [
 def test_every_bad_query_gets_a_clear_error(http, body, status, code, where):
     error = assert_error(post(http, "/v1/models/puma-ik/complete", body), status, code, where)
     assert error["message"]
+
+
+FORMS = "x (the D components, null where missing; optional weights c) or given"
+
+
+@pytest.mark.parametrize(("body", "message"), [
+    ({}, f"give {FORMS}"), ({"c": [1.0] * 15}, f"give {FORMS}"),
+    ({"weights": {"x": 1.0}}, f"give {FORMS}"),
+    ({"given": {"x": 0.5}, "x": [0.1] * 15},
+     "give either x (with c) or given (with weights), not both"),
+    ({"x": [0.1] * 15, "c": [1.0] * 15, "given": {"x": 0.5}, "weights": {"x": 1.0}},
+     "give either x (with c) or given (with weights), not both")])
+def test_neither_or_both_forms_are_explained(http, body, message):
+    for path, where, sent in (("/v1/models/puma-ik/complete", None, body),
+                              ("/v1/models/puma-ik/complete-batch", "queries[1]",
+                               {"queries": [POSITIONAL, body]})):
+        error = assert_error(post(http, path, sent), 422, "invalid_request", where)
+        assert error["message"].startswith(message), error
+        assert "got" not in error["message"] and len(error.get("details", [])) <= 1, error
 
 
 def test_bad_query_in_a_batch_names_its_index(http):
@@ -239,6 +259,61 @@ def test_no_input_gives_a_500(http, body):
         messages.validate("completion-reply" if path.endswith("complete") else
                           "completion-batch-reply", response.json()) \
             if response.status_code == 200 else messages.validate("error", response.json())
+
+
+def _body_operations(spec: dict) -> list[tuple[str, str]]:
+    return [(method, path) for path, operations in spec["paths"].items()
+            for method, operation in operations.items() if "requestBody" in operation]
+
+
+@pytest.mark.parametrize("content_type", ["application/x-www-form-urlencoded", "text/plain",
+                                          None])
+def test_bodies_not_sent_as_json_get_415_on_every_route(http, content_type):
+    """curl -d sends application/x-www-form-urlencoded; FastAPI alone would answer 422
+    "Input should be a valid dictionary ..., got b'{...'"."""
+    operations = _body_operations(http.get("/openapi.json").json())
+    assert len(operations) >= 7  # complete, batch, PUT model, fk, move, detect, locate
+    headers = {} if content_type is None else {"content-type": content_type}
+    for method, path in operations:
+        url = path.format(name="puma-ik", arm="puma")
+        response = http.request(method, url, content=json.dumps({"given": {"x": 0.6}}),
+                                headers=headers)
+        error = assert_error(response, 415, "unsupported_media_type", "Content-Type")
+        assert "send Content-Type: application/json" in error["message"], (path, error)
+    assert post(http, "/v1/models/puma-ik/complete", {"given": POSE}).status_code == 200
+
+
+def test_every_body_route_documents_415(http):
+    spec = http.get("/openapi.json").json()
+    for method, path in _body_operations(spec):
+        assert "415" in spec["paths"][path][method]["responses"], (method, path)
+
+
+def _bound_keys(node, where: str = "") -> list[str]:
+    """Where a schema holds pydantic's non-standard ge/le/gt/lt keys (property names aside)."""
+    found = []
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key in ("ge", "le", "gt", "lt") and not where.endswith("/properties"):
+                found.append(f"{where}/{key}")
+            found += _bound_keys(value, f"{where}/{key}")
+    elif isinstance(node, list):
+        for i, value in enumerate(node):
+            found += _bound_keys(value, f"{where}/{i}")
+    return found
+
+
+def test_openapi_bounds_are_minimum_and_maximum(http):
+    spec = http.get("/openapi.json").json()
+    assert _bound_keys(spec) == []
+    schemas = spec["components"]["schemas"]
+    for form in ("PositionalQuery", "NamedQuery"):
+        n_starts = schemas[form]["properties"]["n_starts"]
+        assert (n_starts["minimum"], n_starts["maximum"]) == (1, 64), n_starts
+    image = schemas["CameraImage"]["properties"]
+    assert image["width"]["minimum"] == 1 and image["width"]["maximum"] == 4096
+    assert image["sequence"]["minimum"] == 0 and image["step"]["minimum"] == 1
+    assert schemas["Time"]["properties"]["nsec"]["maximum"] == 999_999_999
 
 
 def test_openapi_examples_work_when_pasted(http):

@@ -8,7 +8,7 @@ import time
 import httpx
 import pytest
 
-TOKEN = "a-test-token-of-32-characters-xx"
+TOKEN = "f331d9be6bd549daa25069874f8d6949"  # random: a placeholder word would be refused
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 QUERY = {"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}
 LINE = {"nodes": [[0.0, 1.0]], "prototypes": [[0.0, 1.0], [1.0, 3.0]], "dims": ["a", "b"]}
@@ -48,6 +48,35 @@ def test_token_is_required_on_v1_routes_but_not_healthz(guarded):
             assert response.json()["error"]["code"] == "unauthorized"
             assert response.headers["www-authenticate"] == "Bearer"
     assert http.get("/v1/models").status_code == 200
+
+
+BODIES = {"garbage": b"{not json", "invalid": b'{"x": []}', "valid": b'{"given": {"x": 0.5}}'}
+
+
+@pytest.mark.parametrize("body", BODIES.values(), ids=BODIES.keys())
+def test_without_the_token_the_body_is_not_looked_at(guarded, body):
+    system, http = guarded
+    with httpx.Client(base_url=system.url, timeout=30.0) as anonymous:
+        for content_type in ("application/json", "text/plain"):
+            response = anonymous.post("/v1/models/puma-ik/complete", content=body,
+                                      headers={"content-type": content_type})
+            assert response.status_code == 401, (content_type, response.text[:300])
+            assert response.json()["error"]["code"] == "unauthorized"
+    assert http.post("/v1/models/puma-ik/complete", content=body, headers={
+        "content-type": "application/json"}).status_code == (200 if body == BODIES["valid"]
+                                                              else 422)
+
+
+def test_without_the_token_a_body_over_the_limit_is_401_not_413(guarded):
+    system, http = guarded
+    big = b" " * (65 * 1024 * 1024)  # over the default limit of model uploads, 64 MiB
+    with httpx.Client(base_url=system.url, timeout=30.0) as anonymous:
+        response = anonymous.put("/v1/models/too-big", content=big,
+                                 headers={"content-type": "application/json"})
+        assert response.status_code == 401, response.text[:300]
+        assert anonymous.get("/healthz").status_code == 200  # the connection is still usable
+    assert http.put("/v1/models/too-big", content=big,
+                    headers={"content-type": "application/json"}).status_code == 413
 
 
 def test_503_when_the_psom_server_stops_and_recovery_when_it_returns(guarded):

@@ -28,8 +28,9 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 from sensorimotor.service.client import AliveServices, query
 from sensorimotor.service.config import ZenohSettings, open_session, zenoh_config
 from sensorimotor.service.errors import ConfigError, ServiceError
+from sensorimotor_services.gateway.settings import GatewaySettings
 
-TOKEN = "a-security-token-of-32-characters"
+TOKEN = "dc9a54e1240450ec6ab8aeef7939f265"  # random: a placeholder word would be refused
 QUERY = {"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}
 LIMIT = 64 * 1024  # the shared system's body limit (conftest.GATEWAY_ENV)
 
@@ -340,6 +341,42 @@ def test_gateway_bound_off_loopback_wants_the_token(tmp_path):
                 except subprocess.TimeoutExpired:
                     process.kill()
                     process.wait()
+
+
+TRIVIAL_TOKENS = [
+    (" " * 20, "is blank"), ("\t\n", "is blank"),
+    (f" {TOKEN}", "whitespace around it"), (f"{TOKEN}\n", "whitespace around it"),
+    (f"{TOKEN[:16]} {TOKEN[16:]}", "whitespace in it"), ("x" * 16, "only 1 different"),
+    ("ab" * 16, "only 2 different"), ("changemechangeme", "placeholder word 'changeme'"),
+    ("MyPassword123456", "placeholder word 'password'"),
+    ("0123456789-secret", "placeholder word 'secret'"),
+    (f"token-{TOKEN}", "placeholder word 'token'"), ("example.example.", "'example'"),
+    ("3f9a0c7d1e2b4a6", "15 characters, fewer than 16"),
+]
+
+
+@pytest.mark.parametrize(("token", "reason"), TRIVIAL_TOKENS)
+@pytest.mark.parametrize("host", ["0.0.0.0", "127.0.0.1"])
+def test_trivial_tokens_are_refused(host, token, reason):
+    with pytest.raises(ValueError, match=reason) as refused:
+        GatewaySettings(host=host, api_token=token)
+    assert "SENSORIMOTOR_API_TOKEN" in str(refused.value) and "openssl rand" in str(refused.value)
+
+
+def test_a_random_token_is_accepted():
+    assert GatewaySettings(host="0.0.0.0", api_token=TOKEN).api_token.get_secret_value() == TOKEN
+
+
+@pytest.mark.parametrize(("token", "reason"), [(" " * 20, "is blank"),
+                                               ("changemechangeme", "contains the placeholder")])
+def test_the_gateway_does_not_start_with_a_trivial_token(tools, token, reason):
+    gateway = tools.spawn("serve", "gateway", "--host", "0.0.0.0", "--port",
+                          str(tools.free_port()), env={"SENSORIMOTOR_API_TOKEN": token},
+                          stderr=subprocess.PIPE, text=True)
+    _, err = gateway.communicate(timeout=60)
+    assert gateway.returncode != 0
+    assert f"SENSORIMOTOR_API_TOKEN {reason}" in err, err
+    assert "Value error" not in err and "Traceback" not in err, err
 
 
 def _chunks(total: int, size: int = 16 * 1024):

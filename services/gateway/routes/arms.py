@@ -13,6 +13,7 @@ from sensorimotor.service.keys import (
     OP_ARM_MOVE,
 )
 from sensorimotor_services.gateway.deps import LinkDep, SettingsDep
+from sensorimotor_services.gateway.guards import JsonBodyRoute
 from sensorimotor_services.gateway.routes.sensors import ArmName, ask, sensor_errors
 from sensorimotor_services.gateway.sensor_models import (
     ArmInfo,
@@ -24,7 +25,7 @@ from sensorimotor_services.gateway.sensor_models import (
     MoveRequest,
 )
 
-router = APIRouter(prefix="/v1/arms", tags=["arms"])
+router = APIRouter(prefix="/v1/arms", tags=["arms"], route_class=JsonBodyRoute)
 DEFAULT_MOVE_TIMEOUT_S = 30.0
 
 
@@ -49,7 +50,7 @@ async def arm_state(arm: ArmName, link: LinkDep, settings: SettingsDep) -> Respo
 
 
 @router.post("/{arm}/fk", response_model=FkReply,
-             responses=sensor_errors(401, 404, 413, 422, 503, 504))
+             responses=sensor_errors(401, 404, 413, 415, 422, 503, 504))
 async def arm_fk(arm: ArmName, body: FkRequest, request: Request, link: LinkDep,
                  settings: SettingsDep) -> Response:
     """Where these joints would put the tool (world frame); the arm does not move."""
@@ -58,7 +59,7 @@ async def arm_fk(arm: ArmName, body: FkRequest, request: Request, link: LinkDep,
 
 
 @router.post("/{arm}/move", response_model=MoveReply,
-             responses=sensor_errors(401, 404, 413, 422, 503, 504))
+             responses=sensor_errors(401, 404, 413, 415, 422, 503, 504))
 async def arm_move(arm: ArmName, body: MoveRequest, request: Request, link: LinkDep,
                    settings: SettingsDep) -> Response:
     """Move at bounded joint speed and answer once settled, with the pose reached (or

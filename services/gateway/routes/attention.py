@@ -7,10 +7,11 @@ from fastapi.responses import Response
 
 from sensorimotor.service.keys import ATTENTION_SERVICE
 from sensorimotor_services.gateway.deps import LinkDep, SettingsDep
+from sensorimotor_services.gateway.guards import JsonBodyRoute
 from sensorimotor_services.gateway.routes.sensors import CameraName, ask, sensor_errors
 from sensorimotor_services.gateway.sensor_models import CameraImage, LocateReply
 
-router = APIRouter(prefix="/v1/attention", tags=["attention"])
+router = APIRouter(prefix="/v1/attention", tags=["attention"], route_class=JsonBodyRoute)
 
 
 @router.get("/{camera}/latest", response_model=LocateReply,
@@ -22,7 +23,7 @@ async def latest(camera: CameraName, link: LinkDep, settings: SettingsDep) -> Re
 
 
 @router.post("/locate", response_model=LocateReply,
-             responses=sensor_errors(401, 413, 422, 503, 504))
+             responses=sensor_errors(401, 413, 415, 422, 503, 504))
 async def locate(image: CameraImage, request: Request, link: LinkDep,
                  settings: SettingsDep) -> Response:
     """Fingertips and posture of one mono8 hand image (80 x 80, as the hand camera sends)."""

@@ -19,7 +19,9 @@ def errors(*statuses: int) -> dict[int | str, dict]:
     text = {
         401: "missing or wrong bearer token",
         404: "unknown model",
+        409: "a built-in model: read-only (upload yours under another name)",
         413: "body over the configured limit",
+        415: "the body is not sent as JSON (Content-Type: application/json)",
         422: "malformed body, wrong length, unknown dimension, NaN/inf, a boolean or string "
              "where a number belongs, a weighted value missing, negative or all-zero weights",
         503: "the PSOM server is not running (answered within 1 s) or overloaded",

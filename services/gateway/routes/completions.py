@@ -9,6 +9,7 @@ from fastapi.responses import Response
 
 from sensorimotor_services.gateway.deps import LinkDep, ModelName, SettingsDep
 from sensorimotor_services.gateway.examples import BATCH, COMPLETE
+from sensorimotor_services.gateway.guards import JsonBodyRoute
 from sensorimotor_services.gateway.models import (
     BatchReply,
     BatchRequest,
@@ -17,9 +18,9 @@ from sensorimotor_services.gateway.models import (
 )
 from sensorimotor_services.gateway.routes.common import errors, json_response
 
-router = APIRouter(prefix="/v1/models", tags=["completion"])
+router = APIRouter(prefix="/v1/models", tags=["completion"], route_class=JsonBodyRoute)
 
-_ERRORS = errors(401, 404, 413, 422, 503, 504)
+_ERRORS = errors(401, 404, 413, 415, 422, 503, 504)
 
 
 @router.post("/{name}/complete", response_model=CompletionReply, responses=_ERRORS)

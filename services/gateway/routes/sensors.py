@@ -17,6 +17,7 @@ _TEXT = {
     401: "missing or wrong bearer token",
     404: "unknown arm or camera, or nothing seen on that camera yet",
     413: "body over the configured limit",
+    415: "the body is not sent as JSON (Content-Type: application/json)",
     422: "malformed body: wrong length, NaN/inf, a boolean or string where a number belongs, "
          "joints outside their limits, an image whose data does not match its size",
     503: "the service is not running (answered at once), still training, or overloaded",

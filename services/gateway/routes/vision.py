@@ -7,10 +7,11 @@ from fastapi.responses import Response
 
 from sensorimotor.service.keys import VISION_SERVICE
 from sensorimotor_services.gateway.deps import LinkDep, SettingsDep
+from sensorimotor_services.gateway.guards import JsonBodyRoute
 from sensorimotor_services.gateway.routes.sensors import CameraName, ask, sensor_errors
 from sensorimotor_services.gateway.sensor_models import CameraImage, VisionObjects
 
-router = APIRouter(prefix="/v1/vision", tags=["vision"])
+router = APIRouter(prefix="/v1/vision", tags=["vision"], route_class=JsonBodyRoute)
 
 
 @router.get("/{camera}/objects", response_model=VisionObjects,
@@ -22,7 +23,7 @@ async def latest_objects(camera: CameraName, link: LinkDep, settings: SettingsDe
 
 
 @router.post("/detect", response_model=VisionObjects,
-             responses=sensor_errors(401, 413, 422, 503, 504))
+             responses=sensor_errors(401, 413, 415, 422, 503, 504))
 async def detect(image: CameraImage, request: Request, link: LinkDep,
                  settings: SettingsDep) -> Response:
     """Recognise and locate the objects of one rgb8 camera image (with its intrinsics and
