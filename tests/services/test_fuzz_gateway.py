@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import threading
 from collections import Counter
 
 import pytest
@@ -39,12 +40,13 @@ from sensorimotor.service.config import ZenohSettings
 from sensorimotor_services import registry
 from sensorimotor_services.gateway.app import create_app
 from sensorimotor_services.gateway.settings import GatewaySettings
+from sensorimotor_services.trained import CACHE_ENV
 
 GATEWAY_ENV = {"SENSORIMOTOR_GATEWAY_MAX_BODY_BYTES": str(64 * 1024),
                "SENSORIMOTOR_GATEWAY_MAX_BATCH_BODY_BYTES": str(256 * 1024),
                "SENSORIMOTOR_GATEWAY_MAX_MODEL_BODY_BYTES": str(1024 * 1024)}
 PSOM_ENV = {"SENSORIMOTOR_PSOM_MAX_NODES": "1000"}
-TOKEN = "a-fuzz-token-of-32-characters-xx"
+TOKEN = "5e932e93bbd8aea6b247e8fd4d50fffa"  # random: a placeholder word would be refused
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "40"))
 MIN_CASES = 2000
@@ -65,12 +67,33 @@ OPERATIONS = _operations()
 
 
 SENSOR_SERVICES = {
-    "arm-sim": ("--camera-rate", "0", "--hand-rate", "0", "--state-rate", "1",
+    "arm-sim": ("--camera-rate", "1", "--hand-rate", "1", "--state-rate", "1",
                 "--max-speed", "20"),
     "vision": (), "attention": (),
 }
-"""The services behind the /v1/arms, /v1/vision and /v1/attention routes (the simulator
-without its cameras: the fuzz sends its own images)."""
+"""The services behind the /v1/arms, /v1/vision and /v1/attention routes (the simulator's
+cameras slow: the fuzz sends its own images, theirs only show when the models are ready)."""
+
+SMALL_MODELS = {"SENSORIMOTOR_VISION_TRAIN_VIEWS_PER_CLASS": "10",
+                "SENSORIMOTOR_ATTENTION_TRAIN_IMAGES": "120",
+                "SENSORIMOTOR_ATTENTION_AUGMENT_TO": "360"}
+"""The small vision and attention models of their own tests (one cache: trained once)."""
+
+
+def wait_models_ready(system, timeout: float = 240.0) -> None:
+    """Until vision and attention each published a result: their models are made (on a
+    machine without a cache they train first and answer 503 meanwhile, which the fuzz
+    would count as server errors)."""
+    keys = [system.keys.vision_objects("table"), system.keys.attention_fingertips("hand")]
+    events = {key: threading.Event() for key in keys}
+    subscribers = [system.session.declare_subscriber(key, lambda _s, e=events[key]: e.set())
+                   for key in keys]
+    try:
+        for key, event in events.items():
+            assert event.wait(timeout), f"nothing on {key} within {timeout} s"
+    finally:
+        for subscriber in subscribers:
+            subscriber.undeclare()
 
 
 @pytest.fixture(scope="module")
@@ -81,11 +104,14 @@ def fuzzed(tmp_path_factory, new_system, tools):
     try:
         system.start_router()
         system.start_psom()
+        env = {CACHE_ENV: str(tmp_path_factory.getbasetemp() / "model-cache"), **SMALL_MODELS}
         for name in SENSOR_SERVICES:
             if name in registry.available():
-                process = tools.spawn("serve", name, *SENSOR_SERVICES[name], *system.common())
+                process = tools.spawn("serve", name, *SENSOR_SERVICES[name], *system.common(),
+                                      env=env)
                 system.processes[name] = process
                 system.wait_alive(name, process)
+        wait_models_ready(system)
         system.start_gateway()
         with requests.Session() as session:
             assert session.put(f"{system.url}/v1/models/fuzz-line", json=LINE,
