@@ -120,7 +120,30 @@ def build_model(document: Any, limits: ModelLimits) -> PSOM:
         messages.validate("model-upload", document)
     except InvalidMessageError as exc:
         raise ModelRejectedError(exc.message, where=exc.where, details=exc.details) from None
-    nodes, prototypes = document["nodes"], document["prototypes"]
+    options = document.get("options") or {}
+    _check_limits(document["nodes"], document["prototypes"], options, limits)
+    _check_values(np.asarray(document["prototypes"], dtype=float))
+    dims = document.get("dims")
+    if dims is None:
+        dims = [f"x{i}" for i in range(len(document["prototypes"][0]))]
+    try:
+        psom = PSOM.from_dict({**document, "dims": dims})
+    except SensorimotorError as exc:
+        raise ModelRejectedError(str(exc)) from None
+    except (TypeError, ValueError) as exc:
+        raise ModelRejectedError(f"not a usable PSOM document: {exc}") from None
+    work = model_work(psom)
+    if work > limits.max_work:
+        raise ModelRejectedError(
+            f"a completion on this model could take {work:.3g} work units (nodes x D x (d+1) x "
+            f"max_iter x n_starts), over the limit of {limits.max_work:.3g} (some seconds): "
+            "use a smaller grid, fewer dimensions, a lower max_iter or fewer n_starts",
+            where="options" if options else "nodes")
+    return psom
+
+
+def _check_limits(nodes: list, prototypes: list, options: dict, limits: ModelLimits) -> None:
+    """Refuse a grid, embedding or search options beyond ``limits``, or mismatched sizes."""
     d = len(nodes)
     n_nodes = int(np.prod([len(axis) for axis in nodes], dtype=np.float64))
     D = len(prototypes[0])
@@ -143,13 +166,15 @@ def build_model(document: Any, limits: ModelLimits) -> PSOM:
     if bad_row is not None:
         raise ModelRejectedError(f"every prototype must have {D} numbers like the first",
                                  where=f"prototypes[{bad_row}]")
-    options = document.get("options") or {}
     if int(options.get("max_iter") or 1) > limits.max_iter:
         raise ModelRejectedError(f"max_iter at most {limits.max_iter}", where="options.max_iter")
     if int(options.get("n_starts") or 1) > limits.max_n_starts:
         raise ModelRejectedError(f"n_starts at most {limits.max_n_starts}",
                                  where="options.n_starts")
-    W = np.asarray(prototypes, dtype=float)
+
+
+def _check_values(W: np.ndarray) -> None:
+    """Refuse prototypes (N, D) too large to complete on, or all the same."""
     if np.abs(W).max() > MAX_PROTOTYPE_MAGNITUDE:
         row = int(np.flatnonzero(np.abs(W).max(axis=1) > MAX_PROTOTYPE_MAGNITUDE)[0])
         raise ModelRejectedError(
@@ -158,23 +183,6 @@ def build_model(document: Any, limits: ModelLimits) -> PSOM:
     if np.ptp(W, axis=0).max() == 0.0:
         raise ModelRejectedError("degenerate model: every prototype is the same vector",
                                  where="prototypes")
-    dims = document.get("dims")
-    if dims is None:
-        dims = [f"x{i}" for i in range(D)]
-    try:
-        psom = PSOM.from_dict({**document, "dims": dims})
-    except SensorimotorError as exc:
-        raise ModelRejectedError(str(exc)) from None
-    except (TypeError, ValueError) as exc:
-        raise ModelRejectedError(f"not a usable PSOM document: {exc}") from None
-    work = model_work(psom)
-    if work > limits.max_work:
-        raise ModelRejectedError(
-            f"a completion on this model could take {work:.3g} work units (nodes x D x (d+1) x "
-            f"max_iter x n_starts), over the limit of {limits.max_work:.3g} (some seconds): "
-            "use a smaller grid, fewer dimensions, a lower max_iter or fewer n_starts",
-            where="options" if options else "nodes")
-    return psom
 
 
 def completion_work(n_nodes: int, D: int, d: int, max_iter: int, n_starts: int) -> float:
