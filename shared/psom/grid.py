@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -11,9 +11,14 @@ from sensorimotor.psom.errors import GridError
 
 def equidistant_nodes(lo: float, hi: float, n: int) -> np.ndarray:
     """``n`` equally spaced node positions from ``lo`` to ``hi`` inclusive, shape (n,)."""
-    if n < 2:
-        raise GridError(f"an axis needs at least 2 nodes, got {n}")
-    return np.linspace(lo, hi, n)
+    return np.linspace(lo, hi, _node_count(n))
+
+
+def _node_count(n) -> int:
+    """``n`` as a node count (an integer >= 2), or :class:`GridError`."""
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
+        raise GridError(f"an axis needs an integer number of nodes >= 2, got {n!r}")
+    return int(n)
 
 
 def chebyshev_nodes(lo: float, hi: float, n: int) -> np.ndarray:
@@ -26,8 +31,7 @@ def chebyshev_nodes(lo: float, hi: float, n: int) -> np.ndarray:
     near the borders of the grid. The samples still cover the interval: the PSOM is
     evaluated on all of ``[lo, hi]`` and beyond by its polynomial continuation.
     """
-    if n < 2:
-        raise GridError(f"an axis needs at least 2 nodes, got {n}")
+    n = _node_count(n)
     k = np.arange(n)
     return (lo + hi) / 2 - (hi - lo) / 2 * np.cos((2 * k + 1) * np.pi / (2 * n))
 
@@ -43,6 +47,8 @@ def validate_nodes(nodes: Sequence[Sequence[float]]) -> list[np.ndarray]:
     """
     if isinstance(nodes, np.ndarray) and nodes.ndim == 1:
         raise GridError("nodes must be a list of per-axis node arrays, not one flat array")
+    if isinstance(nodes, str | bytes | Mapping) or not isinstance(nodes, Sequence | np.ndarray):
+        raise GridError(f"nodes must be a list of per-axis node arrays, got {type(nodes).__name__}")
     if len(nodes) == 0:
         raise GridError("the grid needs at least one axis")
     axes = []

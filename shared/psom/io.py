@@ -66,9 +66,11 @@ def save(psom: PSOM, path) -> None:
 def load(path) -> PSOM:
     """Read a PSOM written by :func:`save`."""
     try:
-        doc = json.loads(Path(path).read_text())
-    except json.JSONDecodeError as exc:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ModelFormatError(f"{path}: not JSON ({exc})") from None
+    except OSError as exc:
+        raise ModelFormatError(f"cannot read {path}: {exc.strerror or exc}") from None
     return from_dict(doc)
 
 

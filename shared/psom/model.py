@@ -26,7 +26,7 @@ from sensorimotor.psom import lm, starts
 from sensorimotor.psom.basis import LagrangeBasis
 from sensorimotor.psom.errors import NotFittedError, PrototypeError, QueryError
 from sensorimotor.psom.grid import grid_points, validate_nodes
-from sensorimotor.psom.query import named_query, prepare_queries
+from sensorimotor.psom.query import as_locations, named_query, prepare_queries
 from sensorimotor.psom.results import BatchCompletion, Completion
 
 PARALLEL_MIN_QUERIES = 64
@@ -60,6 +60,42 @@ def _pool() -> ThreadPoolExecutor:
     if _POOL is None:
         _POOL = ThreadPoolExecutor(len(os.sched_getaffinity(0)), thread_name_prefix="psom")
     return _POOL
+
+
+MAX_STARTS, MAX_ITER = 10_000, 1_000_000
+"""Largest n_starts and max_iter a PSOM takes (the compiled search counts in int64)."""
+
+
+def _bounded_int(value, what: str, largest: int) -> int:
+    """``value`` as an int in ``1..largest``, or :class:`QueryError`."""
+    value = _positive_int(value, what)
+    if value > largest:
+        raise QueryError(f"{what} must be at most {largest}, got {value}")
+    return value
+
+
+def _bounds_pairs(bounds) -> list[tuple[float | None, float | None]] | None:
+    """``bounds`` as (low, high) pairs of numbers or None, or :class:`QueryError`."""
+    if bounds is None:
+        return None
+    try:
+        pairs = [tuple(b) for b in bounds]
+    except TypeError:
+        raise QueryError("bounds must be a list of (low, high) pairs, one per grid axis") from None
+    for i, pair in enumerate(pairs):
+        if len(pair) != 2 or not all(v is None or (isinstance(v, int | float | np.number)
+                                                   and not isinstance(v, bool)
+                                                   and not np.isnan(v)) for v in pair):
+            raise QueryError(f"bounds of axis {i} must be (low, high), numbers or null; "
+                             f"got {pair!r}")
+    return pairs
+
+
+def _positive_int(value, what: str) -> int:
+    """``value`` as an int >= 1, or :class:`QueryError`."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise QueryError(f"{what} must be an integer >= 1, got {value!r}")
+    return int(value)
 
 
 DEFAULT_MARGIN = 0.1
@@ -100,14 +136,13 @@ class PSOM:
                  bounds: Sequence[tuple[float | None, float | None]] | None = None,
                  n_starts: int = 1, max_iter: int = 100):
         self.nodes = validate_nodes(nodes)
-        if not np.isfinite(margin) or margin < 0:
-            raise PrototypeError(f"margin must be a finite number >= 0, got {margin}")
-        if int(n_starts) < 1 or int(max_iter) < 1:
-            raise QueryError("n_starts and max_iter must be at least 1")
+        if isinstance(margin, bool) or not isinstance(margin, int | float | np.number) or not (
+                np.isfinite(margin) and margin >= 0):
+            raise PrototypeError(f"margin must be a finite number >= 0, got {margin!r}")
         self.margin = float(margin)
-        self.bounds = None if bounds is None else [tuple(b) for b in bounds]
-        self.n_starts = int(n_starts)
-        self.max_iter = int(max_iter)
+        self.bounds = _bounds_pairs(bounds)
+        self.n_starts = _bounded_int(n_starts, "n_starts", MAX_STARTS)
+        self.max_iter = _bounded_int(max_iter, "max_iter", MAX_ITER)
         self.basis_ = LagrangeBasis(self.nodes)
         self._grid = grid_points(self.nodes)  # (N, d) node coordinates, C order
         self.lower_, self.upper_ = self._box()
@@ -153,6 +188,8 @@ class PSOM:
         if not np.all(np.isfinite(W)):
             raise PrototypeError("prototypes must be finite (found NaN or inf)")
         if dims is not None:
+            if isinstance(dims, str) or not isinstance(dims, Sequence | np.ndarray):
+                raise PrototypeError(f"dims must be a list of {W.shape[1]} names, got {dims!r}")
             dims = [str(n) for n in dims]
             if len(dims) != W.shape[1] or len(set(dims)) != len(dims):
                 raise PrototypeError(f"dims must be {W.shape[1]} unique names, got {dims}")
@@ -185,30 +222,42 @@ class PSOM:
     # -- the manifold ---------------------------------------------------------------------------
     def value(self, s) -> np.ndarray:
         """The manifold point ``w(s)``: shape (D,) for s (d,), (B, D) for s (B, d)."""
-        s = np.asarray(s, dtype=float)
-        H, _ = self.basis_.evaluate(np.atleast_2d(s), gradient=False)
-        w = H @ self._prototypes()
-        return w[0] if s.ndim == 1 else w
+        W = self._prototypes()
+        S, single = as_locations(s, self.d)
+        H, _ = self.basis_.evaluate(S, gradient=False)
+        w = H @ W
+        return w[0] if single else w
 
     def jacobian(self, s) -> np.ndarray:
         """The analytic Jacobian ``dw/ds``: shape (D, d) for s (d,), (B, D, d) for s (B, d)."""
-        s = np.asarray(s, dtype=float)
-        _, dH = self.basis_.evaluate(np.atleast_2d(s))  # (d, B, N)
-        J = (dH @ self._prototypes()).transpose(1, 2, 0)
-        return J[0] if s.ndim == 1 else J
+        W = self._prototypes()
+        S, single = as_locations(s, self.d)
+        _, dH = self.basis_.evaluate(S)  # (d, B, N)
+        J = (dH @ W).transpose(1, 2, 0)
+        return J[0] if single else J
 
     # -- associative completion -----------------------------------------------------------------
     def best_nodes(self, X: np.ndarray, C: np.ndarray, k: int = 1) -> np.ndarray:
-        """Indices (B, k) of the k nodes nearest under the weighted distance, best first."""
-        self._prototypes()
-        C = np.asarray(C, dtype=float)
+        """Indices (B, k) of the k nodes nearest under the weighted distance, best first.
+
+        ``X``, ``C``: (B, D) queries and weights, checked as in :meth:`complete_batch`.
+        """
+        W = self._prototypes()
+        X, C, _ = prepare_queries(X, C, None, W.shape[1], self.d, self.dims_)
+        k = _positive_int(k, "k")
         active = (C > 0).any(axis=0)
-        k = max(1, min(int(k), self._grid.shape[0]))
-        return _nearest(np.ascontiguousarray(np.asarray(X, dtype=float)[:, active]),
-                        np.ascontiguousarray(C[:, active]), self._restricted(active), k)
+        k = min(k, self._grid.shape[0])
+        return _nearest(np.ascontiguousarray(X[:, active]), np.ascontiguousarray(C[:, active]),
+                        self._restricted(active), k)
 
     def node_positions(self, index: np.ndarray) -> np.ndarray:
         """Grid coordinates s of flat node indices, shape index.shape + (d,)."""
+        self._prototypes()
+        index = np.asarray(index)
+        n = self._grid.shape[0]
+        if index.dtype.kind not in "iu" or index.size and not (0 <= index.min()
+                                                               and index.max() < n):
+            raise QueryError(f"node indices must be integers in 0..{n - 1}")
         return self._grid[index]
 
     def complete_batch(self, X, C=None, S0=None, n_starts: int | None = None,
@@ -237,9 +286,7 @@ class PSOM:
         W = self._prototypes()
         X, C, S0 = prepare_queries(X, C, S0, W.shape[1], self.d, self.dims_)
         B = X.shape[0]
-        k = self.n_starts if n_starts is None else int(n_starts)
-        if k < 1:
-            raise QueryError(f"n_starts must be at least 1, got {k}")
+        k = self.n_starts if n_starts is None else _bounded_int(n_starts, "n_starts", MAX_STARTS)
         k = min(k, W.shape[0])
         result = BatchCompletion(
             x=np.empty((B, W.shape[1])), s=np.empty((B, self.d)), residual=np.empty(B),
@@ -249,7 +296,7 @@ class PSOM:
             return result
         if n_threads is None:
             n_threads = len(os.sched_getaffinity(0)) if B >= PARALLEL_MIN_QUERIES else 1
-        self._solve(X, C, S0, k, max(1, min(int(n_threads), B)), result)
+        self._solve(X, C, S0, k, min(_positive_int(n_threads, "n_threads"), B), result)
         return result
 
     def _solve(self, X: np.ndarray, C: np.ndarray, S0: np.ndarray | None, k: int,

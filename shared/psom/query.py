@@ -112,3 +112,20 @@ def named_query(given: Mapping[str, float] | None, weights: Mapping[str, float] 
     for name, value in (weights or {}).items():
         c[index[name]] = _as_float_array([value], f"weights[{name!r}]")[0]
     return x, c
+
+
+def as_locations(s, d: int) -> tuple[np.ndarray, bool]:
+    """Manifold coordinates ``s`` as an array (B, d) and whether one location was given.
+
+    ``s`` is (d,) or (B, d) (a plain number when d = 1). Raises :class:`QueryError` for
+    another length, a non-number or a value that is not finite.
+    """
+    arr = _as_float_array(s, "s")
+    if arr.ndim == 0 and d == 1:
+        arr = arr.reshape(1)
+    if arr.ndim not in (1, 2) or arr.shape[-1] != d:
+        raise QueryError(f"s must be {d} grid coordinates, shape ({d},) or (B, {d}); got "
+                         f"shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise QueryError("s must be finite")
+    return np.atleast_2d(arr), arr.ndim == 1

@@ -314,6 +314,65 @@ def test_bad_queries_raise_query_error(psom3, x, c, match):
         psom3.complete(x, c)
 
 
+def test_manifold_locations_are_checked(psom3):
+    # a location of the wrong length once gave w at a broadcast point, silently
+    for s, match in (([0.5], "2 grid coordinates"), ([0.5, 0.5, 0.5], "2 grid coordinates"),
+                     (np.zeros((2, 2, 1)), "2 grid coordinates"), (["a", 0.5], "numbers"),
+                     ([np.nan, 0.5], "finite")):
+        for method in (psom3.value, psom3.jacobian):
+            with pytest.raises(QueryError, match=match):
+                method(s)
+    assert psom3.value([0.5, 0.5]).shape == (3,) and psom3.value(np.zeros((4, 2))).shape == (4, 3)
+    line = PSOM([equidistant_nodes(0, 1, 3)]).fit([[0.0, 0.0], [0.5, 0.25], [1.0, 1.0]])
+    assert line.value(0.5).shape == (2,)  # d = 1: a plain number is one location
+
+
+def test_best_nodes_and_node_positions_check_their_input(psom3):
+    with pytest.raises(QueryError, match="all weights are zero"):
+        psom3.best_nodes(np.zeros((1, 3)), np.zeros((1, 3)))
+    with pytest.raises(QueryError, match="3 components"):
+        psom3.best_nodes(np.zeros((1, 2)), np.ones((1, 2)))
+    with pytest.raises(QueryError, match="3 components"):
+        psom3.best_nodes(np.array([0.5, 0.2]), np.array([1.0, 0.0]))  # 1-D: not rows
+    with pytest.raises(QueryError, match="k must be"):
+        psom3.best_nodes(np.zeros((1, 3)), np.ones((1, 3)), k=0)
+    with pytest.raises(QueryError, match="node indices"):
+        psom3.node_positions(np.array([10_000]))
+    with pytest.raises(QueryError, match="n_threads"):
+        psom3.complete_batch(np.zeros((2, 3)), n_threads="a")
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"margin": "a"}, "margin"), ({"margin": None}, "margin"), ({"margin": np.inf}, "margin"),
+    ({"n_starts": "a"}, "n_starts"), ({"n_starts": [1]}, "n_starts"),
+    ({"n_starts": 1.5}, "n_starts"), ({"max_iter": 10**30}, "max_iter must be at most"),
+    ({"max_iter": 1e30}, "max_iter"), ({"bounds": 3}, "bounds"),
+    ({"bounds": [[0], [1]]}, "bounds of axis 0"), ({"bounds": [["a", 1], [0, 1]]}, "bounds"),
+])
+def test_bad_options_are_refused(options, match):
+    with pytest.raises(SensorimotorError, match=match):
+        PSOM([equidistant_nodes(0, 1, 3), equidistant_nodes(0, 1, 3)], **options)
+
+
+def test_node_counts_must_be_integers():
+    for make in (equidistant_nodes, chebyshev_nodes):
+        for n in (2.5, "3", 1, True):
+            with pytest.raises(GridError, match="integer number of nodes"):
+                make(0, 1, n)
+
+
+def test_model_files_that_cannot_be_read_say_so(tmp_path):
+    binary = tmp_path / "m.npy"
+    np.save(binary, np.zeros(3))
+    for path, match in ((binary, "not JSON"), (tmp_path / "absent.json", "cannot read"),
+                        (tmp_path, "cannot read")):
+        with pytest.raises(ModelFormatError, match=match):
+            PSOM.load(path)
+    doc = smooth_psom(np.random.default_rng(0), d=2, D=4, n=3).to_dict()
+    with pytest.raises(SensorimotorError, match="dims"):
+        PSOM.from_dict({**doc, "dims": 3})
+
+
 def test_bad_named_queries(psom3):
     with pytest.raises(QueryError, match="unknown dimension"):
         psom3.named_query(given={"zz": 1.0})
@@ -333,6 +392,8 @@ def test_bad_start_point(psom3):
     ([], "at least one axis"),
     (np.array([0.0, 1.0]), "list of per-axis"),
     ([["a", "b"]], "numbers"),
+    (None, "list of per-axis"),
+    (3, "list of per-axis"),
 ])
 def test_bad_grids_raise_grid_error(nodes, match):
     with pytest.raises(GridError, match=match):
