@@ -38,7 +38,8 @@ def save(cascade: ZoomCascade, folder: Path) -> None:
     (folder / CASCADE_FILE).write_text(json.dumps({
         "config": asdict(cascade.config), "random_state": cascade.random_state,
         "image_shape": list(cascade.image_shape_), "n_landmarks": cascade.n_landmarks_,
-        "single": bool(cascade._single), "regressors": shape}, indent=1))
+        "single": bool(cascade._single), "uint8_input": bool(cascade.uint8_input_),
+        "regressors": shape}, indent=1))
 
 
 def load(folder: Path) -> ZoomCascade:
@@ -54,6 +55,7 @@ def load(folder: Path) -> ZoomCascade:
     cascade.image_shape_ = tuple(state["image_shape"])
     cascade.n_landmarks_ = int(state["n_landmarks"])
     cascade._single = bool(state["single"])
+    cascade.uint8_input_ = bool(state.get("uint8_input", True))  # rendered hands are uint8
     cascade.regressors_ = [[load_model(folder / f"stage{k}_{j}.npz") for j in range(n)]
                            for k, n in enumerate(state["regressors"])]
     return cascade

@@ -25,8 +25,13 @@ from tqdm import tqdm
 from sensorimotor.llm import LLMRegressor
 from sensorimotor.zoom.augment import augment
 from sensorimotor.zoom.config import StageConfig, ZoomConfig
-from sensorimotor.zoom.errors import CascadeNotFittedError, ImageBatchError, LandmarkShapeError
-from sensorimotor.zoom.features import as_image_batch, window_features
+from sensorimotor.zoom.errors import (
+    CascadeNotFittedError,
+    ImageBatchError,
+    LandmarkShapeError,
+    ZoomConfigError,
+)
+from sensorimotor.zoom.features import as_image_batch, is_uint8, window_features
 
 RegressorFactory = Callable[[StageConfig, int], Any]
 """Makes a stage's regressor (``fit(X, Y)``, ``predict(X)``) from its config and a seed."""
@@ -66,6 +71,8 @@ class ZoomCascade:
     ----------
     image_shape_ : (H, W) of the training images.
     n_landmarks_ : K.
+    uint8_input_ : whether the training images were uint8 (read as 0..255); predict takes
+        images of the same kind.
     regressors_ : list over stages of lists over landmarks (a single shared regressor
         in stage 0 when ``config.share_first_stage``).
     """
@@ -113,6 +120,8 @@ class ZoomCascade:
             only visible fingertips); a shared first stage uses every image.
         """
         imgs = as_image_batch(images)
+        if len(imgs) == 0:
+            raise ImageBatchError("fit needs at least one training image")
         pts, single = _as_landmarks(landmarks, len(imgs))
         n, k_land = pts.shape[:2]
         mask = np.ones((n, k_land), bool) if mask is None else np.asarray(mask, bool)
@@ -123,8 +132,9 @@ class ZoomCascade:
         self.config.validate(imgs.shape[1:])
         self.image_shape_ = imgs.shape[1:]
         self.n_landmarks_ = k_land
+        self.uint8_input_ = is_uint8(images)
         self._single = single
-        rng = np.random.default_rng(self.random_state)
+        rng = _generator(self.random_state)
         imgs, pts, mask = augment(imgs, pts, self.config.augment, rng, mask)
         stages = self.config.stages
         jobs = [(k, j) for k in range(len(stages)) for j in range(k_land)
@@ -172,9 +182,19 @@ class ZoomCascade:
         if imgs.shape[1:] != tuple(self.image_shape_):
             raise ImageBatchError(
                 f"images are {imgs.shape[1:]}, the cascade was trained on {self.image_shape_}")
+        if is_uint8(images) != self.uint8_input_:
+            # uint8 is read as 0..255 (scaled to 0..1), floats as they are: a mix is off
+            # by a factor of 255 and lands the estimates far outside the image
+            trained, given = ("uint8 (0..255)", "floats") if self.uint8_input_ else (
+                "floats", "uint8 (0..255)")
+            raise ImageBatchError(f"the cascade was trained on {trained} images, these are "
+                                  f"{given}: pass images of the training kind")
         n, k_land = len(imgs), self.n_landmarks_
         stages = self.config.stages
         path = np.empty((n, k_land, len(stages), 2))
+        if n == 0:
+            empty = np.empty((0, 2) if self._single else (0, k_land, 2))
+            return (empty, path) if return_path else empty
         c0 = np.broadcast_to(self._centre(), (n, 2))
         path[:, :, 0] = c0[:, None]
         x0 = window_features(imgs, c0, stages[0].size, self.config.stage_features(0))
@@ -221,6 +241,17 @@ class ZoomCascade:
             est[active] = new
             active = active[moved >= cfg.refine_tolerance]
         return est
+
+
+def _generator(seed) -> np.random.Generator:
+    """The generator of ``random_state``: None, an int >= 0 or a Generator."""
+    if isinstance(seed, np.random.Generator):
+        return seed
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer)
+                             or seed < 0):
+        raise ZoomConfigError(f"random_state must be None, an integer >= 0 or a numpy "
+                              f"Generator, got {seed!r}")
+    return np.random.default_rng(seed)
 
 
 def _with_nodes(stage: StageConfig, n_nodes: int) -> StageConfig:

@@ -18,6 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
+import numpy as np
+
 from sensorimotor.zoom.errors import ZoomConfigError
 
 FEATURE_MODES = ("magnitude", "real")
@@ -69,10 +71,16 @@ class FeatureConfig:
         return self.lattice[0] * self.lattice[1] * per * len(self.wavelengths)
 
     def validate(self) -> None:
-        if not min(self.wavelengths) > 0 or self.reference_size < 1:
-            raise ZoomConfigError("features: wavelength and reference_size must be positive")
-        if self.n_orientations < 1 or min(self.lattice) < 1:
-            raise ZoomConfigError("features: n_orientations and lattice sizes must be >= 1")
+        if not (all(np.isfinite(w) and w > 0 for w in self.wavelengths)
+                and _is_int(self.reference_size) and self.reference_size >= 1):
+            raise ZoomConfigError("features: wavelengths must be finite and positive, "
+                                  "reference_size a positive integer")
+        if len(self.lattice) != 2:
+            raise ZoomConfigError(f"features: lattice must be (rows, columns), got {self.lattice}")
+        if not (_is_int(self.n_orientations) and self.n_orientations >= 1
+                and min(self.lattice) >= 1):
+            raise ZoomConfigError("features: n_orientations and lattice sizes must be integers "
+                                  ">= 1")
         if not self.lattice_fraction >= 0:
             raise ZoomConfigError("features: lattice_fraction must be >= 0")
         if self.mode not in FEATURE_MODES:
@@ -136,6 +144,14 @@ class AugmentConfig:
     log_scale: float = 0.1
     rotation_deg: float = 10.0
 
+    def validate(self) -> None:
+        if not (_is_int(self.target_images) and self.target_images >= 0):
+            raise ZoomConfigError("augment: target_images must be an integer >= 0")
+        for name, largest in (("shift", 1e4), ("log_scale", 1.0), ("rotation_deg", 180.0)):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and 0 <= value <= largest):
+                raise ZoomConfigError(f"augment: {name} must be in [0, {largest:g}], got {value}")
+
 
 SECOND_SCALE = 32.0
 """Default extra wavelength (px at the 80 px reference): twice the paper's 16 px."""
@@ -190,6 +206,15 @@ class ZoomConfig:
     refine_iterations: int = 0
     refine_tolerance: float = 0.5
 
+    def __post_init__(self) -> None:
+        # JSON round trips give plain dicts and lists for the nested configurations.
+        stages = tuple(StageConfig(**st) if isinstance(st, dict) else st for st in self.stages)
+        object.__setattr__(self, "stages", stages)
+        if isinstance(self.features, dict):
+            object.__setattr__(self, "features", FeatureConfig(**self.features))
+        if isinstance(self.augment, dict):
+            object.__setattr__(self, "augment", AugmentConfig(**self.augment))
+
     def stage_features(self, k: int) -> FeatureConfig:
         """The feature configuration of stage ``k`` (its own, else the shared one)."""
         own = self.stages[k].features
@@ -200,24 +225,35 @@ class ZoomConfig:
         if not self.stages:
             raise ZoomConfigError("the cascade needs at least one stage")
         for i, stage in enumerate(self.stages):
-            if stage.size < 2:
-                raise ZoomConfigError(f"stage {i}: window size must be >= 2, got {stage.size}")
-            if stage.n_nodes < 1 or not stage.ridge >= 0 or not stage.jitter >= 0:
-                raise ZoomConfigError(f"stage {i}: need n_nodes >= 1, ridge >= 0, jitter >= 0")
+            if not (_is_int(stage.size) and stage.size >= 2):
+                raise ZoomConfigError(f"stage {i}: window size must be an integer >= 2, got "
+                                      f"{stage.size!r}")
+            if image_shape is not None and stage.size > max(image_shape):
+                raise ZoomConfigError(f"stage {i}: the window ({stage.size} px) is larger than "
+                                      f"the image {image_shape}")
+            if not (_is_int(stage.n_nodes) and stage.n_nodes >= 1 and stage.ridge >= 0
+                    and np.isfinite(stage.jitter) and stage.jitter >= 0):
+                raise ZoomConfigError(f"stage {i}: need an integer n_nodes >= 1, ridge >= 0 and "
+                                      "a finite jitter >= 0")
+            if not np.isfinite(stage.interpolation):
+                raise ZoomConfigError(f"stage {i}: interpolation must be finite")
         if self.stages[-1].interpolation != 1.0:
             raise ZoomConfigError("the last stage must predict the landmark (interpolation 1)")
         if self.refine_iterations < 0 or not self.refine_tolerance >= 0:
             raise ZoomConfigError("refine_iterations and refine_tolerance must be >= 0")
-        if self.jitter_copies < 1:
-            raise ZoomConfigError(f"jitter_copies must be >= 1, got {self.jitter_copies}")
+        if not (_is_int(self.jitter_copies) and self.jitter_copies >= 1):
+            raise ZoomConfigError(f"jitter_copies must be an integer >= 1, got "
+                                  f"{self.jitter_copies!r}")
         self.features.validate()
+        if self.augment is not None:
+            self.augment.validate()
         for stage in self.stages:
             if stage.features is not None:
                 stage.features.validate()
-        if image_shape is not None and self.stages[0].size > max(image_shape):
-            raise ZoomConfigError(
-                f"the first window ({self.stages[0].size} px) is larger than the image "
-                f"{image_shape}")
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
 
 
 def paper_config() -> ZoomConfig:

@@ -22,6 +22,11 @@ from sensorimotor.zoom.config import FeatureConfig
 from sensorimotor.zoom.errors import ImageBatchError
 
 
+def is_uint8(images) -> bool:
+    """Whether ``images`` are uint8, which :func:`as_image_batch` scales by 1/255."""
+    return np.asarray(images).dtype == np.uint8
+
+
 def as_image_batch(images: np.ndarray) -> np.ndarray:
     """Check a grey batch (n, H, W) (or one image (H, W)) and return it as float32."""
     arr = np.asarray(images)

@@ -206,6 +206,64 @@ def test_errors_say_what_is_wrong():
         fitted.predict(np.zeros((2, 64, 64)))
 
 
+def test_images_of_another_kind_than_the_training_ones_are_refused():
+    # uint8 is read as 0..255, floats as they are: floats 0..255 after uint8 training once
+    # gave estimates ~1500 px away, silently
+    rng = np.random.default_rng(8)
+    train, pts = blob_images(20, rng)
+    as_bytes = np.rint(train * 255).astype(np.uint8)
+    fitted = ZoomCascade(small_config(), random_state=0).fit(as_bytes, pts[:, 0])
+    with pytest.raises(ImageBatchError, match="trained on uint8 .* these are floats"):
+        fitted.predict(as_bytes.astype(float))
+    on_floats = ZoomCascade(small_config(), random_state=0).fit(train, pts[:, 0])
+    with pytest.raises(ImageBatchError, match="trained on floats"):
+        on_floats.predict(as_bytes)
+
+
+def test_an_empty_batch_gives_empty_estimates():
+    rng = np.random.default_rng(9)
+    train, pts = blob_images(12, rng)
+    fitted = ZoomCascade(small_config()).fit(train, pts[:, 0])
+    est, path = fitted.predict(np.zeros((0, 80, 80), np.float32), return_path=True)
+    assert est.shape == (0, 2) and path.shape == (0, 1, 3, 2)
+    with pytest.raises(ImageBatchError, match="at least one"):
+        ZoomCascade(small_config()).fit(np.zeros((0, 80, 80)), np.zeros((0, 2)))
+
+
+@pytest.mark.parametrize("config, match", [
+    (dict(stages=(StageConfig(80), StageConfig(500))), "stage 1: the window .* larger"),
+    (dict(stages=(StageConfig(40.5),)), "integer"),
+    (dict(stages=(StageConfig(80), StageConfig(40, jitter=np.inf))), "jitter"),
+    (dict(stages=(StageConfig(80), StageConfig(40, interpolation=np.nan),
+                  StageConfig(20))), "interpolation"),
+    (dict(jitter_copies=2.5), "jitter_copies"),
+    (dict(features=FeatureConfig(lattice=(3,))), "lattice"),
+    (dict(features=FeatureConfig(wavelength=np.inf)), "wavelength"),
+    (dict(augment=AugmentConfig(shift=np.nan)), "shift"),
+    (dict(augment=AugmentConfig(rotation_deg=-1.0)), "rotation_deg"),
+    (dict(augment=AugmentConfig(log_scale=50.0)), "log_scale"),
+])
+def test_bad_configurations_name_the_field(config, match):
+    rng = np.random.default_rng(10)
+    train, pts = blob_images(6, rng)
+    with pytest.raises(ZoomConfigError, match=match):
+        ZoomCascade(small_config(**config)).fit(train, pts[:, 0])
+
+
+def test_configurations_from_json_dicts_and_seeds_of_every_kind():
+    cfg = ZoomConfig(stages=[{"size": 80}, {"size": 40}], features={"n_orientations": 4},
+                     augment={"target_images": 50})
+    assert cfg.stages == (StageConfig(80), StageConfig(40))
+    assert cfg.features == FeatureConfig(n_orientations=4) and cfg.augment.target_images == 50
+    rng = np.random.default_rng(11)
+    train, pts = blob_images(6, rng)
+    for seed in (None, 3, np.random.default_rng(0)):
+        ZoomCascade(small_config(), random_state=seed).fit(train, pts[:, 0])
+    for seed in (-1, 1.5, "a"):
+        with pytest.raises(ZoomConfigError, match="random_state"):
+            ZoomCascade(small_config(), random_state=seed).fit(train, pts[:, 0])
+
+
 # ----------------------------------------------------------------- second scale, refinement
 def test_extra_wavelengths_append_the_single_scale_jets_per_point():
     rng = np.random.default_rng(3)
