@@ -27,6 +27,8 @@ from sensorimotor.vision.errors import GaborConfigError, PointsShapeError
 from sensorimotor.vision.preprocess import to_grey
 
 JET_MODES = ("magnitude", "complex", "real")
+BORDERS = {"constant": cv2.BORDER_CONSTANT, "reflect": cv2.BORDER_REFLECT_101}
+"""Outside pixels count as 0 or as the mirrored image."""
 
 
 @dataclass(frozen=True)
@@ -51,18 +53,43 @@ class GaborBankConfig:
     support: float = 2.5
     pyramid_wavelength: float = 8.0
 
+    def __post_init__(self) -> None:
+        # a list (e.g. from JSON) becomes a tuple: the kernel cache needs a hashable config
+        if not isinstance(self.wavelengths, tuple | list):
+            raise GaborConfigError(f"wavelengths must be a list of numbers, got "
+                                   f"{self.wavelengths!r}")
+        object.__setattr__(self, "wavelengths", tuple(self.wavelengths))
+
     def validate(self) -> None:
-        if len(self.wavelengths) == 0 or any(not (w > 0) for w in self.wavelengths):
-            raise GaborConfigError(f"wavelengths must be positive, got {self.wavelengths}")
-        if self.n_orientations < 1:
-            raise GaborConfigError(f"n_orientations must be >= 1, got {self.n_orientations}")
-        if not (self.sigma_per_wavelength > 0 and self.gamma > 0 and self.support > 0):
-            raise GaborConfigError("sigma_per_wavelength, gamma and support must be > 0")
+        if len(self.wavelengths) == 0 or not all(_finite_above(w, 0) for w in self.wavelengths):
+            raise GaborConfigError(f"wavelengths must be finite and positive, got "
+                                   f"{self.wavelengths}")
+        n = self.n_orientations
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+            raise GaborConfigError(f"n_orientations must be an integer >= 1, got {n!r}")
+        if not all(_finite_above(v, 0) for v in (self.sigma_per_wavelength, self.gamma,
+                                                   self.support)):
+            raise GaborConfigError("sigma_per_wavelength, gamma and support must be finite "
+                                   "and > 0")
+        if not _finite_above(self.pyramid_wavelength, 0, inclusive=True):
+            raise GaborConfigError(f"pyramid_wavelength must be finite and >= 0, got "
+                                   f"{self.pyramid_wavelength!r}")
 
     @property
     def n_filters(self) -> int:
         """Number of complex wavelets F."""
         return len(self.wavelengths) * self.n_orientations
+
+
+def _finite_above(value, low: float, inclusive: bool = False) -> bool:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+        return False
+    return math.isfinite(value) and (value >= low if inclusive else value > low)
+
+
+MAX_KERNEL_HALF = 256
+"""Largest kernel half size (px): a 513 x 513 kernel per wavelet and point already costs
+~1 MB; larger ones come from a huge scale without the pyramid (pyramid_wavelength)."""
 
 
 def gabor_pair(wavelength: float, theta: float, sigma: float, gamma: float, half: int):
@@ -72,9 +99,12 @@ def gabor_pair(wavelength: float, theta: float, sigma: float, gamma: float, half
     odd = cv2.getGaborKernel(size, sigma, theta, wavelength, gamma, math.pi / 2, ktype=cv2.CV_64F)
     env = cv2.getGaborKernel(size, sigma, theta, 1e9, gamma, 0.0, ktype=cv2.CV_64F)
     even = even - env * (even.sum() / env.sum())  # zero DC, keeping the envelope's shape
-    even /= np.linalg.norm(even)
-    odd /= np.linalg.norm(odd)
-    return even, odd
+    norms = np.linalg.norm(even), np.linalg.norm(odd)
+    if not all(math.isfinite(v) and v > 0 for v in norms):
+        raise GaborConfigError(f"a wavelength of {wavelength:.3g} px gives no usable wavelet "
+                               "(below the 2 px a pixel grid can carry): use longer wavelengths "
+                               "or a larger scale")
+    return even / norms[0], odd / norms[1]
 
 
 def pyramid_level(wavelength: float, min_wavelength: float) -> int:
@@ -98,6 +128,10 @@ def _kernel_groups(config: GaborBankConfig, scale: float):
         lam_l = lam_s / 2**level
         sigma = config.sigma_per_wavelength * lam_l
         half = max(1, int(math.ceil(config.support * sigma)))
+        if half > MAX_KERNEL_HALF:
+            raise GaborConfigError(
+                f"a wavelength of {lam_s:.3g} px needs a {2 * half + 1} px kernel (at most "
+                f"{2 * MAX_KERNEL_HALF + 1}): use a smaller scale or pyramid_wavelength > 0")
         stack = []
         for k in range(config.n_orientations):
             theta = k * math.pi / config.n_orientations
@@ -162,10 +196,15 @@ class GaborBank:
         """
         if mode not in JET_MODES:
             raise GaborConfigError(f"mode must be one of {JET_MODES}, got {mode!r}")
+        if border not in BORDERS:
+            raise GaborConfigError(f"border must be one of {tuple(BORDERS)}, got {border!r}")
         img = to_grey(image)
         pts = _as_points(points)
         groups = _kernel_groups(self.config, _check_scale(scale))
-        cv_border = cv2.BORDER_CONSTANT if border == "constant" else cv2.BORDER_REFLECT_101
+        if len(pts) == 0:
+            width = 2 * self.n_filters if mode == "real" else self.n_filters
+            return np.empty((0, width), complex if mode == "complex" else float)
+        cv_border = BORDERS[border]
         levels = [img]
         for _ in range(max(g[0] for g in groups)):
             levels.append(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_REPLICATE))
@@ -197,10 +236,10 @@ class GaborBank:
 
 
 def _check_scale(scale: float) -> float:
-    scale = float(scale)
-    if not (scale > 0) or not math.isfinite(scale):
-        raise GaborConfigError(f"scale must be a positive finite number, got {scale}")
-    return round(scale, 6)
+    """``scale`` rounded for the kernel cache (6 decimals), if it is usable."""
+    if not _finite_above(scale, 0) or round(float(scale), 6) == 0:
+        raise GaborConfigError(f"scale must be a finite number of at least 1e-6, got {scale!r}")
+    return round(float(scale), 6)
 
 
 def lattice_points(centers, shape: tuple[int, int] = (3, 3), spacing: float = 8.0) -> np.ndarray:
@@ -215,6 +254,11 @@ def lattice_points(centers, shape: tuple[int, int] = (3, 3), spacing: float = 8.
     shape (P * shape[0] * shape[1], 2), the lattice of centre 0 first (row-major).
     """
     c = _as_points(centers)
+    if not (isinstance(shape, tuple | list) and len(shape) == 2
+            and all(isinstance(v, int | np.integer) and v >= 1 for v in shape)):
+        raise GaborConfigError(f"shape must be (rows, columns) of integers >= 1, got {shape!r}")
+    if not _finite_above(spacing, 0):
+        raise GaborConfigError(f"spacing must be a finite number > 0, got {spacing!r}")
     gy = (np.arange(shape[0]) - (shape[0] - 1) / 2.0) * spacing
     gx = (np.arange(shape[1]) - (shape[1] - 1) / 2.0) * spacing
     off = np.stack(np.meshgrid(gx, gy, indexing="xy"), axis=-1).reshape(-1, 2)
@@ -228,6 +272,12 @@ def orientation_invariant(jets: np.ndarray, n_orientations: int) -> np.ndarray:
     modulus of its discrete Fourier transform over orientations is unchanged by that
     shift.  Returns shape (P, n_scales * (n_orientations // 2 + 1)).
     """
+    if isinstance(n_orientations, bool) or not isinstance(n_orientations, int | np.integer) \
+            or n_orientations < 1:
+        raise GaborConfigError(f"n_orientations must be an integer >= 1, got {n_orientations!r}")
+    jets = np.asarray(jets, dtype=float)
+    if jets.ndim != 2:
+        raise PointsShapeError(f"jets must be (P, F), got shape {jets.shape}")
     p, f = jets.shape
     if f % n_orientations:
         raise GaborConfigError(f"jet length {f} is not a multiple of {n_orientations}")

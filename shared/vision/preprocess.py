@@ -11,11 +11,20 @@ from sensorimotor.vision.errors import ImageFormatError
 def to_grey(image) -> np.ndarray:
     """Luminance of an (H, W, 3) RGB image, or a 2-D image unchanged; float32 (H, W)."""
     img = np.asarray(image)
+    if img.dtype.kind not in "biuf":
+        raise ImageFormatError(f"image must hold numbers, got dtype {img.dtype}")
     if img.ndim == 3 and img.shape[2] in (3, 4):
-        img = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2GRAY)
+        rgb = img[..., :3]
+        if rgb.dtype not in (np.uint8, np.uint16, np.float32):  # what cvtColor takes
+            rgb = rgb.astype(np.float32)
+        img = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
     if img.ndim != 2 or img.size == 0:
         raise ImageFormatError(f"image must be (H, W) or (H, W, 3), got shape {img.shape}")
-    return img.astype(np.float32, copy=False)
+    with np.errstate(over="ignore"):  # beyond float32's range: inf, refused below
+        grey = img.astype(np.float32, copy=False)
+    if img.dtype.kind == "f" and not np.isfinite(grey).all():
+        raise ImageFormatError("image values must be finite (and within float32's range)")
+    return grey
 
 
 def log_intensity(grey: np.ndarray, max_value: float = 255.0) -> np.ndarray:

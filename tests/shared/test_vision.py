@@ -127,6 +127,59 @@ def test_gabor_errors():
         bank.jet(np.zeros((10, 10)), [[1, 1]], mode="phase")
 
 
+@pytest.mark.parametrize("config, match", [
+    (dict(wavelengths=(np.inf,)), "finite"), (dict(wavelengths=4.0), "list of numbers"),
+    (dict(n_orientations=2.5), "integer"), (dict(n_orientations="4"), "integer"),
+    (dict(support=np.inf), "finite"), (dict(pyramid_wavelength=np.nan), "pyramid_wavelength"),
+])
+def test_bank_configurations_are_checked(config, match):
+    with pytest.raises(GaborConfigError, match=match):
+        GaborBank(GaborBankConfig(**config))
+
+
+def test_jets_are_finite_or_refused():
+    img = np.random.default_rng(0).random((64, 64))
+    # a list of wavelengths (JSON) works: it once failed unhashable in the kernel cache
+    assert GaborBank(GaborBankConfig(wavelengths=[4.0, 8.0])).jet(img, [[32, 32]]).shape == (1, 8)
+    for rgb in (img[..., None].repeat(3, axis=2), (img * 100).astype(np.int64)[..., None]
+                .repeat(3, axis=2), img[..., None].repeat(3, axis=2) > 0.5):
+        jet = GaborBank().jet(rgb, [[32, 32]])  # RGB of any numeric dtype
+        assert np.isfinite(jet).all()
+    with pytest.raises(GaborConfigError, match="no usable wavelet"):
+        GaborBank(GaborBankConfig(wavelengths=(0.1,), pyramid_wavelength=0)).jet(img, [[3, 3]])
+    with pytest.raises(GaborConfigError, match="at least 1e-6"):
+        GaborBank().jet(img, [[3, 3]], scale=1e-7)
+    with pytest.raises(GaborConfigError, match="kernel"):
+        GaborBank(GaborBankConfig(pyramid_wavelength=0)).jet(img, [[3, 3]], scale=100)
+    for bad in (img * 1e40, np.where(img > 0.5, np.nan, img)):
+        with pytest.raises(ImageFormatError, match="finite"):
+            GaborBank().jet(bad, [[3, 3]])
+    with pytest.raises(ImageFormatError, match="numbers"):
+        GaborBank().jet(np.full((8, 8), "a"), [[3, 3]])
+    with pytest.raises(GaborConfigError, match="border"):
+        GaborBank().jet(img, [[3, 3]], border="nonsense")
+
+
+def test_no_points_give_no_jets():
+    bank = GaborBank()
+    assert bank.jet(np.zeros((16, 16)), np.zeros((0, 2))).shape == (0, bank.n_filters)
+    assert bank.jet(np.zeros((16, 16)), np.zeros((0, 2)), mode="real").shape == (
+        0, 2 * bank.n_filters)
+
+
+def test_lattice_and_invariant_arguments_are_checked():
+    with pytest.raises(GaborConfigError, match="shape"):
+        lattice_points([[5, 5]], shape=3)
+    with pytest.raises(GaborConfigError, match="shape"):
+        lattice_points([[5, 5]], shape=(2.5, 3))
+    with pytest.raises(GaborConfigError, match="spacing"):
+        lattice_points([[5, 5]], spacing=np.nan)
+    with pytest.raises(GaborConfigError, match="n_orientations"):
+        orientation_invariant(np.ones((2, 8)), 0)
+    with pytest.raises(PointsShapeError, match="jets"):
+        orientation_invariant(np.ones(8), 4)
+
+
 # ---------------------------------------------------------------- segmentation, preprocessing
 def shapes_image(specs, shape=(120, 160), rgb=False):
     img = np.full(shape + ((3,) if rgb else ()), 8, np.uint8)
