@@ -19,7 +19,7 @@ import numpy as np
 
 from sensorimotor.vision import GaborBank, GaborBankConfig
 from sensorimotor.zoom.config import FeatureConfig
-from sensorimotor.zoom.errors import ImageBatchError
+from sensorimotor.zoom.errors import ImageBatchError, LandmarkShapeError, ZoomConfigError
 
 
 def is_uint8(images) -> bool:
@@ -55,14 +55,28 @@ def crop_windows(images: np.ndarray, centres: np.ndarray, size: int) -> np.ndarr
     -------
     windows : float32 array, shape (n, size, size), 0 outside the image.
     """
+    centres = _pixel_centres(images, centres, size)
     n, h, w = images.shape
     padded = np.pad(images, ((0, 0), (size, size), (size, size)))
-    top_left = np.asarray(centres, dtype=int) - size // 2 + size  # in padded coordinates
+    top_left = centres - size // 2 + size  # in padded coordinates
     top_left = np.clip(top_left, 0, [w + size, h + size])
     offs = np.arange(size)
     rows = top_left[:, 1, None] + offs[None, :]
     cols = top_left[:, 0, None] + offs[None, :]
     return padded[np.arange(n)[:, None, None], rows[:, :, None], cols[:, None, :]]
+
+
+def _pixel_centres(images: np.ndarray, centres, size: int) -> np.ndarray:
+    """``centres`` (n, 2) rounded to pixels, after checking them against ``images``."""
+    if np.ndim(images) != 3:
+        raise ImageBatchError(f"images must be a batch (n, H, W), got shape {np.shape(images)}")
+    if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+        raise ZoomConfigError(f"window size must be an integer >= 1, got {size!r}")
+    c = np.asarray(centres, dtype=float)
+    if c.shape != (len(images), 2) or not np.all(np.isfinite(c)):
+        raise LandmarkShapeError(f"centres must be finite, one (x, y) per image: "
+                                 f"({len(images)}, 2), got shape {c.shape}")
+    return np.rint(c).astype(int)
 
 
 def lattice_offsets(config: FeatureConfig, size: int) -> np.ndarray:
@@ -113,7 +127,6 @@ def window_features(images: np.ndarray, centres: np.ndarray, size: int,
         wavelength, then orientation; for ``mode="real"`` even parts, then odd parts,
         per wavelength).
     """
-    centres = np.rint(np.asarray(centres, dtype=float)).astype(int)
     windows = crop_windows(images, centres, size)
     blocks = [_single_scale(windows, size, replace(config, wavelength=wl, extra_wavelengths=()))
               for wl in config.wavelengths]

@@ -94,6 +94,18 @@ def test_crop_windows_copies_pixels_and_pads_with_zero():
     np.testing.assert_array_equal(corner[2:, 2:], img[0, :2, :2])
 
 
+def test_crop_windows_checks_its_arguments():
+    images = np.zeros((2, 20, 20), np.float32)
+    for centres, size, error in ((np.zeros((1, 2)), 5, LandmarkShapeError),  # too few
+                                 ([[1.0, np.nan], [2.0, 2.0]], 5, LandmarkShapeError),
+                                 (np.zeros((2, 2)), -3, ZoomConfigError),
+                                 (np.zeros((2, 2)), 2.5, ZoomConfigError)):
+        with pytest.raises(error):
+            crop_windows(images, centres, size)
+    with pytest.raises(ImageBatchError):
+        crop_windows(images[0], np.zeros((1, 2)), 5)
+
+
 def test_augmentation_maps_landmarks_with_the_images():
     rng = np.random.default_rng(0)
     images, pts = blob_images(5, rng)
