@@ -16,8 +16,11 @@ half a pixel further right and half a pixel higher, i.e. ``x = (ndc_x + 1) W / 2
 from __future__ import annotations
 
 from dataclasses import dataclass
+from numbers import Integral, Real
 
 import numpy as np
+
+from sensorimotor.hand.errors import CameraError
 
 # Offsets of TinyRenderer's pixel centres against ((ndc_x + 1) W / 2, (1 - ndc_y) H / 2).
 _RENDER_OFFSET = np.array([0.0, -1.0])
@@ -34,6 +37,13 @@ class Camera:
     distance : from the camera to ``target`` (m).
     target : (3,) point seen at the image centre at neutral placement (m).
     near, far : clipping planes (m).
+
+    Raises
+    ------
+    CameraError
+        ``width`` or ``height`` not a positive integer, ``fov_deg`` not in (0, 180),
+        ``distance`` not finite and > 0, clipping planes not ``0 < near < far`` (finite),
+        or ``target`` not three finite numbers.
     """
 
     width: int = 80
@@ -43,6 +53,32 @@ class Camera:
     target: tuple[float, float, float] = (0.0, 0.045, 0.0)
     near: float = 0.1
     far: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
+                raise CameraError(f"Camera.{name} must be a positive integer (pixels), "
+                                  f"got {value!r}")
+        for name in ("fov_deg", "distance", "near", "far"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, Real) or not np.isfinite(value):
+                raise CameraError(f"Camera.{name} must be a finite number, got {value!r}")
+        if not 0 < self.fov_deg < 180:
+            raise CameraError(f"Camera.fov_deg must be in (0, 180) degrees, got {self.fov_deg}")
+        if self.distance <= 0:
+            raise CameraError(f"Camera.distance must be > 0 (m), got {self.distance}")
+        if not 0 < self.near < self.far:
+            raise CameraError("Camera clipping planes must satisfy 0 < near < far, got "
+                              f"near={self.near}, far={self.far}")
+        try:
+            target = np.asarray(self.target, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise CameraError(f"Camera.target must be 3 numbers (x, y, z) in m, got "
+                              f"{self.target!r}") from exc
+        if target.shape != (3,) or not np.all(np.isfinite(target)):
+            raise CameraError(f"Camera.target must be 3 finite numbers (x, y, z) in m, got "
+                              f"{self.target!r}")
 
     def view_matrix(self) -> np.ndarray:
         """World -> eye transform, shape (4, 4) (eye on ``+z`` of the target, up = ``+y``)."""

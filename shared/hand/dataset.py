@@ -9,7 +9,13 @@ from tqdm import tqdm
 
 from sensorimotor.hand.camera import Camera
 from sensorimotor.hand.errors import ParameterValueError
-from sensorimotor.hand.postures import ParamRanges, sample_params
+from sensorimotor.hand.postures import (
+    ParamRanges,
+    as_generator,
+    check_count,
+    check_fingers,
+    sample_params,
+)
 from sensorimotor.hand.render import HandRenderer, RenderedBatch
 
 
@@ -26,7 +32,8 @@ def render_dataset(n: int, seed: int | np.random.Generator | None = 0, *,
     seed : seed or generator; the same seed gives the same images.
     ranges, camera, supersample : as in :class:`ParamRanges`, :class:`HandRenderer`.
     require_visible : finger indices (0 = thumb .. 4 = little) that must be visible;
-        other draws are rejected (e.g. ``(1,)`` for the index fingertip).
+        other draws are rejected (e.g. ``(1,)`` for the index fingertip). Other
+        indices (also negative ones) raise :class:`ParameterValueError`.
     placement : draw a random image placement (scale, shift) too.
     progress : show a progress bar on stderr.
     max_tries : give up after drawing ``max_tries * n`` candidates.
@@ -35,10 +42,9 @@ def render_dataset(n: int, seed: int | np.random.Generator | None = 0, *,
     -------
     RenderedBatch with ``n`` images.
     """
-    if n < 0:
-        raise ParameterValueError(f"n must be >= 0, got {n}")
-    rng = np.random.default_rng(seed)
-    need = np.asarray(require_visible, dtype=int)
+    n = check_count(n)
+    rng = as_generator(seed)
+    need = check_fingers(require_visible)
     parts: list[RenderedBatch] = []
     have, tried = 0, 0
     with HandRenderer(camera, supersample=supersample) as renderer, \

@@ -17,3 +17,7 @@ class ParameterValueError(HandError, InvalidInputError):
 
 class RendererClosedError(HandError):
     """The renderer's pybullet connection was closed; make a new :class:`HandRenderer`."""
+
+
+class CameraError(HandError, InvalidInputError):
+    """A :class:`~sensorimotor.hand.Camera` field is unusable (size, field of view, clipping)."""

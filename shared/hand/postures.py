@@ -26,6 +26,12 @@ index  name       meaning                      default sampling range
 =====  =========  ===========================  ============================
 
 A ``params`` array may end in 5 values (posture only, placement neutral) or all 8.
+Every value must be finite, and :func:`full_params` refuses values far outside any
+sensible use (they overflow the kinematics or make pybullet's renderer hang): the three
+weights and the two angles must lie within ``+-POSTURE_LIMIT`` (100; angles in rad),
+``scale`` in ``(0, SCALE_LIMIT]`` (10), and, when the camera is known (rendering,
+:func:`~sensorimotor.hand.fingertips`), ``|shift_x| <= width`` and ``|shift_y| <= height``
+of the image (a larger shift moves the whole hand out of the image).
 The fist's default range stops at 0.6 because with a full grip on top the fingers
 already close into a fist (larger sums push the phalanges through the palm); any value
 may still be passed explicitly.
@@ -33,16 +39,24 @@ may still be passed explicitly.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from numbers import Integral
 
 import numpy as np
 
+from sensorimotor.hand.camera import Camera
 from sensorimotor.hand.errors import ParameterShapeError, ParameterValueError
+from sensorimotor.hand.geometry import FINGERS
 
 POSTURE_NAMES: tuple[str, ...] = ("open", "fist", "grip", "roll", "pitch")
 PLACEMENT_NAMES: tuple[str, ...] = ("scale", "shift_x", "shift_y")
 PARAM_NAMES: tuple[str, ...] = POSTURE_NAMES + PLACEMENT_NAMES
 NEUTRAL_PLACEMENT = np.array([1.0, 0.0, 0.0])
+POSTURE_LIMIT = 100.0
+"""Largest magnitude accepted for the three weights and the two angles (rad)."""
+SCALE_LIMIT = 10.0
+"""Largest accepted ``scale`` (the hand 10 times its default size fills the image)."""
 
 # Joint angles in degrees, rows thumb..little, columns j0 (abduction) j1 j2 j3 (flexion).
 _OPEN_DEG = [[-15.0, 15.0, 0.0, 0.0],
@@ -72,7 +86,12 @@ BASIS = np.stack([Q_OPEN, Q_FIST, Q_GRIP])
 
 @dataclass(frozen=True)
 class ParamRanges:
-    """Sampling ranges ``(lo, hi)`` of the eight parameters (see the module docstring)."""
+    """Sampling ranges ``(lo, hi)`` of the eight parameters (see the module docstring).
+
+    Each range is a pair of finite numbers with ``lo <= hi``; the weight and angle ranges
+    must lie within ``+-POSTURE_LIMIT``, the scale range within ``(0, SCALE_LIMIT]``
+    (:class:`ParameterValueError` otherwise).
+    """
 
     open: tuple[float, float] = (0.0, 1.0)
     fist: tuple[float, float] = (0.0, 0.6)
@@ -83,45 +102,156 @@ class ParamRanges:
     shift_x: tuple[float, float] = (-6.0, 6.0)
     shift_y: tuple[float, float] = (-6.0, 6.0)
 
+    def __post_init__(self) -> None:
+        for field in fields(self):
+            value = getattr(self, field.name)
+            try:
+                pair = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                pair = None
+            if pair is None or pair.shape != (2,) or not np.all(np.isfinite(pair)) \
+                    or pair[0] > pair[1]:
+                raise ParameterValueError(
+                    f"ParamRanges.{field.name} must be a pair (lo, hi) of finite numbers "
+                    f"with lo <= hi, got {value!r}")
+            if field.name == "scale":
+                if not (0 < pair[0] and pair[1] <= SCALE_LIMIT):
+                    raise ParameterValueError(
+                        f"ParamRanges.scale must lie in (0, {SCALE_LIMIT}], got {value!r}")
+            elif field.name in POSTURE_NAMES and np.any(np.abs(pair) > POSTURE_LIMIT):
+                raise ParameterValueError(
+                    f"ParamRanges.{field.name} must lie within +-{POSTURE_LIMIT}, "
+                    f"got {value!r}")
+
     def bounds(self, names: tuple[str, ...] = PARAM_NAMES) -> np.ndarray:
         """Lower and upper bounds of the named parameters, shape (len(names), 2)."""
         return np.array([getattr(self, name) for name in names], dtype=float)
+
+
+def check_count(n: int, name: str = "n") -> int:
+    """``n`` as an int if it is a non-negative integer, else :class:`ParameterValueError`."""
+    if isinstance(n, bool) or not isinstance(n, Integral) or n < 0:
+        raise ParameterValueError(f"{name} must be a non-negative integer, got {n!r}")
+    return int(n)
+
+
+def as_generator(seed: np.random.Generator | int | None) -> np.random.Generator:
+    """``np.random.default_rng(seed)`` (a generator is returned as is), with the package's error."""
+    try:
+        return np.random.default_rng(seed)
+    except (TypeError, ValueError) as exc:
+        raise ParameterValueError(
+            f"seed must be a non-negative integer, None or a numpy Generator, got {seed!r}"
+        ) from exc
+
+
+def check_fingers(indices: Sequence[int]) -> np.ndarray:
+    """Finger indices as an int array, each 0 (thumb) .. 4 (little), else ParameterValueError."""
+    arr = np.asarray(indices, dtype=object).ravel() if np.ndim(indices) else None
+    if arr is None or not all(isinstance(i, Integral) and not isinstance(i, bool)
+                              and 0 <= i < len(FINGERS) for i in arr):
+        raise ParameterValueError(
+            f"finger indices must be a sequence of integers 0 (thumb) .. {len(FINGERS) - 1} "
+            f"(little), got {indices!r}")
+    return arr.astype(int)
 
 
 def sample_params(n: int, rng: np.random.Generator | int | None = None,
                   ranges: ParamRanges | None = None, *, placement: bool = True) -> np.ndarray:
     """Draw ``n`` parameter vectors uniformly from ``ranges``.
 
+    Parameters
+    ----------
+    n : number of vectors, an integer >= 0.
+    rng : seed (integer >= 0), None, or a numpy Generator.
+
     Returns
     -------
     params : array, shape (n, 8) if ``placement`` else (n, 5)
     """
-    if n < 0:
-        raise ParameterValueError(f"n must be >= 0, got {n}")
-    rng = np.random.default_rng(rng)
+    n = check_count(n)
+    rng = as_generator(rng)
     names = PARAM_NAMES if placement else POSTURE_NAMES
     b = (ranges or ParamRanges()).bounds(names)
     return b[:, 0] + (b[:, 1] - b[:, 0]) * rng.random((n, len(names)))
 
 
-def full_params(params: np.ndarray) -> np.ndarray:
-    """Validate ``params`` (..., 5 | 8) and return it with the placement filled in, (..., 8)."""
-    params = np.asarray(params, dtype=float)
+def _as_float_array(values: object, what: str) -> np.ndarray:
+    try:
+        return np.asarray(values, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ParameterValueError(
+            f"{what} must be a rectangular array of real numbers: {exc}") from exc
+
+
+def _worst(values: np.ndarray, centre: float = 0.0) -> float:
+    """The value farthest from ``centre``, for error messages."""
+    flat = np.ravel(values)
+    return float(flat[np.argmax(np.abs(flat - centre))])
+
+
+def full_params(params: np.ndarray, camera: Camera | None = None, *,
+                ndim: int | tuple[int, ...] | None = None) -> np.ndarray:
+    """Validate ``params`` (..., 5 | 8) and return it with the placement filled in, (..., 8).
+
+    Parameters
+    ----------
+    params : the parameters (see the module docstring for names and accepted ranges).
+    camera : the camera the placement refers to; given, the shifts are checked against its
+        image size (``|shift_x| <= width``, ``|shift_y| <= height``).
+    ndim : the accepted number(s) of axes of ``params`` (any if None).
+
+    Raises
+    ------
+    ParameterShapeError
+        Not ending in 5 or 8 values, or not ``ndim`` axes.
+    ParameterValueError
+        Not numbers, not finite, or outside the accepted ranges: weights and angles within
+        ``+-POSTURE_LIMIT`` (100), scale in ``(0, SCALE_LIMIT]`` (10), shifts within the
+        image size.
+    """
+    params = _as_float_array(params, "params")
     if params.ndim == 0 or params.shape[-1] not in (5, 8):
         raise ParameterShapeError(
             f"params must end in 5 values {POSTURE_NAMES} or 8 values {PARAM_NAMES}, "
             f"got shape {params.shape}")
+    if ndim is not None and params.ndim not in np.atleast_1d(ndim):
+        want = " or ".join({1: "(5 | 8,)", 2: "(n, 5 | 8)"}.get(d, f"{d} axes")
+                           for d in np.atleast_1d(ndim))
+        raise ParameterShapeError(f"params must have shape {want}, got shape {params.shape}")
     if not np.all(np.isfinite(params)):
         raise ParameterValueError("params must be finite")
+    if np.any(np.abs(params[..., :5]) > POSTURE_LIMIT):
+        raise ParameterValueError(
+            f"the weights and angles {POSTURE_NAMES} (params[..., :5]) must lie within "
+            f"+-{POSTURE_LIMIT} (angles in rad), got {_worst(params[..., :5])}")
     if params.shape[-1] == 5:
         neutral = np.broadcast_to(NEUTRAL_PLACEMENT, params.shape[:-1] + (3,))
         params = np.concatenate([params, neutral], -1)
-    if np.any(params[..., 5] <= 0):
-        raise ParameterValueError("scale (params[..., 5]) must be > 0")
+    if np.any(params[..., 5] <= 0) or np.any(params[..., 5] > SCALE_LIMIT):
+        raise ParameterValueError(
+            f"scale (params[..., 5]) must be in (0, {SCALE_LIMIT}] (1 = default size), "
+            f"got {_worst(params[..., 5], SCALE_LIMIT / 2)}")
+    if camera is not None and (np.any(np.abs(params[..., 6]) > camera.width)
+                               or np.any(np.abs(params[..., 7]) > camera.height)):
+        raise ParameterValueError(
+            f"shift_x, shift_y (params[..., 6:8]) must lie within +-{camera.width} and "
+            f"+-{camera.height} px (the image size), got {_worst(params[..., 6:8])}; a larger "
+            "shift moves the hand out of the image")
     return params
 
 
 def joint_angles(coefficients: np.ndarray) -> np.ndarray:
-    """Joint angles of the superposed posture, (..., 3) coefficients -> (..., 5, 4) rad."""
-    c = np.asarray(coefficients, dtype=float)
+    """Joint angles of the superposed posture, (..., 3) coefficients -> (..., 5, 4) rad.
+
+    Raises :class:`ParameterShapeError` unless ``coefficients`` ends in 3 values and
+    :class:`ParameterValueError` unless they are finite numbers within ``+-POSTURE_LIMIT``.
+    """
+    c = _as_float_array(coefficients, "coefficients")
+    if c.ndim == 0 or c.shape[-1] != len(BASIS):
+        raise ParameterShapeError(
+            f"coefficients must end in 3 values (open, fist, grip), got shape {c.shape}")
+    if not np.all(np.isfinite(c)) or np.any(np.abs(c) > POSTURE_LIMIT):
+        raise ParameterValueError(
+            f"coefficients (open, fist, grip) must be finite and within +-{POSTURE_LIMIT}")
     return np.einsum("...b,bfj->...fj", c, BASIS)

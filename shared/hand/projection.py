@@ -44,7 +44,7 @@ def fingertips(params: np.ndarray, geometry: HandGeometry | None = None,
     -------
     pixels : array, shape (..., 5, 2), pixel coordinates as in :mod:`~sensorimotor.hand.camera`.
     """
-    params = full_params(params)
-    world = fingertips_world(params, geometry)
     camera = camera or _DEFAULT_CAMERA
+    params = full_params(params, camera)
+    world = fingertips_world(params, geometry)
     return camera.project(world, params[..., None, 5:8], supersample)

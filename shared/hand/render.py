@@ -158,7 +158,7 @@ class HandRenderer:
 
     def set_pose(self, params: np.ndarray) -> None:
         """Put the multibody into the posture ``params`` (5 | 8,) (placement is the camera's)."""
-        params = full_params(params)
+        params = full_params(params, self.camera, ndim=1)
         angles = joint_angles(params[:3]).ravel()
         client = self.client
         quat = _hand_quaternion(params[3], params[4])
@@ -168,7 +168,7 @@ class HandRenderer:
 
     def render_raw(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The supersampled grey image (float, 0..1) and segmentation mask, (sH, sW) each."""
-        params = full_params(params)
+        params = full_params(params, self.camera, ndim=1)
         self.set_pose(params)
         s, cam, light = self.supersample, self.camera, self.lighting
         proj = cam.projection_matrix(*params[5:8]).T.ravel().tolist()
@@ -192,12 +192,16 @@ class HandRenderer:
         tips : array, shape (5, 2), fingertip pixels (x, y).
         visible : bool array, shape (5,).
         """
-        batch = self.render_batch(np.asarray(params, dtype=float)[None])
+        batch = self.render_batch(full_params(params, self.camera, ndim=1)[None])
         return batch.images[0], batch.tips[0], batch.visible[0]
 
     def render_batch(self, params: np.ndarray, progress: bool = False) -> RenderedBatch:
-        """Render every row of ``params`` (n, 5 | 8) into a :class:`RenderedBatch`."""
-        params = full_params(np.atleast_2d(params))
+        """Render every row of ``params`` (n, 5 | 8) into a :class:`RenderedBatch`.
+
+        ``params`` must pass :func:`~sensorimotor.hand.postures.full_params` with this
+        renderer's camera (:class:`ParameterShapeError` / :class:`ParameterValueError`).
+        """
+        params = np.atleast_2d(full_params(params, self.camera, ndim=(1, 2)))
         cam, s = self.camera, self.supersample
         n = params.shape[0]
         tips = fingertips(params, self.geometry, cam, supersample=s)

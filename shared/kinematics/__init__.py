@@ -5,6 +5,15 @@ in radians, lengths are in metres (PUMA) or the paper's units (redundant arm).
 """
 
 from sensorimotor.kinematics import puma, redundant_arm
-from sensorimotor.kinematics.errors import JointArrayShapeError, KinematicsError, UnknownArmError
+from sensorimotor.kinematics.errors import (
+    JointArrayShapeError,
+    JointArrayValueError,
+    KinematicsError,
+    SamplingArgumentError,
+    UnknownArmError,
+)
 
-__all__ = ["puma", "redundant_arm", "KinematicsError", "JointArrayShapeError", "UnknownArmError"]
+__all__ = [
+    "puma", "redundant_arm", "KinematicsError", "JointArrayShapeError", "JointArrayValueError",
+    "SamplingArgumentError", "UnknownArmError",
+]

@@ -10,14 +10,25 @@ class KinematicsError(SensorimotorError):
 
 
 class JointArrayShapeError(KinematicsError, InvalidInputError):
-    """A joint array does not have the shape ``(B, n_joints)`` (or ``(n_joints,)``)."""
+    """A joint array does not have the shape ``(B, n_joints)`` (or ``(n_joints,)``).
 
-    def __init__(self, shape: tuple[int, ...], n_joints: int) -> None:
+    ``n_joints`` may be a tuple of accepted joint counts (e.g. ``(3, 6)``).
+    """
+
+    def __init__(self, shape: tuple[int, ...], n_joints: int | tuple[int, ...]) -> None:
         self.shape = shape
         self.n_joints = n_joints
-        super().__init__(
-            f"joint angles must have shape (B, {n_joints}) or ({n_joints},), got {shape}"
-        )
+        counts = n_joints if isinstance(n_joints, tuple) else (n_joints,)
+        want = " or ".join(f"(B, {n}) or ({n},)" for n in counts)
+        super().__init__(f"joint angles must have shape {want}, got {shape}")
+
+
+class JointArrayValueError(KinematicsError, InvalidInputError):
+    """A joint array is not a rectangular array of finite real numbers (radians)."""
+
+
+class SamplingArgumentError(KinematicsError, InvalidInputError):
+    """A sampling argument is unusable: a negative count, a bad seed or joint count."""
 
 
 class UnknownArmError(KinematicsError, InvalidInputError):

@@ -14,11 +14,13 @@ The paper's nominal home pose is ``q = (0, pi/4, pi, 0, pi/4, 0)``; joint 3 is l
 
 from __future__ import annotations
 
+from numbers import Integral
 from typing import NamedTuple
 
 import numpy as np
 
-from sensorimotor.kinematics.joints import as_joint_batch, squeeze_if
+from sensorimotor.kinematics.errors import JointArrayShapeError, SamplingArgumentError
+from sensorimotor.kinematics.joints import as_joint_array, as_joint_batch, sample_box, squeeze_if
 
 N_JOINTS = 6
 DH_A = np.array([0.0, 0.4318, 0.0203, 0.0, 0.0, 0.0])
@@ -109,8 +111,15 @@ def position(q: np.ndarray) -> np.ndarray:
     Returns
     -------
     p : ndarray, shape (B, 3) or (3,)
+
+    Raises
+    ------
+    JointArrayShapeError, JointArrayValueError
+        Another shape; not finite real numbers.
     """
-    arr = np.asarray(q, dtype=float)
+    arr = as_joint_array(q)
+    if arr.ndim not in (1, 2) or arr.shape[-1] not in (3, N_JOINTS):
+        raise JointArrayShapeError(arr.shape, (3, N_JOINTS))
     if arr.shape[-1] == 3:
         pad = np.zeros(arr.shape[:-1] + (3,))
         arr = np.concatenate([arr, pad], axis=-1)
@@ -150,10 +159,26 @@ def embed_position(q: np.ndarray) -> np.ndarray:
     return w[0] if single else w
 
 
-def sample_joints(n: int, rng: np.random.Generator, n_joints: int = N_JOINTS) -> np.ndarray:
-    """Joint angles drawn uniformly from the training box, shape (n, n_joints)."""
-    box = RANGES[:n_joints]
-    return rng.uniform(box[:, 0], box[:, 1], size=(n, n_joints))
+def sample_joints(n: int, rng: np.random.Generator | int | None = None,
+                  n_joints: int = N_JOINTS) -> np.ndarray:
+    """Joint angles drawn uniformly from the training box, shape (n, n_joints).
+
+    Parameters
+    ----------
+    n : number of poses, an integer >= 0.
+    rng : seed (integer >= 0), None or a numpy Generator (used as is).
+    n_joints : the first ``n_joints`` joints (1..6) are drawn.
+
+    Raises
+    ------
+    SamplingArgumentError
+        A negative or non-integer ``n`` or ``n_joints`` outside 1..6, or a bad ``rng``.
+    """
+    if isinstance(n_joints, bool) or not isinstance(n_joints, Integral) \
+            or not 1 <= n_joints <= N_JOINTS:
+        raise SamplingArgumentError(
+            f"n_joints must be an integer from 1 to {N_JOINTS}, got {n_joints!r}")
+    return sample_box(n, rng, RANGES[:n_joints])
 
 
 def rotation(q: np.ndarray) -> np.ndarray:

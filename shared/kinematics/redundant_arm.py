@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sensorimotor.kinematics.joints import as_joint_batch
+from sensorimotor.kinematics.joints import as_joint_batch, sample_box
 
 N_JOINTS = 4
 LINK_LENGTHS = np.array([1.0, 0.8, 0.7])
@@ -92,6 +92,10 @@ def embed(q: np.ndarray) -> np.ndarray:
     return w[0] if single else w
 
 
-def sample_joints(n: int, rng: np.random.Generator) -> np.ndarray:
-    """Joint angles drawn uniformly from the training box, shape (n, 4)."""
-    return rng.uniform(RANGES[:, 0], RANGES[:, 1], size=(n, N_JOINTS))
+def sample_joints(n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
+    """Joint angles drawn uniformly from the training box, shape (n, 4).
+
+    ``n`` is an integer >= 0; ``rng`` a seed (integer >= 0), None or a numpy Generator
+    (used as is). Otherwise :class:`~sensorimotor.kinematics.errors.SamplingArgumentError`.
+    """
+    return sample_box(n, rng, RANGES)

@@ -24,7 +24,12 @@ from sensorimotor.hand import (
     render_dataset,
     sample_params,
 )
-from sensorimotor.hand.errors import ParameterShapeError, ParameterValueError, RendererClosedError
+from sensorimotor.hand.errors import (
+    CameraError,
+    ParameterShapeError,
+    ParameterValueError,
+    RendererClosedError,
+)
 from sensorimotor.hand.kinematics import hand_rotation
 
 GEOMETRY = HandGeometry()
@@ -242,3 +247,125 @@ def test_postures_superpose_linearly(a, b):
     np.testing.assert_allclose(joint_angles(a + b), joint_angles(a) + joint_angles(b),
                                atol=1e-12)
     assert joint_angles(np.zeros(3)).shape == (len(FINGERS), 4)
+
+
+# --- input validation -------------------------------------------------------------------
+
+P0 = sample_params(5, rng=0)[0]
+
+
+def _with(index: int, value: float) -> np.ndarray:
+    p = P0.copy()
+    p[index] = value
+    return p
+
+
+@pytest.mark.parametrize("bad", [
+    _with(5, 1e9), _with(5, 10.5), _with(5, np.inf), _with(6, 81.0), _with(6, -1e300),
+    _with(7, -1e12), _with(7, np.inf), _with(0, 1e300), _with(1, -np.inf), _with(2, 101.0),
+    _with(3, 1e300), _with(4, -np.inf), _with(4, 1e20)])
+def test_placements_and_postures_outside_the_sane_range_are_refused(bad):
+    with pytest.raises(ParameterValueError, match=r"within|\(0, 10|finite"):
+        fingertips(bad)
+
+
+def test_renderer_refuses_out_of_range_placements_and_accepts_the_limits():
+    with HandRenderer() as renderer:
+        for bad in (_with(5, 11.0), _with(6, 200.0), _with(7, -81.0), _with(0, 150.0)):
+            with pytest.raises(ParameterValueError):
+                renderer.render(bad)
+            with pytest.raises(ParameterValueError):
+                renderer.render_batch(bad[None])
+        limits = np.r_[P0[:5], 10.0, 80.0, -80.0]
+        image, tips, _ = renderer.render(limits)
+    assert image.shape == (80, 80)
+    np.testing.assert_allclose(tips, fingertips(limits))
+
+
+def test_shift_limit_follows_the_camera_size():
+    cam = Camera(width=200, height=100)
+    assert np.all(np.isfinite(fingertips(np.r_[P0[:5], 1.0, 150.0, 0.0], camera=cam)))
+    with pytest.raises(ParameterValueError, match=r"\+-100"):
+        fingertips(np.r_[P0[:5], 1.0, 0.0, 150.0], camera=cam)
+
+
+def test_render_and_set_pose_refuse_a_batch():
+    params = sample_params(5, rng=0)
+    with HandRenderer() as renderer:
+        for method in (renderer.render, renderer.set_pose, renderer.render_raw):
+            with pytest.raises(ParameterShapeError, match=r"\(5 \| 8,\)"):
+                method(params[:2])
+        with pytest.raises(ParameterShapeError):
+            renderer.render_batch(params[None, :2])
+
+
+@pytest.mark.parametrize("need", [(7,), (-1,), (1.5,), 1, ("1",)])
+def test_render_dataset_refuses_unknown_fingers(need):
+    with pytest.raises(ParameterValueError, match="0 \\(thumb\\) .. 4"):
+        render_dataset(2, require_visible=need)
+
+
+@pytest.mark.parametrize("kwargs", [dict(n=2.5), dict(n="3"), dict(n=-1), dict(n=2, rng=-1),
+                                    dict(n=2, rng="seed")])
+def test_sample_params_refuses_bad_counts_and_seeds(kwargs):
+    with pytest.raises(ParameterValueError):
+        sample_params(**kwargs)
+
+
+def test_render_dataset_refuses_bad_counts_and_seeds():
+    with pytest.raises(ParameterValueError):
+        render_dataset(2.5)
+    with pytest.raises(ParameterValueError):
+        render_dataset(2, seed=-1)
+
+
+def test_sample_params_accepts_int_seeds_and_generators_alike():
+    np.testing.assert_array_equal(sample_params(3, 7),
+                                  sample_params(np.int64(3), np.random.default_rng(7)))
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(open=5), dict(open=(np.nan, 0.0)), dict(open=(1.0, 0.0)), dict(fist=("a", "b")),
+    dict(grip=(0.0, 1.0, 2.0)), dict(roll=(-np.inf, 0.0)), dict(pitch=(-1e3, 0.0)),
+    dict(scale=(0.0, 1.0)), dict(scale=(1.0, 20.0)), dict(shift_x=(0.0, np.inf))])
+def test_param_ranges_are_validated(kwargs):
+    with pytest.raises(ParameterValueError, match="ParamRanges"):
+        ParamRanges(**kwargs)
+
+
+def test_valid_param_ranges_are_kept():
+    ranges = ParamRanges(open=(0, 2), scale=(1.0, 1.0))
+    assert ranges.bounds()[0].tolist() == [0.0, 2.0]
+    assert np.all(sample_params(10, 0, ranges)[:, 5] == 1.0)
+
+
+@pytest.mark.parametrize("call,error", [
+    (lambda: fingertips(["a"] * 8), ParameterValueError),
+    (lambda: fingertips([[0.0] * 8, [0.0] * 5]), ParameterValueError),
+    (lambda: fingertips_world([None] * 5), ParameterValueError),
+    (lambda: joint_angles([1, 0]), ParameterShapeError),
+    (lambda: joint_angles(1.0), ParameterShapeError),
+    (lambda: joint_angles(["a", "b", "c"]), ParameterValueError),
+    (lambda: joint_angles([np.inf, 0, 0]), ParameterValueError),
+    (lambda: joint_angles([1e300, 0, 0]), ParameterValueError)])
+def test_non_numeric_params_and_coefficients_raise_the_package_errors(call, error):
+    with pytest.raises(error) as info:
+        call()
+    assert isinstance(info.value, InvalidInputError)
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(width=0), dict(height=0), dict(width=-5), dict(width=2.5), dict(height="80"),
+    dict(width=True), dict(near=1.0, far=1.0), dict(near=3.0, far=1.0), dict(near=0.0),
+    dict(far=np.inf), dict(fov_deg=0.0), dict(fov_deg=180.0), dict(fov_deg=np.nan),
+    dict(distance=0.0), dict(target=(0.0, 0.0)), dict(target=(0.0, np.nan, 0.0)),
+    dict(target="abc")])
+def test_camera_fields_are_validated(kwargs):
+    with pytest.raises(CameraError) as info:
+        Camera(**kwargs)
+    assert isinstance(info.value, InvalidInputError)
+
+
+def test_valid_cameras_are_accepted():
+    cam = Camera(width=np.int64(64), height=48, fov_deg=30, near=0.05, far=3, target=[0, 0, 0])
+    assert fingertips(np.zeros(5), camera=cam).shape == (5, 2)

@@ -10,10 +10,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from sensorimotor.errors import InvalidInputError
 from sensorimotor.kinematics import puma, urdf
 from sensorimotor.kinematics import redundant_arm as ra
 from sensorimotor.kinematics.bullet import BulletArm
-from sensorimotor.kinematics.errors import JointArrayShapeError, UnknownArmError
+from sensorimotor.kinematics.errors import (
+    JointArrayShapeError,
+    JointArrayValueError,
+    SamplingArgumentError,
+    UnknownArmError,
+)
 
 angles6 = arrays(float, (6,), elements=st.floats(-np.pi, np.pi))
 angles4 = arrays(float, (4,), elements=st.floats(-np.pi, np.pi))
@@ -133,3 +139,57 @@ def test_pybullet_position_ik_on_the_puma_reaches_targets():
         q, seconds = sim.ik(targets, puma.HOME)
     err = np.linalg.norm(puma.fk(q).position - targets, axis=1)
     assert err.max() < 1e-3 and seconds > 0
+
+
+JOINT_FUNCTIONS = [
+    (puma.fk, 6), (puma.dh_transforms, 6), (puma.position, 6), (puma.position, 3),
+    (puma.embed, 6), (puma.embed_position, 3), (puma.rotation, 6), (ra.fk, 4),
+    (ra.link_points, 4), (ra.link_elevations, 4), (ra.features, 4), (ra.embed, 4)]
+
+
+@pytest.mark.parametrize("func,n", JOINT_FUNCTIONS)
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_joint_angles_are_refused(func, n, bad):
+    q = np.zeros((3, n))
+    q[1, n - 1] = bad
+    with pytest.raises(JointArrayValueError, match="finite") as info:
+        func(q)
+    assert isinstance(info.value, InvalidInputError)
+    with pytest.raises(JointArrayValueError):
+        func(q[1])
+
+
+@pytest.mark.parametrize("func,n", JOINT_FUNCTIONS)
+def test_non_numeric_and_ragged_joint_arrays_raise_the_package_error(func, n):
+    with pytest.raises(JointArrayValueError):
+        func(["a"] * n)
+    with pytest.raises(JointArrayValueError):
+        func([[0.0] * n, [0.0] * (n - 1)])
+
+
+@pytest.mark.parametrize("bad", [0.5, np.zeros(4), np.zeros((2, 2, 3)), np.zeros((2, 0))])
+def test_puma_position_refuses_other_shapes(bad):
+    with pytest.raises(JointArrayShapeError, match=r"\(B, 3\) or \(3,\) or \(B, 6\)"):
+        puma.position(bad)
+
+
+@pytest.mark.parametrize("sample,args", [(puma.sample_joints, ()), (puma.sample_joints, (3,)),
+                                         (ra.sample_joints, ())])
+def test_sample_joints_accepts_int_seeds_none_and_generators(sample, args):
+    a = sample(4, 0, *args)
+    np.testing.assert_array_equal(a, sample(4, np.random.default_rng(0), *args))
+    assert sample(4, None, *args).shape == a.shape
+    assert sample(0, 1, *args).shape == (0, a.shape[1])
+
+
+@pytest.mark.parametrize("call", [
+    lambda: puma.sample_joints(-1, np.random.default_rng(0)),
+    lambda: ra.sample_joints(-1, np.random.default_rng(0)),
+    lambda: puma.sample_joints(2.5, 0), lambda: ra.sample_joints("3", 0),
+    lambda: puma.sample_joints(3, -1), lambda: ra.sample_joints(3, "seed"),
+    lambda: puma.sample_joints(3, 0, 7), lambda: puma.sample_joints(3, 0, n_joints=0),
+    lambda: puma.sample_joints(3, 0, n_joints=2.0)])
+def test_sample_joints_refuses_bad_arguments(call):
+    with pytest.raises(SamplingArgumentError) as info:
+        call()
+    assert isinstance(info.value, InvalidInputError)
