@@ -17,15 +17,63 @@ needs no learning rate.
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
 from sensorimotor.errors import InvalidInputError
 
+MAX_ABS = 1e150
+"""Largest accepted |value| of the data: squared distances of larger values overflow."""
+
 
 class SOMError(InvalidInputError):
     """A SOM argument (topology, data, schedule) is invalid."""
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _positive(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
+        math.isfinite(value) and value > 0
+    ):
+        raise SOMError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _rng(random_state) -> np.random.Generator:
+    if random_state is None or isinstance(random_state, np.random.Generator):
+        return np.random.default_rng(random_state)
+    if not _is_int(random_state) or random_state < 0:
+        raise SOMError(
+            f"random_state must be None, a non-negative int or a numpy Generator, "
+            f"got {random_state!r}"
+        )
+    return np.random.default_rng(int(random_state))
+
+
+def _as_data(X, n_cols: int | None = None) -> np.ndarray:
+    """``X`` as a finite float64 (n, L) array, n, L >= 1, |x| <= ``MAX_ABS``."""
+    try:
+        arr = np.asarray(X)
+        if arr.dtype.kind not in "biufO":
+            raise TypeError(f"dtype {arr.dtype}")
+        arr = arr.astype(np.float64)
+    except (TypeError, ValueError) as exc:  # strings, objects, ragged rows
+        raise SOMError(f"X must be a rectangular array of real numbers ({exc})") from exc
+    want = "L" if n_cols is None else n_cols
+    if arr.ndim != 2 or 0 in arr.shape or (n_cols is not None and arr.shape[1] != n_cols):
+        raise SOMError(f"X must be a non-empty (n, {want}) array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise SOMError("X holds NaN or infinite values; clean them first")
+    if float(np.max(np.abs(arr))) > MAX_ABS:
+        raise SOMError(f"X holds values beyond {MAX_ABS:g}, where distances overflow; "
+                       "rescale the data")
+    return arr
 
 
 def grid_lattice(shape: tuple[int, ...]) -> np.ndarray:
@@ -39,7 +87,7 @@ def grid_lattice(shape: tuple[int, ...]) -> np.ndarray:
     -------
     shape (prod(shape), len(shape)), in C order.
     """
-    if len(shape) == 0 or any(int(s) < 1 for s in shape):
+    if len(shape) == 0 or not all(_is_int(s) and s >= 1 for s in shape):
         raise SOMError(f"grid shape must be a non-empty tuple of positive ints, got {shape!r}")
     axes = [np.arange(int(s), dtype=np.float64) for s in shape]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(shape))
@@ -47,6 +95,9 @@ def grid_lattice(shape: tuple[int, ...]) -> np.ndarray:
 
 def near_square_shape(n: int) -> tuple[int, int]:
     """The 2-D grid a x b = n with a <= b closest to square (a chain 1 x n for a prime n)."""
+    if not _is_int(n) or n < 1:
+        raise SOMError(f"the number of nodes must be an int >= 1, got {n!r}")
+    n = int(n)
     a = int(np.floor(np.sqrt(n)))
     while n % a:
         a -= 1
@@ -60,6 +111,13 @@ class SOMSchedule:
     n_epochs: int = 30
     sigma_start: float | None = None  # None: half the largest lattice extent
     sigma_end: float = 0.3
+
+    def __post_init__(self) -> None:
+        if not _is_int(self.n_epochs) or self.n_epochs < 1:
+            raise SOMError(f"n_epochs must be an int >= 1, got {self.n_epochs!r}")
+        if self.sigma_start is not None:
+            _positive("sigma_start", self.sigma_start)
+        _positive("sigma_end", self.sigma_end)
 
 
 class SOM:
@@ -80,13 +138,17 @@ class SOM:
 
     def __init__(self, topology, schedule: SOMSchedule | None = None, random_state=0) -> None:
         self.topology = topology
-        self.schedule = schedule or SOMSchedule()
+        self.schedule = SOMSchedule() if schedule is None else schedule
         self.random_state = random_state
 
     def _lattice(self) -> np.ndarray:
         if isinstance(self.topology, tuple):
             return grid_lattice(self.topology)
-        lat = np.asarray(self.topology, dtype=np.float64)
+        try:
+            lat = np.asarray(self.topology, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise SOMError(f"topology must be a grid shape tuple or an (N, q) coordinate "
+                           f"array of numbers ({exc})") from exc
         if lat.ndim != 2 or lat.shape[0] < 1 or not np.all(np.isfinite(lat)):
             raise SOMError(
                 f"topology must be a grid shape tuple or a finite (N, q) coordinate array; "
@@ -96,14 +158,14 @@ class SOM:
 
     def fit(self, X) -> SOM:
         """Place the prototypes on the data ``X`` of shape (n, L)."""
-        X = np.asarray(X, dtype=np.float64)
-        if X.ndim != 2 or X.shape[0] == 0 or not np.all(np.isfinite(X)):
-            raise SOMError(f"X must be a non-empty finite (n, L) array, got shape {X.shape}")
+        X = _as_data(X)
+        if not isinstance(self.schedule, SOMSchedule):
+            raise SOMError(f"schedule must be a SOMSchedule, got {self.schedule!r}")
         lat = self._lattice()
         n_nodes = lat.shape[0]
         if X.shape[0] < n_nodes:
             raise SOMError(f"need at least as many samples ({X.shape[0]}) as nodes ({n_nodes})")
-        rng = np.random.default_rng(self.random_state)
+        rng = _rng(self.random_state)
         w = _pca_init(X, lat) if lat.shape[1] <= X.shape[1] else X[rng.choice(len(X), n_nodes)]
         lat_d2 = ((lat[:, None, :] - lat[None, :, :]) ** 2).sum(-1)
         sched = self.schedule
@@ -129,15 +191,14 @@ class SOM:
         """Index of the best-matching node per row of ``X`` (n, L); returns shape (n,)."""
         if not hasattr(self, "prototypes_"):
             raise SOMError("SOM is not fitted; call fit(X) first")
-        X = np.asarray(X, dtype=np.float64)
-        if X.ndim != 2 or X.shape[1] != self.prototypes_.shape[1]:
-            raise SOMError(f"X must have shape (n, {self.prototypes_.shape[1]}), got {X.shape}")
+        X = _as_data(X, self.prototypes_.shape[1])
         return self._best_match(X, self.prototypes_)
 
     def quantization_error(self, X) -> float:
         """Mean distance from each row of ``X`` to its best-matching prototype."""
         idx = self.predict(X)
-        return float(np.linalg.norm(np.asarray(X, float) - self.prototypes_[idx], axis=1).mean())
+        X = _as_data(X, self.prototypes_.shape[1])
+        return float(np.linalg.norm(X - self.prototypes_[idx], axis=1).mean())
 
 
 def _pca_init(X: np.ndarray, lat: np.ndarray) -> np.ndarray:

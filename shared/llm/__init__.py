@@ -14,10 +14,13 @@ rules, or both.
 from sensorimotor.llm.adaptive import AdaptiveSchedule
 from sensorimotor.llm.errors import (
     EmptyDataError,
+    InputScaleError,
+    InvalidLabelError,
     InvalidParameterError,
     LLMError,
     ModelFileError,
     NonFiniteInputError,
+    NonNumericInputError,
     NotFittedError,
     ShapeMismatchError,
 )
@@ -27,12 +30,15 @@ from sensorimotor.llm.io import load_model as load
 __all__ = [
     "AdaptiveSchedule",
     "EmptyDataError",
+    "InputScaleError",
+    "InvalidLabelError",
     "InvalidParameterError",
     "LLMClassifier",
     "LLMError",
     "LLMRegressor",
     "ModelFileError",
     "NonFiniteInputError",
+    "NonNumericInputError",
     "NotFittedError",
     "ShapeMismatchError",
     "load",

@@ -28,6 +28,7 @@ import numpy as np
 
 from sensorimotor.llm import network
 from sensorimotor.llm.errors import InvalidParameterError
+from sensorimotor.llm.validation import check_int, check_real
 
 
 @dataclass(frozen=True)
@@ -39,10 +40,16 @@ class AdaptiveSchedule:
     eps_start: tuple[float, float, float] = (0.05, 0.5, 0.5)
     eps_end: tuple[float, float, float] = (0.001, 0.005, 0.05)
 
+    def __post_init__(self) -> None:
+        self.validate()
+
     def validate(self) -> None:
-        if self.n_epochs < 1 or self.batch_size < 1:
-            raise InvalidParameterError("n_epochs and batch_size must be >= 1")
-        for a, b in zip(self.eps_start, self.eps_end, strict=True):
+        """Raise :class:`InvalidParameterError` unless every field is usable."""
+        check_int("n_epochs", self.n_epochs, 1)
+        check_int("batch_size", self.batch_size, 1)
+        start = _three_rates("eps_start", self.eps_start)
+        end = _three_rates("eps_end", self.eps_end)
+        for a, b in zip(start, end, strict=True):
             if not (0.0 <= b <= a <= 1.0):
                 raise InvalidParameterError(
                     f"learning rates must satisfy 0 <= eps_end <= eps_start <= 1; got {a}, {b}"
@@ -56,6 +63,14 @@ class AdaptiveSchedule:
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(start > 0, np.maximum(end, 1e-12) / np.maximum(start, 1e-12), 0.0)
         return np.where(start > 0, start * ratio**frac, 0.0)
+
+
+def _three_rates(name: str, rates) -> tuple[float, float, float]:
+    if not isinstance(rates, (tuple, list, np.ndarray)) or len(rates) != 3:
+        raise InvalidParameterError(
+            f"{name} must be 3 learning rates (eps1, eps2, eps3), got {rates!r}"
+        )
+    return tuple(check_real(f"{name}[{i}]", r) for i, r in enumerate(rates))
 
 
 @dataclass

@@ -31,3 +31,15 @@ class NotFittedError(LLMError, RuntimeError):
 
 class ModelFileError(LLMError, OSError):
     """A saved model file is missing, unreadable or not an LLM model."""
+
+
+class NonNumericInputError(LLMError, InvalidInputError):
+    """An input array holds strings, objects or complex numbers instead of real numbers."""
+
+
+class InputScaleError(LLMError, InvalidInputError):
+    """Input values are so large that distances or variances would overflow; rescale them."""
+
+
+class InvalidLabelError(LLMError, InvalidInputError):
+    """Class labels are of a kind that cannot be sorted and compared (None, mixed types)."""

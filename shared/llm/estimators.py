@@ -22,24 +22,38 @@ When to use which fit (16 nodes, beta 2, on the smooth 2-D -> 2-D map of
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict
 
 import numpy as np
 
 from sensorimotor.llm import lstsq, network
 from sensorimotor.llm.adaptive import AdaptiveSchedule, Params, adapt
-from sensorimotor.llm.errors import InvalidParameterError, NotFittedError, ShapeMismatchError
+from sensorimotor.llm.errors import (
+    InputScaleError,
+    InvalidParameterError,
+    NotFittedError,
+    ShapeMismatchError,
+)
 from sensorimotor.llm.placement import PLACEMENTS, place_prototypes
-from sensorimotor.llm.validation import as_matrix, same_rows
+from sensorimotor.llm.validation import (
+    as_generator,
+    as_labels,
+    as_matrix,
+    check_int,
+    check_real,
+    check_scale,
+    same_rows,
+)
 
 FIT_METHODS = ("lstsq", "adaptive", "both")
 LSTSQ_MODES = ("auto", "joint", "local")
+CONSTANT_RTOL = 1e-12
+"""A feature is constant when its std is at most this fraction of its |mean| (or 0)."""
 
 
 def _check_beta(name: str, beta: float) -> float:
-    beta = float(beta)
-    if not (beta > 0.0) or math.isnan(beta):
+    beta = check_real(name, beta, allow_inf=True)
+    if not (beta > 0.0):
         raise InvalidParameterError(
             f"{name} must be > 0 (math.inf for winner-take-all), got {beta}"
         )
@@ -114,8 +128,7 @@ class LLMRegressor:
 
     # ------------------------------------------------------------------ checks
     def _validate_params(self) -> None:
-        if int(self.n_nodes) < 1:
-            raise InvalidParameterError(f"n_nodes must be >= 1, got {self.n_nodes}")
+        check_int("n_nodes", self.n_nodes, 1)
         _check_beta("beta_train", self.beta_train)
         if self.beta_recall is not None:
             _check_beta("beta_recall", self.beta_recall)
@@ -125,8 +138,14 @@ class LLMRegressor:
             raise InvalidParameterError(f"fit_method must be one of {FIT_METHODS}")
         if self.lstsq_mode not in LSTSQ_MODES:
             raise InvalidParameterError(f"lstsq_mode must be one of {LSTSQ_MODES}")
-        if not (float(self.ridge) >= 0.0):
-            raise InvalidParameterError(f"ridge must be >= 0, got {self.ridge}")
+        check_real("ridge", self.ridge, 0.0)
+        if self.schedule is not None:
+            if not isinstance(self.schedule, AdaptiveSchedule):
+                raise InvalidParameterError(
+                    f"schedule must be an AdaptiveSchedule or None, got {self.schedule!r}"
+                )
+            self.schedule.validate()
+        as_generator(self.random_state)
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "w_in_"):
@@ -137,14 +156,17 @@ class LLMRegressor:
         if self.standardize:
             self.x_mean_ = X.mean(axis=0)
             std = X.std(axis=0)
-            self.x_std_ = np.where(std > 1e-12, std, 1.0)
+            if not np.all(np.isfinite(std)):
+                raise InputScaleError("X's spread overflows float64; rescale the features.")
+            constant = (std == 0.0) | (std <= CONSTANT_RTOL * np.abs(self.x_mean_))
+            self.x_std_ = np.where(constant, 1.0, std)
         else:
             self.x_mean_ = np.zeros(X.shape[1])
             self.x_std_ = np.ones(X.shape[1])
         return (X - self.x_mean_) / self.x_std_
 
     def _transform(self, X: np.ndarray) -> np.ndarray:
-        return (X - self.x_mean_) / self.x_std_
+        return check_scale((X - self.x_mean_) / self.x_std_, "X (standardised)")
 
     def _place(self, Z: np.ndarray, rng: np.random.Generator, labels=None) -> np.ndarray:
         return place_prototypes(Z, int(self.n_nodes), self.placement, rng, self.som_topology)
@@ -161,7 +183,7 @@ class LLMRegressor:
 
     def _fit_arrays(self, X: np.ndarray, Y: np.ndarray, labels=None) -> LLMRegressor:
         self._validate_params()
-        rng = np.random.default_rng(self.random_state)
+        rng = as_generator(self.random_state)
         Z = self._standardize_fit(X)
         w_in = self._place(Z, rng, labels)
         self.scale_ = self._distance_scale(Z, w_in)
@@ -206,7 +228,7 @@ class LLMRegressor:
     def fit(self, X, Y) -> LLMRegressor:
         """Learn the map from ``X`` (n, L) to ``Y`` (n, M) (a 1-D ``Y`` is read as M = 1)."""
         X = as_matrix(X, "X")
-        Y = as_matrix(Y, "Y", 1 if np.ndim(Y) == 1 else None)
+        Y = as_matrix(Y, "Y", column=True)
         same_rows(X, Y)
         return self._fit_arrays(X, Y)
 
@@ -233,7 +255,10 @@ class LLMRegressor:
 
     def score(self, X, Y) -> float:
         """Coefficient of determination R^2 over all outputs."""
-        Y = as_matrix(Y, "Y", 1 if np.ndim(Y) == 1 else None)
+        self._check_fitted()
+        X = as_matrix(X, "X", self.n_features_in_)
+        Y = as_matrix(Y, "Y", self.n_outputs_)
+        same_rows(X, Y)
         resid = ((Y - self.predict(X)) ** 2).sum()
         total = ((Y - Y.mean(axis=0)) ** 2).sum()
         return float(1.0 - resid / total) if total > 0 else 0.0
@@ -341,13 +366,8 @@ class LLMClassifier(LLMRegressor):
     def fit(self, X, labels) -> LLMClassifier:
         """Learn class labels ``labels`` (n,) from features ``X`` (n, L)."""
         X = as_matrix(X, "X")
-        labels = np.asarray(labels)
-        if labels.ndim != 1:
-            raise ShapeMismatchError(f"labels must be 1-D (n,), got shape {labels.shape}")
-        same_rows(X, labels[:, None], ("X", "labels"))
+        labels = as_labels(labels, "labels", X.shape[0])
         self.classes_, idx = np.unique(labels, return_inverse=True)
-        if self.classes_.dtype.kind not in "iub" and self.classes_.dtype.kind != "U":
-            self.classes_ = self.classes_.astype(str)
         onehot = np.eye(len(self.classes_))[idx]
         return self._fit_arrays(X, onehot, idx)
 
@@ -357,6 +377,7 @@ class LLMClassifier(LLMRegressor):
 
     def predict(self, X, beta: float | None = None) -> np.ndarray:
         """Class label of the largest output, shape (n,)."""
+        self._check_fitted()
         return self.classes_[np.argmax(self.decision_function(X, beta), axis=1)]
 
     def predict_proba(self, X, beta: float | None = None) -> np.ndarray:
@@ -372,7 +393,10 @@ class LLMClassifier(LLMRegressor):
 
     def score(self, X, labels) -> float:
         """Accuracy."""
-        return float(np.mean(self.predict(X) == np.asarray(labels)))
+        self._check_fitted()
+        X = as_matrix(X, "X", self.n_features_in_)
+        labels = as_labels(labels, "labels", X.shape[0])
+        return float(np.mean(self.predict(X) == labels))
 
     def _arrays(self):
         return {**super()._arrays(), "classes": self.classes_}

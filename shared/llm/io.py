@@ -8,8 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from sensorimotor.errors import InvalidInputError
 from sensorimotor.llm.adaptive import AdaptiveSchedule
-from sensorimotor.llm.errors import ModelFileError
+from sensorimotor.llm.errors import InvalidParameterError, ModelFileError
+from sensorimotor.llm.validation import as_labels
 
 FORMAT = "sensorimotor.llm/1"
 
@@ -22,30 +24,122 @@ def save_model(model, path) -> None:
         np.savez(fh, header=np.array(json.dumps(header)), **arrays)
 
 
+_NDIM = {"w_in": 2, "w_out": 2, "A": 3, "x_mean": 1, "x_std": 1, "scale": 0}
+_FLAGS = ("activity_weighted", "standardize", "normalize_distance", "progress", "stratified")
+
+
 def load_model(path):
-    """Read a model written by :func:`save_model`; returns the estimator."""
+    """Read a model written by :func:`save_model`; returns the estimator.
+
+    The header and every array are checked before the model is built; anything a
+    model file cannot hold raises :class:`ModelFileError` naming the fault.
+    """
     from sensorimotor.llm.estimators import LLMClassifier, LLMRegressor
 
     classes = {"LLMRegressor": LLMRegressor, "LLMClassifier": LLMClassifier}
-    try:
-        with np.load(Path(path), allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise ModelFileError(f"cannot read LLM model file {path}: {exc}") from exc
-    try:
-        header = json.loads(str(arrays.pop("header")))
-    except (KeyError, json.JSONDecodeError) as exc:
-        raise ModelFileError(f"{path} is not an LLM model file (no header)") from exc
-    if header.get("format") != FORMAT or header.get("class") not in classes:
-        raise ModelFileError(f"{path} has format {header.get('format')!r}, expected {FORMAT!r}")
-    params = dict(header["params"])
-    if params.get("schedule") is not None:
-        sched = params["schedule"]
-        params["schedule"] = AdaptiveSchedule(
-            n_epochs=sched["n_epochs"], batch_size=sched["batch_size"],
-            eps_start=tuple(sched["eps_start"]), eps_end=tuple(sched["eps_end"]))
-    if params.get("som_topology") is not None and isinstance(params["som_topology"][0], int):
-        params["som_topology"] = tuple(params["som_topology"])
-    model = classes[header["class"]](**params)
+    arrays = _read_arrays(path)
+    header = _read_header(arrays.pop("header", None), path, classes)
+    model = _build(classes[header["class"]], header["params"], path)
+    _check_arrays(arrays, model, path, header["class"] == "LLMClassifier")
     model._set_arrays(arrays)
     return model
+
+
+def _read_arrays(path) -> dict[str, np.ndarray]:
+    try:
+        data = np.load(Path(path), allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ModelFileError(f"cannot read LLM model file {path}: {exc}") from exc
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise ModelFileError(f"{path} holds a single array (.npy), not an .npz LLM model file")
+    with data:
+        try:
+            return {k: data[k] for k in data.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise ModelFileError(f"cannot read the arrays of LLM model file {path}: {exc}") from exc
+
+
+def _read_header(raw, path, classes) -> dict:
+    if raw is None or raw.dtype.kind != "U" or raw.ndim != 0:
+        raise ModelFileError(f"{path} is not an LLM model file (no JSON header string)")
+    try:
+        header = json.loads(str(raw))
+    except json.JSONDecodeError as exc:
+        raise ModelFileError(f"{path} has a header that is not valid JSON: {exc}") from exc
+    if not isinstance(header, dict):
+        raise ModelFileError(f"{path} has a header that is a JSON {type(header).__name__}, "
+                             "not an object")
+    if header.get("format") != FORMAT:
+        raise ModelFileError(f"{path} has format {header.get('format')!r}, expected {FORMAT!r}")
+    if header.get("class") not in classes:
+        raise ModelFileError(f"{path} holds class {header.get('class')!r}, expected one of "
+                             f"{sorted(classes)}")
+    if not isinstance(header.get("params"), dict):
+        raise ModelFileError(f"{path} has no 'params' object in its header")
+    return header
+
+
+def _build(cls, params: dict, path):
+    """The estimator for the header's ``params``, checked by the constructor's own checks."""
+    params = dict(params)
+    for flag in _FLAGS:
+        if flag in params and not isinstance(params[flag], bool):
+            raise ModelFileError(f"{path}: parameter {flag!r} must be true or false, "
+                                 f"got {params[flag]!r}")
+    try:
+        params["schedule"] = _schedule(params.get("schedule"))
+        topo = params.get("som_topology")
+        if isinstance(topo, list) and topo and all(isinstance(v, int) for v in topo):
+            params["som_topology"] = tuple(topo)
+        model = cls(**params)
+        model._validate_params()
+    except TypeError as exc:  # an unknown keyword argument
+        raise ModelFileError(f"{path} has an invalid parameter: {exc}") from exc
+    except InvalidParameterError as exc:
+        raise ModelFileError(f"{path} has an invalid parameter: {exc}") from exc
+    return model
+
+
+def _schedule(sched) -> AdaptiveSchedule | None:
+    if sched is None:
+        return None
+    if not isinstance(sched, dict):
+        raise InvalidParameterError(f"schedule must be an object or null, got {sched!r}")
+    sched = {k: tuple(v) if isinstance(v, list) else v for k, v in sched.items()}
+    return AdaptiveSchedule(**sched)
+
+
+def _check_arrays(arrays: dict, model, path, classifier: bool) -> None:
+    """Check each array's dtype and shape against the parameters of ``model``."""
+    names = set(_NDIM) | ({"classes"} if classifier else set())
+    missing, extra = sorted(names - arrays.keys()), sorted(arrays.keys() - names)
+    if missing or extra:
+        raise ModelFileError(f"{path}: missing arrays {missing}, unexpected arrays {extra}")
+    for name, ndim in _NDIM.items():
+        a = arrays[name]
+        if a.dtype.kind != "f" or a.ndim != ndim or not np.all(np.isfinite(a)):
+            raise ModelFileError(f"{path}: array {name!r} must be finite floats with {ndim} "
+                                 f"dimensions, got dtype {a.dtype}, shape {a.shape}")
+    n, n_in = arrays["w_in"].shape
+    m_out = arrays["w_out"].shape[1]
+    expected = {"w_in": (model.n_nodes, n_in), "w_out": (model.n_nodes, m_out),
+                "A": (model.n_nodes, m_out, n_in), "x_mean": (n_in,), "x_std": (n_in,)}
+    if classifier:
+        expected["classes"] = (m_out,)
+    for name, shape in expected.items():
+        if arrays[name].shape != shape or 0 in shape:
+            raise ModelFileError(f"{path}: array {name!r} has shape {arrays[name].shape}, "
+                                 f"expected {shape} (n_nodes={model.n_nodes})")
+    if np.any(arrays["x_std"] <= 0) or not float(arrays["scale"]) > 0:
+        raise ModelFileError(f"{path}: 'x_std' and 'scale' must be > 0")
+    if classifier:
+        _check_classes(arrays["classes"], path)
+
+
+def _check_classes(classes: np.ndarray, path) -> None:
+    try:
+        labels = as_labels(classes, "classes")
+    except InvalidInputError as exc:
+        raise ModelFileError(f"{path}: array 'classes' is invalid: {exc}") from exc
+    if len(np.unique(labels)) != len(labels):
+        raise ModelFileError(f"{path}: array 'classes' repeats a label")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -12,11 +13,14 @@ from hypothesis import strategies as st
 from sensorimotor.llm import (
     AdaptiveSchedule,
     EmptyDataError,
+    InputScaleError,
+    InvalidLabelError,
     InvalidParameterError,
     LLMClassifier,
     LLMRegressor,
     ModelFileError,
     NonFiniteInputError,
+    NonNumericInputError,
     NotFittedError,
     ShapeMismatchError,
     load,
@@ -250,3 +254,198 @@ def test_save_load_round_trip(tmp_path, data_2d):
         load(tmp_path / "junk.npz")
     with pytest.raises(ModelFileError):
         load(tmp_path / "missing.npz")
+
+
+# ---------------------------------------------------------------- input validation
+@pytest.fixture(scope="module")
+def rand_data():
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(200, 2))
+    Y = rng.normal(size=(200, 2))
+    lab = (X[:, 0] > 0).astype(int)
+    return X, Y, lab
+
+
+@pytest.mark.parametrize("offset, kind", [(0.5, "f"), (0, "i"), (None, "U")])
+def test_classifier_keeps_the_labels_and_their_dtype(rand_data, offset, kind):
+    X, _, lab = rand_data
+    y = np.array(["no", "yes"])[lab] if offset is None else lab + offset
+    clf = LLMClassifier(n_nodes=6).fit(X, y)
+    assert clf.classes_.dtype.kind == kind
+    assert set(clf.predict(X).tolist()) <= set(y.tolist())
+    assert clf.score(X, y) > 0.9
+
+
+def test_classifier_refuses_nan_and_unsortable_labels(rand_data):
+    X, _, lab = rand_data
+    with pytest.raises(NonFiniteInputError, match="NaN"):
+        LLMClassifier(n_nodes=6).fit(X, np.where(lab, np.nan, 1.0))
+    for bad in (np.array([1, "x"] * 100, dtype=object), [None] * 200):
+        with pytest.raises(InvalidLabelError, match="cannot be sorted"):
+            LLMClassifier(n_nodes=6).fit(X, bad)
+
+
+def test_classifier_float_labels_survive_save_load(tmp_path, rand_data):
+    X, _, lab = rand_data
+    clf = LLMClassifier(n_nodes=6).fit(X, lab + 0.5)
+    clf.save(tmp_path / "c.npz")
+    assert np.array_equal(load(tmp_path / "c.npz").predict(X), clf.predict(X))
+
+
+@pytest.mark.parametrize("method", ["predict", "score", "predict_proba"])
+def test_unfitted_classifier_raises_not_fitted(rand_data, method):
+    X, _, lab = rand_data
+    args = (X, lab) if method == "score" else (X,)
+    with pytest.raises(NotFittedError):
+        getattr(LLMClassifier(), method)(*args)
+
+
+@settings(max_examples=10, deadline=None)
+@given(exponent=st.sampled_from([-13, -8, 0, 5, 100, 140]))
+def test_standardised_fit_is_scale_invariant(exponent):
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(200, 2))
+    Y = rng.normal(size=(200, 2))
+    ref = LLMRegressor(n_nodes=10).fit(X, Y).score(X, Y)
+    s = 10.0**exponent
+    assert LLMRegressor(n_nodes=10).fit(X * s, Y).score(X * s, Y) == pytest.approx(ref, abs=1e-6)
+
+
+def test_constant_feature_is_still_detected(rand_data):
+    X, Y, _ = rand_data
+    Xc = np.c_[X, np.full(len(X), 1e5 + 0.1)]
+    net = LLMRegressor(n_nodes=10).fit(Xc, Y)
+    assert net.x_std_[2] == 1.0
+    assert net.score(Xc, Y) == pytest.approx(LLMRegressor(n_nodes=10).fit(X, Y).score(X, Y))
+
+
+def test_overflow_scale_values_are_refused(rand_data):
+    X, Y, _ = rand_data
+    with pytest.raises(InputScaleError, match="rescale"):
+        LLMRegressor(n_nodes=10).fit(X * 1e200, Y)
+    net = LLMRegressor(n_nodes=10).fit(X, Y)
+    with pytest.raises(InputScaleError, match="rescale"):
+        net.predict([[1e155, 0.0]])
+    tiny = LLMRegressor(n_nodes=10).fit(X * 1e-13, Y)
+    with pytest.raises(InputScaleError, match="rescale"):
+        tiny.predict([[1e140, 0.0]])  # finite raw value, overflowing once standardised
+
+
+@pytest.mark.parametrize("bad, error", [
+    ([["a", "b"]] * 20, NonNumericInputError),
+    ([[1.0, 2.0], [1.0]] * 10, ShapeMismatchError),
+    (np.array([[1.0, "x"]] * 20, dtype=object), NonNumericInputError),
+    (np.ones((20, 2)) * 1j, NonNumericInputError),
+])
+def test_non_numeric_or_ragged_x_is_refused(bad, error):
+    with pytest.raises(error):
+        LLMRegressor(n_nodes=2).fit(bad, np.zeros(20))
+
+
+def test_score_refuses_mismatched_targets(rand_data):
+    X, Y, lab = rand_data
+    with pytest.raises(ShapeMismatchError):
+        LLMRegressor(n_nodes=10).fit(X, Y).score(X, np.zeros(3))
+    with pytest.raises(ShapeMismatchError):
+        LLMRegressor(n_nodes=10).fit(X, Y).score(X, np.zeros((3, 2)))
+    with pytest.raises(ShapeMismatchError):
+        LLMClassifier(n_nodes=6).fit(X, lab).score(X, lab[:1])
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"n_nodes": "a"}, {"n_nodes": None}, {"n_nodes": 2.5}, {"beta_train": "a"},
+    {"beta_recall": float("nan")}, {"ridge": "a"}, {"ridge": np.inf}, {"schedule": {}},
+    {"random_state": -1}, {"random_state": 1.5}, {"random_state": "a"},
+])
+def test_bad_hyperparameters_raise_invalid_parameter(rand_data, kwargs):
+    X, Y, _ = rand_data
+    with pytest.raises(InvalidParameterError):
+        LLMRegressor(**kwargs).fit(X, Y)
+
+
+def test_random_state_accepts_none_int_and_generator(rand_data):
+    X, Y, _ = rand_data
+    for rs in (None, 3, np.int64(3), np.random.default_rng(3)):
+        assert LLMRegressor(n_nodes=4, random_state=rs).fit(X, Y).score(X, Y) > 0.0
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"n_epochs": 1.5}, {"n_epochs": "3"}, {"batch_size": 0}, {"eps_start": (0.1, 0.2)},
+    {"eps_start": "abc"}, {"eps_end": (0.0, 0.0, float("nan"))},
+])
+def test_bad_adaptive_schedule_is_refused(kwargs):
+    with pytest.raises(InvalidParameterError):
+        AdaptiveSchedule(**kwargs)
+
+
+# ---------------------------------------------------------------- model file validation
+def _rewrite(path, out, header=None, drop=(), **arrays):
+    with np.load(path) as data:
+        content = {k: data[k] for k in data.files if k not in drop}
+    if header is not None:
+        content["header"] = np.array(json.dumps(header))
+    content.update(arrays)
+    with open(out, "wb") as fh:
+        np.savez(fh, **content)
+    return out
+
+
+@pytest.fixture(scope="module")
+def saved_model(tmp_path_factory, rand_data):
+    X, Y, _ = rand_data
+    path = tmp_path_factory.mktemp("model") / "reg.npz"
+    LLMRegressor(n_nodes=5).fit(X, Y).save(path)
+    with np.load(path) as data:
+        header = json.loads(str(data["header"]))
+    return path, header
+
+
+def _with_params(header, **params):
+    return {**header, "params": {**header["params"], **params}}
+
+
+@pytest.mark.parametrize("case, match", [
+    ("beta", "beta_train"), ("list_header", "JSON list"), ("no_params", "params"),
+    ("unknown_param", "invalid parameter"), ("bad_schedule", "n_epochs"),
+    ("no_w_in", "missing arrays"), ("bad_A", "'A'"), ("bad_x_std", "'x_std'"),
+    ("array_scale", "'scale'"), ("string_w_in", "'w_in'"), ("flag", "standardize"),
+    ("n_nodes", "n_nodes=4"),
+])
+def test_load_refuses_inconsistent_model_files(tmp_path, saved_model, case, match):
+    path, header = saved_model
+    out = tmp_path / "bad.npz"
+    w_in = np.load(path)["w_in"]
+    edits = {
+        "beta": dict(header=_with_params(header, beta_train=-5)),
+        "list_header": dict(header=[header]),
+        "no_params": dict(header={k: v for k, v in header.items() if k != "params"}),
+        "unknown_param": dict(header=_with_params(header, colour="red")),
+        "bad_schedule": dict(header=_with_params(header, schedule={"n_epochs": 0})),
+        "no_w_in": dict(drop=("w_in",)),
+        "bad_A": dict(A=np.zeros((5, 2))),
+        "bad_x_std": dict(x_std=np.ones(3)),
+        "array_scale": dict(scale=np.ones(2)),
+        "string_w_in": dict(w_in=w_in.astype(str)),
+        "flag": dict(header=_with_params(header, standardize="yes")),
+        "n_nodes": dict(header=_with_params(header, n_nodes=4)),
+    }
+    _rewrite(path, out, **edits[case])
+    with pytest.raises(ModelFileError, match=match):
+        load(out)
+
+
+def test_load_refuses_a_npy_file(tmp_path):
+    np.save(tmp_path / "model.npy", np.zeros(3))
+    with pytest.raises(ModelFileError, match="npy"):
+        load(tmp_path / "model.npy")
+
+
+def test_load_refuses_bad_classes(tmp_path, rand_data):
+    X, _, lab = rand_data
+    LLMClassifier(n_nodes=4).fit(X, lab).save(tmp_path / "c.npz")
+    _rewrite(tmp_path / "c.npz", tmp_path / "bad.npz", classes=np.array([0.0, np.nan]))
+    with pytest.raises(ModelFileError, match="classes"):
+        load(tmp_path / "bad.npz")
+    _rewrite(tmp_path / "c.npz", tmp_path / "bad.npz", classes=np.array([0, 1, 2]))
+    with pytest.raises(ModelFileError, match="classes"):
+        load(tmp_path / "bad.npz")

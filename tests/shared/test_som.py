@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sensorimotor.errors import InvalidInputError
-from sensorimotor.som import SOM, SOMError, grid_lattice, near_square_shape
+from sensorimotor.som import SOM, SOMError, SOMSchedule, grid_lattice, near_square_shape
 
 
 def test_chain_on_a_line_becomes_ordered():
@@ -64,3 +66,74 @@ def test_som_errors():
         SOM((2,)).fit(np.full((5, 2), np.nan))
     with pytest.raises(SOMError):
         SOM((2,)).predict(np.zeros((1, 2)))
+
+
+# ---------------------------------------------------------------- input validation
+@pytest.mark.parametrize("X", [
+    [["a", "b"]] * 10,
+    [[1.0, 2.0], [1.0]] * 5,
+    np.array([[1.0, "x"]] * 10, dtype=object),
+    np.zeros((10, 0)),
+    np.ones((10, 2)) * 1e300,
+    np.ones((10, 2)) * 1j,
+])
+def test_fit_refuses_bad_data(X):
+    with pytest.raises(SOMError):
+        SOM((2,)).fit(X)
+
+
+@pytest.mark.parametrize("topology", [("a",), ((2, 3),), (2.5,), (True,), [["a", "b"]],
+                                      [[0.0, 1.0], [2.0]]])
+def test_fit_refuses_bad_topology(topology):
+    with pytest.raises(SOMError):
+        SOM(topology).fit(np.random.default_rng(0).normal(size=(20, 2)))
+
+
+@pytest.mark.parametrize("kwargs", [{"sigma_start": 0}, {"sigma_start": float("nan")},
+                                    {"sigma_end": -1}, {"sigma_end": 0.0}, {"n_epochs": 0},
+                                    {"n_epochs": 1.5}, {"sigma_start": "1"}])
+def test_schedule_refuses_bad_values(kwargs):
+    with pytest.raises(SOMError):
+        SOMSchedule(**kwargs)
+
+
+def test_fit_refuses_a_non_schedule():
+    with pytest.raises(SOMError, match="SOMSchedule"):
+        SOM((2,), schedule={}).fit(np.zeros((5, 2)))
+
+
+def test_predict_refuses_nan_and_overflow():
+    som = SOM((3,)).fit(np.random.default_rng(0).normal(size=(30, 2)))
+    for X in ([[np.nan, 0.0]], [[1e155, 0.0]], [["a", "b"]]):
+        with pytest.raises(SOMError):
+            som.predict(X)
+    with pytest.raises(SOMError):
+        som.quantization_error([[np.inf, 0.0]])
+
+
+@pytest.mark.parametrize("n", [0, -4, 2.0, "4"])
+def test_near_square_shape_refuses_non_positive_ints(n):
+    with pytest.raises(SOMError):
+        near_square_shape(n)
+
+
+@pytest.mark.parametrize("random_state", [-1, 1.5, "a"])
+def test_fit_refuses_bad_random_state(random_state):
+    with pytest.raises(SOMError, match="random_state"):
+        SOM((2,), random_state=random_state).fit(np.zeros((5, 2)))
+
+
+def test_random_state_accepts_none_int_and_generator():
+    X = np.random.default_rng(0).normal(size=(30, 3))
+    lattice = np.zeros((2, 5)) + np.arange(2)[:, None]  # q > L: a random-subset start
+    for rs in (None, 0, np.int64(2), np.random.default_rng(1)):
+        assert SOM(lattice, random_state=rs).fit(X).prototypes_.shape == (2, 3)
+
+
+@settings(max_examples=15, deadline=None)
+@given(exponent=st.integers(-100, 140))
+def test_fit_is_scale_equivariant_below_the_overflow_limit(exponent):
+    X = np.random.default_rng(0).uniform(0, 1, (200, 2))
+    s = 10.0**exponent
+    ref = SOM((3, 3), random_state=0).fit(X).prototypes_
+    assert np.allclose(SOM((3, 3), random_state=0).fit(X * s).prototypes_ / s, ref, atol=1e-9)
