@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sensorimotor import checks
+from sensorimotor.checks import is_integer
 from sensorimotor.errors import InvalidInputError
 
 MAX_ABS = 1e150
@@ -32,9 +34,6 @@ MAX_ABS = 1e150
 class SOMError(InvalidInputError):
     """A SOM argument (topology, data, schedule) is invalid."""
 
-
-def _is_int(value) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 def _positive(name: str, value) -> float:
@@ -46,14 +45,7 @@ def _positive(name: str, value) -> float:
 
 
 def _rng(random_state) -> np.random.Generator:
-    if random_state is None or isinstance(random_state, np.random.Generator):
-        return np.random.default_rng(random_state)
-    if not _is_int(random_state) or random_state < 0:
-        raise SOMError(
-            f"random_state must be None, a non-negative int or a numpy Generator, "
-            f"got {random_state!r}"
-        )
-    return np.random.default_rng(int(random_state))
+    return checks.as_generator(random_state, SOMError)
 
 
 def _as_data(X, n_cols: int | None = None) -> np.ndarray:
@@ -87,7 +79,7 @@ def grid_lattice(shape: tuple[int, ...]) -> np.ndarray:
     -------
     shape (prod(shape), len(shape)), in C order.
     """
-    if len(shape) == 0 or not all(_is_int(s) and s >= 1 for s in shape):
+    if len(shape) == 0 or not all(is_integer(s) and s >= 1 for s in shape):
         raise SOMError(f"grid shape must be a non-empty tuple of positive ints, got {shape!r}")
     axes = [np.arange(int(s), dtype=np.float64) for s in shape]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(shape))
@@ -95,7 +87,7 @@ def grid_lattice(shape: tuple[int, ...]) -> np.ndarray:
 
 def near_square_shape(n: int) -> tuple[int, int]:
     """The 2-D grid a x b = n with a <= b closest to square (a chain 1 x n for a prime n)."""
-    if not _is_int(n) or n < 1:
+    if not is_integer(n) or n < 1:
         raise SOMError(f"the number of nodes must be an int >= 1, got {n!r}")
     n = int(n)
     a = int(np.floor(np.sqrt(n)))
@@ -113,7 +105,7 @@ class SOMSchedule:
     sigma_end: float = 0.3
 
     def __post_init__(self) -> None:
-        if not _is_int(self.n_epochs) or self.n_epochs < 1:
+        if not is_integer(self.n_epochs) or self.n_epochs < 1:
             raise SOMError(f"n_epochs must be an int >= 1, got {self.n_epochs!r}")
         if self.sigma_start is not None:
             _positive("sigma_start", self.sigma_start)

@@ -16,10 +16,11 @@ half a pixel further right and half a pixel higher, i.e. ``x = (ndc_x + 1) W / 2
 from __future__ import annotations
 
 from dataclasses import dataclass
-from numbers import Integral, Real
+from numbers import Real
 
 import numpy as np
 
+from sensorimotor.checks import is_integer
 from sensorimotor.hand.errors import CameraError
 
 # Offsets of TinyRenderer's pixel centres against ((ndc_x + 1) W / 2, (1 - ndc_y) H / 2).
@@ -57,7 +58,7 @@ class Camera:
     def __post_init__(self) -> None:
         for name in ("width", "height"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
+            if not is_integer(value) or value < 1:
                 raise CameraError(f"Camera.{name} must be a positive integer (pixels), "
                                   f"got {value!r}")
         for name in ("fov_deg", "distance", "near", "far"):

@@ -41,10 +41,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from numbers import Integral
 
 import numpy as np
 
+from sensorimotor import checks
+from sensorimotor.checks import is_integer
 from sensorimotor.hand.camera import Camera
 from sensorimotor.hand.errors import ParameterShapeError, ParameterValueError
 from sensorimotor.hand.geometry import FINGERS
@@ -130,25 +131,20 @@ class ParamRanges:
 
 def check_count(n: int, name: str = "n") -> int:
     """``n`` as an int if it is a non-negative integer, else :class:`ParameterValueError`."""
-    if isinstance(n, bool) or not isinstance(n, Integral) or n < 0:
+    if not is_integer(n) or n < 0:
         raise ParameterValueError(f"{name} must be a non-negative integer, got {n!r}")
     return int(n)
 
 
 def as_generator(seed: np.random.Generator | int | None) -> np.random.Generator:
     """``np.random.default_rng(seed)`` (a generator is returned as is), with the package's error."""
-    try:
-        return np.random.default_rng(seed)
-    except (TypeError, ValueError) as exc:
-        raise ParameterValueError(
-            f"seed must be a non-negative integer, None or a numpy Generator, got {seed!r}"
-        ) from exc
+    return checks.as_generator(seed, ParameterValueError, "seed")
 
 
 def check_fingers(indices: Sequence[int]) -> np.ndarray:
     """Finger indices as an int array, each 0 (thumb) .. 4 (little), else ParameterValueError."""
     arr = np.asarray(indices, dtype=object).ravel() if np.ndim(indices) else None
-    if arr is None or not all(isinstance(i, Integral) and not isinstance(i, bool)
+    if arr is None or not all(is_integer(i)
                               and 0 <= i < len(FINGERS) for i in arr):
         raise ParameterValueError(
             f"finger indices must be a sequence of integers 0 (thumb) .. {len(FINGERS) - 1} "

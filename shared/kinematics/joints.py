@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from numbers import Integral
-
 import numpy as np
 
+from sensorimotor.checks import as_generator, is_integer
 from sensorimotor.kinematics.errors import (
     JointArrayShapeError,
     JointArrayValueError,
@@ -84,12 +83,7 @@ def sample_box(n: int, rng: np.random.Generator | int | None, box: np.ndarray) -
     SamplingArgumentError
         ``n`` is not an integer >= 0, or ``rng`` is not a usable seed.
     """
-    if isinstance(n, bool) or not isinstance(n, Integral) or n < 0:
+    if not is_integer(n) or n < 0:
         raise SamplingArgumentError(f"n must be a non-negative integer, got {n!r}")
-    try:
-        gen = np.random.default_rng(rng)
-    except (TypeError, ValueError) as exc:
-        raise SamplingArgumentError(
-            f"rng must be a non-negative integer seed, None or a numpy Generator, got {rng!r}"
-        ) from exc
+    gen = as_generator(rng, SamplingArgumentError, "rng")
     return gen.uniform(box[:, 0], box[:, 1], size=(int(n), len(box)))

@@ -14,11 +14,11 @@ The paper's nominal home pose is ``q = (0, pi/4, pi, 0, pi/4, 0)``; joint 3 is l
 
 from __future__ import annotations
 
-from numbers import Integral
 from typing import NamedTuple
 
 import numpy as np
 
+from sensorimotor.checks import is_integer
 from sensorimotor.kinematics.errors import JointArrayShapeError, SamplingArgumentError
 from sensorimotor.kinematics.joints import as_joint_array, as_joint_batch, sample_box, squeeze_if
 
@@ -174,7 +174,7 @@ def sample_joints(n: int, rng: np.random.Generator | int | None = None,
     SamplingArgumentError
         A negative or non-integer ``n`` or ``n_joints`` outside 1..6, or a bad ``rng``.
     """
-    if isinstance(n_joints, bool) or not isinstance(n_joints, Integral) \
+    if not is_integer(n_joints) \
             or not 1 <= n_joints <= N_JOINTS:
         raise SamplingArgumentError(
             f"n_joints must be an integer from 1 to {N_JOINTS}, got {n_joints!r}")

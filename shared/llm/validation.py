@@ -10,6 +10,8 @@ import numbers
 
 import numpy as np
 
+from sensorimotor import checks
+from sensorimotor.checks import is_integer
 from sensorimotor.llm.errors import (
     EmptyDataError,
     InputScaleError,
@@ -136,7 +138,7 @@ def as_labels(labels, name: str = "labels", n_rows: int | None = None) -> np.nda
 # ---------------------------------------------------------------- hyperparameters
 def check_int(name: str, value, minimum: int) -> int:
     """``value`` as an int >= ``minimum``; bools, floats and strings are refused."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+    if not is_integer(value):
         raise InvalidParameterError(f"{name} must be an int >= {minimum}, got {value!r}")
     if value < minimum:
         raise InvalidParameterError(f"{name} must be >= {minimum}, got {value}")
@@ -157,12 +159,4 @@ def check_real(name: str, value, minimum: float = -math.inf, allow_inf: bool = F
 
 def as_generator(random_state, name: str = "random_state") -> np.random.Generator:
     """A numpy Generator from None, a non-negative int seed or a Generator (returned as is)."""
-    if random_state is None or isinstance(random_state, np.random.Generator):
-        return np.random.default_rng(random_state)
-    if isinstance(random_state, bool) or not isinstance(random_state, numbers.Integral):
-        raise InvalidParameterError(
-            f"{name} must be None, a non-negative int or a numpy Generator, got {random_state!r}"
-        )
-    if random_state < 0:
-        raise InvalidParameterError(f"{name} must be a non-negative int seed, got {random_state}")
-    return np.random.default_rng(int(random_state))
+    return checks.as_generator(random_state, InvalidParameterError, name)

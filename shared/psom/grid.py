@@ -6,6 +6,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from sensorimotor.checks import is_integer
 from sensorimotor.psom.errors import GridError
 
 
@@ -16,7 +17,7 @@ def equidistant_nodes(lo: float, hi: float, n: int) -> np.ndarray:
 
 def _node_count(n) -> int:
     """``n`` as a node count (an integer >= 2), or :class:`GridError`."""
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
+    if not is_integer(n) or n < 2:
         raise GridError(f"an axis needs an integer number of nodes >= 2, got {n!r}")
     return int(n)
 

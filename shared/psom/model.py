@@ -22,6 +22,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from sensorimotor.checks import is_integer
 from sensorimotor.psom import lm, starts
 from sensorimotor.psom.basis import LagrangeBasis
 from sensorimotor.psom.errors import NotFittedError, PrototypeError, QueryError
@@ -93,7 +94,7 @@ def _bounds_pairs(bounds) -> list[tuple[float | None, float | None]] | None:
 
 def _positive_int(value, what: str) -> int:
     """``value`` as an int >= 1, or :class:`QueryError`."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+    if not is_integer(value) or value < 1:
         raise QueryError(f"{what} must be an integer >= 1, got {value!r}")
     return int(value)
 

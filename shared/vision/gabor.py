@@ -23,6 +23,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from sensorimotor.checks import is_integer
 from sensorimotor.vision.errors import GaborConfigError, PointsShapeError
 from sensorimotor.vision.preprocess import to_grey
 
@@ -65,7 +66,7 @@ class GaborBankConfig:
             raise GaborConfigError(f"wavelengths must be finite and positive, got "
                                    f"{self.wavelengths}")
         n = self.n_orientations
-        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        if not is_integer(n) or n < 1:
             raise GaborConfigError(f"n_orientations must be an integer >= 1, got {n!r}")
         if not all(_finite_above(v, 0) for v in (self.sigma_per_wavelength, self.gamma,
                                                    self.support)):
@@ -272,7 +273,7 @@ def orientation_invariant(jets: np.ndarray, n_orientations: int) -> np.ndarray:
     modulus of its discrete Fourier transform over orientations is unchanged by that
     shift.  Returns shape (P, n_scales * (n_orientations // 2 + 1)).
     """
-    if isinstance(n_orientations, bool) or not isinstance(n_orientations, int | np.integer) \
+    if not is_integer(n_orientations) \
             or n_orientations < 1:
         raise GaborConfigError(f"n_orientations must be an integer >= 1, got {n_orientations!r}")
     jets = np.asarray(jets, dtype=float)

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from sensorimotor import checks
 from sensorimotor.llm import LLMRegressor
 from sensorimotor.zoom.augment import augment
 from sensorimotor.zoom.config import StageConfig, ZoomConfig
@@ -245,13 +246,7 @@ class ZoomCascade:
 
 def _generator(seed) -> np.random.Generator:
     """The generator of ``random_state``: None, an int >= 0 or a Generator."""
-    if isinstance(seed, np.random.Generator):
-        return seed
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer)
-                             or seed < 0):
-        raise ZoomConfigError(f"random_state must be None, an integer >= 0 or a numpy "
-                              f"Generator, got {seed!r}")
-    return np.random.default_rng(seed)
+    return checks.as_generator(seed, ZoomConfigError)
 
 
 def _with_nodes(stage: StageConfig, n_nodes: int) -> StageConfig:

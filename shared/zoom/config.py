@@ -20,6 +20,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from sensorimotor.checks import is_integer
 from sensorimotor.zoom.errors import ZoomConfigError
 
 FEATURE_MODES = ("magnitude", "real")
@@ -72,12 +73,12 @@ class FeatureConfig:
 
     def validate(self) -> None:
         if not (all(np.isfinite(w) and w > 0 for w in self.wavelengths)
-                and _is_int(self.reference_size) and self.reference_size >= 1):
+                and is_integer(self.reference_size) and self.reference_size >= 1):
             raise ZoomConfigError("features: wavelengths must be finite and positive, "
                                   "reference_size a positive integer")
         if len(self.lattice) != 2:
             raise ZoomConfigError(f"features: lattice must be (rows, columns), got {self.lattice}")
-        if not (_is_int(self.n_orientations) and self.n_orientations >= 1
+        if not (is_integer(self.n_orientations) and self.n_orientations >= 1
                 and min(self.lattice) >= 1):
             raise ZoomConfigError("features: n_orientations and lattice sizes must be integers "
                                   ">= 1")
@@ -145,7 +146,7 @@ class AugmentConfig:
     rotation_deg: float = 10.0
 
     def validate(self) -> None:
-        if not (_is_int(self.target_images) and self.target_images >= 0):
+        if not (is_integer(self.target_images) and self.target_images >= 0):
             raise ZoomConfigError("augment: target_images must be an integer >= 0")
         for name, largest in (("shift", 1e4), ("log_scale", 1.0), ("rotation_deg", 180.0)):
             value = getattr(self, name)
@@ -225,13 +226,13 @@ class ZoomConfig:
         if not self.stages:
             raise ZoomConfigError("the cascade needs at least one stage")
         for i, stage in enumerate(self.stages):
-            if not (_is_int(stage.size) and stage.size >= 2):
+            if not (is_integer(stage.size) and stage.size >= 2):
                 raise ZoomConfigError(f"stage {i}: window size must be an integer >= 2, got "
                                       f"{stage.size!r}")
             if image_shape is not None and stage.size > max(image_shape):
                 raise ZoomConfigError(f"stage {i}: the window ({stage.size} px) is larger than "
                                       f"the image {image_shape}")
-            if not (_is_int(stage.n_nodes) and stage.n_nodes >= 1 and stage.ridge >= 0
+            if not (is_integer(stage.n_nodes) and stage.n_nodes >= 1 and stage.ridge >= 0
                     and np.isfinite(stage.jitter) and stage.jitter >= 0):
                 raise ZoomConfigError(f"stage {i}: need an integer n_nodes >= 1, ridge >= 0 and "
                                       "a finite jitter >= 0")
@@ -241,7 +242,7 @@ class ZoomConfig:
             raise ZoomConfigError("the last stage must predict the landmark (interpolation 1)")
         if self.refine_iterations < 0 or not self.refine_tolerance >= 0:
             raise ZoomConfigError("refine_iterations and refine_tolerance must be >= 0")
-        if not (_is_int(self.jitter_copies) and self.jitter_copies >= 1):
+        if not (is_integer(self.jitter_copies) and self.jitter_copies >= 1):
             raise ZoomConfigError(f"jitter_copies must be an integer >= 1, got "
                                   f"{self.jitter_copies!r}")
         self.features.validate()
@@ -251,9 +252,6 @@ class ZoomConfig:
             if stage.features is not None:
                 stage.features.validate()
 
-
-def _is_int(value) -> bool:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool)
 
 
 def paper_config() -> ZoomConfig:

@@ -17,6 +17,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from sensorimotor.checks import is_integer
 from sensorimotor.vision import GaborBank, GaborBankConfig
 from sensorimotor.zoom.config import FeatureConfig
 from sensorimotor.zoom.errors import ImageBatchError, LandmarkShapeError, ZoomConfigError
@@ -70,7 +71,7 @@ def _pixel_centres(images: np.ndarray, centres, size: int) -> np.ndarray:
     """``centres`` (n, 2) rounded to pixels, after checking them against ``images``."""
     if np.ndim(images) != 3:
         raise ImageBatchError(f"images must be a batch (n, H, W), got shape {np.shape(images)}")
-    if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+    if not is_integer(size) or size < 1:
         raise ZoomConfigError(f"window size must be an integer >= 1, got {size!r}")
     c = np.asarray(centres, dtype=float)
     if c.shape != (len(images), 2) or not np.all(np.isfinite(c)):

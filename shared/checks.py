@@ -1,0 +1,27 @@
+"""Argument checks shared by the numeric packages: integers and random seeds.
+
+Each package raises its own errors; these helpers only decide (:func:`is_integer`) or
+take the error class to raise (:func:`as_generator`).
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+
+def is_integer(value) -> bool:
+    """Whether ``value`` is an integer (Python or numpy), not a bool."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def as_generator(seed, error: type[Exception], name: str = "random_state"
+                 ) -> np.random.Generator:
+    """The generator of ``seed``: None (fresh entropy), an integer >= 0, or a numpy
+    Generator (returned as is); anything else raises ``error``."""
+    if isinstance(seed, np.random.Generator):
+        return seed
+    if seed is not None and not (is_integer(seed) and seed >= 0):
+        raise error(f"{name} must be None, an integer >= 0 or a numpy Generator, got {seed!r}")
+    return np.random.default_rng(None if seed is None else int(seed))
