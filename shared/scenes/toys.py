@@ -21,6 +21,7 @@ import numpy as np
 import pybullet as p
 import pybullet_data
 
+from sensorimotor.checks import is_integer
 from sensorimotor.scenes.camera import CameraInfo, Lighting, make_camera, render
 from sensorimotor.scenes.errors import PlacementFailedError, SceneConfigError, UnknownClassError
 from sensorimotor.scenes.shapes import CLASS_NAMES, CLASSES, ToyClass, create_toy, footprint_radius
@@ -151,6 +152,8 @@ class ToySceneGenerator:
                  classes: Sequence[ToyClass] = CLASSES) -> None:
         self.config = config or SceneConfig()
         self.config.validate()
+        if not (is_integer(seed) and seed >= 0):  # scene i is drawn from default_rng([seed, i])
+            raise SceneConfigError(f"seed must be an integer >= 0, got {seed!r}")
         self.seed = int(seed)
         self.classes = tuple(classes)
         self._client = p.connect(p.DIRECT)

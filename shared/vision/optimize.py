@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.optimize
 
+from sensorimotor.checks import as_generator
 from sensorimotor.vision.errors import GaborConfigError
 from sensorimotor.vision.gabor import GaborBankConfig
 
@@ -101,7 +102,7 @@ def optimise_bank(
     progress : optional callback ``progress(evaluation, best_criterion)``.
     """
     space = space or BankSearchSpace()
-    rng = np.random.default_rng(random_state)
+    rng = as_generator(random_state, GaborConfigError)
     k = len(base.wavelengths)
     lo = np.log(np.r_[[space.wavelength[0]] * k, space.sigma_per_wavelength[0], space.gamma[0]])
     hi = np.log(np.r_[[space.wavelength[1]] * k, space.sigma_per_wavelength[1], space.gamma[1]])

@@ -85,6 +85,9 @@ def test_fixed_classes_and_errors(generator):
         generator.scene(52, ["duck"] * 6)
     with pytest.raises(SceneConfigError):
         ToySceneGenerator(SceneConfig(n_objects=(0, 9)))
+    for seed in (-1, 1.5, "a", None):
+        with pytest.raises(SceneConfigError, match="seed"):
+            ToySceneGenerator(seed=seed)
 
 
 def test_projection_hits_rendered_markers():

@@ -308,6 +308,14 @@ def test_fisher_criterion_matches_the_direct_formula_and_rewards_separation():
     assert fisher_criterion(X2, y) > 2 * fisher_criterion(X, y)
 
 
+def test_optimise_bank_refuses_a_bad_seed():
+    from sensorimotor.vision.optimize import optimise_bank
+
+    with pytest.raises(GaborConfigError, match="random_state"):
+        optimise_bank(lambda bank: np.zeros((4, 2)), np.array([0, 0, 1, 1]), GaborBankConfig(),
+                      random_state=-1)
+
+
 def test_optimise_bank_finds_the_discriminating_wavelength():
     from sensorimotor.vision.optimize import optimise_bank
 
