@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import threading
 from collections import Counter
 
 import pytest
@@ -35,12 +34,12 @@ from schemathesis.specs.openapi.checks import (
     response_schema_conformance,
     status_code_conformance,
 )
+from trained_models import small_models_env, wait_models_ready  # tests/services/
 
 from sensorimotor.service.config import ZenohSettings
 from sensorimotor_services import registry
 from sensorimotor_services.gateway.app import create_app
 from sensorimotor_services.gateway.settings import GatewaySettings
-from sensorimotor_services.trained import CACHE_ENV
 
 GATEWAY_ENV = {"SENSORIMOTOR_GATEWAY_MAX_BODY_BYTES": str(64 * 1024),
                "SENSORIMOTOR_GATEWAY_MAX_BATCH_BODY_BYTES": str(256 * 1024),
@@ -74,27 +73,6 @@ SENSOR_SERVICES = {
 """The services behind the /v1/arms, /v1/vision and /v1/attention routes (the simulator's
 cameras slow: the fuzz sends its own images, theirs only show when the models are ready)."""
 
-SMALL_MODELS = {"SENSORIMOTOR_VISION_TRAIN_VIEWS_PER_CLASS": "10",
-                "SENSORIMOTOR_ATTENTION_TRAIN_IMAGES": "120",
-                "SENSORIMOTOR_ATTENTION_AUGMENT_TO": "360"}
-"""The small vision and attention models of their own tests (one cache: trained once)."""
-
-
-def wait_models_ready(system, timeout: float = 240.0) -> None:
-    """Until vision and attention each published a result: their models are made (on a
-    machine without a cache they train first and answer 503 meanwhile, which the fuzz
-    would count as server errors)."""
-    keys = [system.keys.vision_objects("table"), system.keys.attention_fingertips("hand")]
-    events = {key: threading.Event() for key in keys}
-    subscribers = [system.session.declare_subscriber(key, lambda _s, e=events[key]: e.set())
-                   for key in keys]
-    try:
-        for key, event in events.items():
-            assert event.wait(timeout), f"nothing on {key} within {timeout} s"
-    finally:
-        for subscriber in subscribers:
-            subscriber.undeclare()
-
 
 @pytest.fixture(scope="module")
 def fuzzed(tmp_path_factory, new_system, tools):
@@ -104,7 +82,7 @@ def fuzzed(tmp_path_factory, new_system, tools):
     try:
         system.start_router()
         system.start_psom()
-        env = {CACHE_ENV: str(tmp_path_factory.getbasetemp() / "model-cache"), **SMALL_MODELS}
+        env = small_models_env(tmp_path_factory)
         for name in SENSOR_SERVICES:
             if name in registry.available():
                 process = tools.spawn("serve", name, *SENSOR_SERVICES[name], *system.common(),

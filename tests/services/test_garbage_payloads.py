@@ -22,6 +22,7 @@ import zenoh
 from hypothesis import HealthCheck, find, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
+from trained_models import small_models_env, wait_models_ready  # tests/services/
 
 from sensorimotor.service import messages
 from sensorimotor.service.base import Service
@@ -309,8 +310,9 @@ def test_the_garbage_strategy_draws_every_kind():
 
 
 # -- the arm simulator, vision and attention services ----------------------------------------
-SENSORS = {"arm-sim": ("--camera-rate", "0", "--hand-rate", "0", "--state-rate", "2"),
+SENSORS = {"arm-sim": ("--camera-rate", "1", "--hand-rate", "1", "--state-rate", "2"),
            "vision": (), "attention": ()}
+"""The cameras slow: their frames only show that the models are made (wait_models_ready)."""
 SENSOR_REPLY_SCHEMA = {"arms": "arm-list", "info": "arm-info", "current": "arm-state",
                        "fk": "arm-fk-reply", "move": "arm-move-reply",
                        "objects": "scene-objects", "detect": "vision-objects",
@@ -334,9 +336,10 @@ def sensors(served, tools, tmp_path_factory):
         for name in names:
             files[name] = open(logs / f"{name}.log", "w")  # noqa: SIM115 - closed below
             process = tools.spawn("serve", name, *SENSORS[name], *system.common(),
-                                  stderr=files[name])
+                                  stderr=files[name], env=small_models_env(tmp_path_factory))
             system.processes[name] = process
             system.wait_alive(name, process)
+        wait_models_ready(system)  # else a query while they train gets 503, not an error
         yield system, {n: logs / f"{n}.log" for n in names}
     finally:
         for name in names:
