@@ -202,25 +202,35 @@ def solve(X, C, starts, lower, upper, opts, coef, dcoef, centre, half_span, shap
     x_out (B, D), s_out (B, d), cost_out (B,), iter_out (B,), conv_out (B,)
         Receive the completed vector, best-match location, residual, iterations (summed
         over the starts) and the converged flag of the best start.
+
+    Each query's weights are scaled to a largest of 1 for its search, and its residual
+    scaled back: the answer does not depend on the weights' overall scale, while the
+    search's absolute tolerances (``gtol``, the cost floor) would stop it at once for
+    weights of 1e-15 or 1e300.
     """
     B, k, d = starts.shape
     n_max, Da, D = coef.shape[1], X.shape[1], x_out.shape[1]
     val, der = np.empty((d, n_max)), np.empty((d, n_max))
     s = np.empty(d)
     no_jt = np.empty((d, D))
+    c = np.empty(Da)
     for b in range(B):
         x = np.empty(Da)
+        c_max = 0.0
         for m in range(Da):
             x[m] = X[b, m] if C[b, m] > 0 else 0.0
+            c_max = max(c_max, C[b, m])
+        for m in range(Da):
+            c[m] = C[b, m] / c_max
         best, total = np.inf, 0
         for start in range(k):
             s[:] = starts[b, start]
-            cost, iterations, converged = _search(x, C[b], s, lower, upper, opts, coef,
+            cost, iterations, converged = _search(x, c, s, lower, upper, opts, coef,
                                                   dcoef, centre, half_span, shape, Wa)
             total += iterations
             if cost < best or start == 0:
                 best = cost
-                s_out[b], cost_out[b], conv_out[b] = s, cost, converged
+                s_out[b], cost_out[b], conv_out[b] = s, cost * c_max, converged
         iter_out[b] = total
         axis_factors(s_out[b], coef, dcoef, centre, half_span, shape, val, der)
         manifold(W, shape, val, der, False, x_out[b], no_jt)

@@ -305,12 +305,7 @@ class PSOM:
         """Run the compiled search on every query, into ``out``; big batches on threads."""
         active = (C > 0).any(axis=0)  # only weighted dimensions enter the search
         Wa = self._restricted(active)
-        Xa = np.ascontiguousarray(X[:, active])
-        # Each query's weights scaled to a largest of 1: the answer does not depend on
-        # their overall scale, but the search's absolute tolerances (gtol, the cost
-        # floor) would stop at once for weights of 1e-15 or 1e300. Residuals scaled back.
-        c_max = C.max(axis=1)  # > 0: prepare_queries refuses all-zero weights
-        Ca = np.ascontiguousarray(C[:, active] / c_max[:, None])
+        Xa, Ca = np.ascontiguousarray(X[:, active]), np.ascontiguousarray(C[:, active])
         b, opts = self.basis_, lm.LMOptions(max_iter=self.max_iter).as_array()
 
         def run(lo: int, hi: int) -> None:
@@ -323,13 +318,15 @@ class PSOM:
                      out.converged[lo:hi])
 
         B = X.shape[0]
-        edges = np.linspace(0, B, n_threads + 1).astype(int)
-        first, *rest = zip(edges[:-1], edges[1:], strict=True)
-        futures = [_pool().submit(run, lo, hi) for lo, hi in rest]
-        run(*first)  # this thread takes a share too (all of it with one thread)
-        for future in futures:
-            future.result()
-        out.residual[:] *= c_max  # in place: the result is a frozen dataclass
+        if n_threads == 1:
+            run(0, B)
+        else:
+            edges = np.linspace(0, B, n_threads + 1).astype(int)
+            first, *rest = zip(edges[:-1], edges[1:], strict=True)
+            futures = [_pool().submit(run, lo, hi) for lo, hi in rest]
+            run(*first)  # this thread takes a share too
+            for future in futures:
+                future.result()
 
     def _restricted(self, active: np.ndarray) -> np.ndarray:
         """The prototypes' weighted columns, flattened (N * Da,); the last few are kept."""
