@@ -1,6 +1,7 @@
-"""Argument checks shared by the numeric packages: integers and random seeds.
+"""Argument checks shared by the numeric packages: integers, real numbers and random seeds.
 
-Each package raises its own errors; these helpers only decide (:func:`is_integer`) or
+Each package raises its own errors; these helpers only decide (:func:`is_integer`,
+:func:`is_real`) or
 take the error class to raise (:func:`as_generator`).
 """
 
@@ -10,10 +11,19 @@ import numbers
 
 import numpy as np
 
+MAX_ABS = 1e150
+"""Largest |value| the distance-based learners accept: squared distances of larger
+values overflow float64."""
+
 
 def is_integer(value) -> bool:
     """Whether ``value`` is an integer (Python or numpy), not a bool."""
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def is_real(value) -> bool:
+    """Whether ``value`` is a real number (Python or numpy; integers too), not a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 def as_generator(seed, error: type[Exception], name: str = "random_state"

@@ -18,17 +18,12 @@ needs no learning rate.
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
-from sensorimotor import checks
-from sensorimotor.checks import is_integer
+from sensorimotor.checks import MAX_ABS, as_generator, is_integer, is_real
 from sensorimotor.errors import InvalidInputError
-
-MAX_ABS = 1e150
-"""Largest accepted |value| of the data: squared distances of larger values overflow."""
 
 
 class SOMError(InvalidInputError):
@@ -37,15 +32,13 @@ class SOMError(InvalidInputError):
 
 
 def _positive(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
-        math.isfinite(value) and value > 0
-    ):
+    if not (is_real(value) and math.isfinite(value) and value > 0):
         raise SOMError(f"{name} must be a finite number > 0, got {value!r}")
     return float(value)
 
 
 def _rng(random_state) -> np.random.Generator:
-    return checks.as_generator(random_state, SOMError)
+    return as_generator(random_state, SOMError)
 
 
 def _as_data(X, n_cols: int | None = None) -> np.ndarray:

@@ -7,7 +7,6 @@ hops per completion, p50 0.83 ms against 0.41 ms once they run on the event loop
 
 from __future__ import annotations
 
-import hmac
 from typing import Annotated
 
 from fastapi import Depends, Path, Request
@@ -15,7 +14,6 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from sensorimotor.service.errors import NotFoundError, ServiceError
 from sensorimotor.service.keys import NAME_PATTERN, is_valid_name
-from sensorimotor_services.gateway.guards import unauthorized
 from sensorimotor_services.gateway.link import ZenohLink
 from sensorimotor_services.gateway.settings import GatewaySettings
 
@@ -40,20 +38,13 @@ _bearer = HTTPBearer(auto_error=False, description="the API token (SENSORIMOTOR_
                      "required when the gateway is bound beyond loopback")
 
 
-async def require_token(settings: SettingsDep, credentials: Annotated[
+async def require_token(credentials: Annotated[
         HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> None:
-    """Check the bearer token when the gateway has one (always, off loopback).
+    """Declare the bearer scheme in the OpenAPI document (the docs' "Authorize" button).
 
-    The middleware's :class:`~.guards.TokenGuard` has refused a wrong token already, before
-    the body was read; this declares the bearer scheme in the OpenAPI document (the docs'
-    "Authorize" button) and checks again.
+    The token itself is checked once, by the middleware's :class:`~.guards.TokenGuard`,
+    before the body is read: a request without it never reaches a route.
     """
-    if settings.api_token is None:
-        return
-    expected = settings.api_token.get_secret_value().encode()
-    given = credentials.credentials.encode() if credentials is not None else b""
-    if credentials is None or not hmac.compare_digest(given, expected):
-        raise unauthorized()
 
 
 _NAME_DOC = "model name: 1-64 letters, digits, '_', '.' or '-'"

@@ -41,7 +41,7 @@ def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
     settings = load_settings(models_dir=args.models_dir, workers=args.workers,
                              batch_processes=args.batch_processes,
                              builtins=False if args.no_builtins else None)
-    ModelLimits()  # the server reads them from the environment too: refuse wrong ones now
+    limits = ModelLimits()  # from SENSORIMOTOR_PSOM_* too: a wrong one is refused here
     settings.resolved_models_dir().mkdir(parents=True, exist_ok=True)  # or say why it cannot
     from sensorimotor.psom import compile_search
     from sensorimotor_services.psom_server.server import PsomServer
@@ -52,4 +52,4 @@ def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:
         logging.getLogger("sensorimotor.service.psom").info(
             "compiled the PSOM search in %.0f s (once per machine; cached from now on)",
             time.monotonic() - started)
-    return PsomServer(zenoh_settings, settings).run()
+    return PsomServer(zenoh_settings, settings, limits=limits).run()

@@ -40,7 +40,7 @@ class PsomServer(Service):
     name = SERVICE_NAME
 
     def __init__(self, zenoh_settings: ZenohSettings, settings: PsomServerSettings | None = None,
-                 *, store: ModelStore | None = None) -> None:
+                 *, store: ModelStore | None = None, limits: ModelLimits | None = None) -> None:
         self.settings = settings or PsomServerSettings()
         super().__init__(zenoh_settings, ServiceOptions(
             lanes={FAST: self.settings.workers, SLOW: self.settings.batch_processes, ADMIN: 1},
@@ -49,7 +49,7 @@ class PsomServer(Service):
             validate_replies=self.settings.validate_replies))
         self.store = store or ModelStore(
             self.settings.resolved_models_dir(),
-            builtin_factories() if self.settings.builtins else {}, ModelLimits())
+            builtin_factories() if self.settings.builtins else {}, limits or ModelLimits())
         self.batches: BatchProcesses | None = None
 
     def describe(self) -> str:

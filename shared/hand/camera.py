@@ -16,11 +16,10 @@ half a pixel further right and half a pixel higher, i.e. ``x = (ndc_x + 1) W / 2
 from __future__ import annotations
 
 from dataclasses import dataclass
-from numbers import Real
 
 import numpy as np
 
-from sensorimotor.checks import is_integer
+from sensorimotor.checks import is_integer, is_real
 from sensorimotor.hand.errors import CameraError
 
 # Offsets of TinyRenderer's pixel centres against ((ndc_x + 1) W / 2, (1 - ndc_y) H / 2).
@@ -63,7 +62,7 @@ class Camera:
                                   f"got {value!r}")
         for name in ("fov_deg", "distance", "near", "far"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, Real) or not np.isfinite(value):
+            if not is_real(value) or not np.isfinite(value):
                 raise CameraError(f"Camera.{name} must be a finite number, got {value!r}")
         if not 0 < self.fov_deg < 180:
             raise CameraError(f"Camera.fov_deg must be in (0, 180) degrees, got {self.fov_deg}")

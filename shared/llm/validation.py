@@ -11,7 +11,7 @@ import numbers
 import numpy as np
 
 from sensorimotor import checks
-from sensorimotor.checks import is_integer
+from sensorimotor.checks import MAX_ABS, is_integer, is_real
 from sensorimotor.llm.errors import (
     EmptyDataError,
     InputScaleError,
@@ -21,9 +21,6 @@ from sensorimotor.llm.errors import (
     NonNumericInputError,
     ShapeMismatchError,
 )
-
-MAX_ABS = 1e150
-"""Largest accepted |value|: squared distances of larger values overflow float64."""
 
 LABEL_KINDS = "biufUS"
 """numpy dtype kinds accepted as class labels (bool, ints, floats, strings)."""
@@ -147,7 +144,7 @@ def check_int(name: str, value, minimum: int) -> int:
 
 def check_real(name: str, value, minimum: float = -math.inf, allow_inf: bool = False) -> float:
     """``value`` as a float >= ``minimum`` (NaN refused; inf only if ``allow_inf``)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+    if not is_real(value):
         raise InvalidParameterError(f"{name} must be a real number, got {value!r}")
     value = float(value)
     if math.isnan(value) or (math.isinf(value) and not allow_inf) or not (value >= minimum):

@@ -22,7 +22,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from sensorimotor.checks import is_integer
+from sensorimotor.checks import is_integer, is_real
 from sensorimotor.psom import lm, starts
 from sensorimotor.psom.basis import LagrangeBasis
 from sensorimotor.psom.errors import NotFittedError, PrototypeError, QueryError
@@ -84,9 +84,8 @@ def _bounds_pairs(bounds) -> list[tuple[float | None, float | None]] | None:
     except TypeError:
         raise QueryError("bounds must be a list of (low, high) pairs, one per grid axis") from None
     for i, pair in enumerate(pairs):
-        if len(pair) != 2 or not all(v is None or (isinstance(v, int | float | np.number)
-                                                   and not isinstance(v, bool)
-                                                   and not np.isnan(v)) for v in pair):
+        if len(pair) != 2 or not all(v is None or (is_real(v) and not np.isnan(v))
+                                     for v in pair):
             raise QueryError(f"bounds of axis {i} must be (low, high), numbers or null; "
                              f"got {pair!r}")
     return pairs
@@ -137,8 +136,7 @@ class PSOM:
                  bounds: Sequence[tuple[float | None, float | None]] | None = None,
                  n_starts: int = 1, max_iter: int = 100):
         self.nodes = validate_nodes(nodes)
-        if isinstance(margin, bool) or not isinstance(margin, int | float | np.number) or not (
-                np.isfinite(margin) and margin >= 0):
+        if not (is_real(margin) and np.isfinite(margin) and margin >= 0):
             raise PrototypeError(f"margin must be a finite number >= 0, got {margin!r}")
         self.margin = float(margin)
         self.bounds = _bounds_pairs(bounds)

@@ -23,7 +23,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from sensorimotor.checks import is_integer
+from sensorimotor.checks import is_integer, is_real
 from sensorimotor.vision.errors import GaborConfigError, PointsShapeError
 from sensorimotor.vision.preprocess import to_grey
 
@@ -83,7 +83,7 @@ class GaborBankConfig:
 
 
 def _finite_above(value, low: float, inclusive: bool = False) -> bool:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+    if not is_real(value):
         return False
     return math.isfinite(value) and (value >= low if inclusive else value > low)
 
