@@ -12,6 +12,7 @@ it in a thread of the server (numpy releases the GIL for most of a batch's work)
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import multiprocessing
 import pickle
@@ -67,7 +68,10 @@ def _worker_main(conn) -> None:
     """Loop of a batch process: receive jobs until the pipe closes or ``None`` comes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
     cache: dict[str, ServedModel] = {}
-    limits = ModelLimits()  # from the environment, as in the server
+    try:
+        limits = conn.recv()  # the server's limits come first, once
+    except (EOFError, OSError):
+        return
     while True:
         try:
             job = conn.recv()
@@ -85,10 +89,12 @@ def _worker_main(conn) -> None:
                                                   {n: i for i, n in enumerate(dims)})
                 while len(cache) > _CACHE_SIZE:
                     cache.pop(next(iter(cache)))
+            model = cache[content_hash]
+            if model.name != name:  # the same model uploaded under another name
+                model = dataclasses.replace(model, name=name)
             body = messages.loads(raw)
             parsed = True
-            conn.send(("ok", _answer_batch(cache[content_hash], body, validate_replies,
-                                                limits), True))
+            conn.send(("ok", _answer_batch(model, body, validate_replies, limits), True))
         except ServiceError as exc:
             conn.send(("err", exc.to_body(), parsed))
         except SensorimotorError as exc:
@@ -106,11 +112,12 @@ class _Process:
     re-imports the parent's main script (and would re-run an unguarded one).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, limits: ModelLimits) -> None:
         self.conn, child = multiprocessing.Pipe()
         self.process = subprocess.Popen(
             [sys.executable, "-m", __name__, str(child.fileno())], pass_fds=(child.fileno(),))
         child.close()
+        self.conn.send(limits)
         self.sent: set[str] = set()
 
     def run(self, model: ServedModel, raw: bytes, validate_replies: bool) -> tuple:
@@ -136,10 +143,16 @@ class _Process:
 
 
 class BatchProcesses:
-    """A few batch processes; :meth:`run` borrows one for a batch."""
+    """A few batch processes; :meth:`run` borrows one for a batch.
 
-    def __init__(self, count: int, *, validate_replies: bool = True) -> None:
+    ``limits`` are the server's (its batches are checked against the same ones as its
+    single queries); by default read from the environment.
+    """
+
+    def __init__(self, count: int, *, validate_replies: bool = True,
+                 limits: ModelLimits | None = None) -> None:
         self.validate_replies = validate_replies
+        self.limits = limits or ModelLimits()
         self._idle: queue.Queue[_Process] = queue.Queue()
         self._all: list[_Process] = []
         self._closed = threading.Event()
@@ -148,7 +161,7 @@ class BatchProcesses:
             self._add()
 
     def _add(self) -> None:
-        process = _Process()
+        process = _Process(self.limits)
         with self._lock:
             self._all.append(process)
         self._idle.put(process)

@@ -59,7 +59,8 @@ class PsomServer(Service):
     def setup(self) -> None:
         self.store.load()
         self.batches = BatchProcesses(self.settings.batch_processes,
-                                      validate_replies=self.settings.validate_replies)
+                                      validate_replies=self.settings.validate_replies,
+                                      limits=self.store.limits)
         k = self.keys
         self.queryable(k.psom_models(), self.list_models, operation=K.OP_MODELS,
                        reply_schema="model-list")

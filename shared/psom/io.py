@@ -41,7 +41,12 @@ def to_dict(psom: PSOM) -> dict:
 
 
 def from_dict(doc: Mapping) -> PSOM:
-    """Build a fitted PSOM from a document; raises :class:`ModelFormatError` if it is not one."""
+    """Build a fitted PSOM from a document.
+
+    Raises :class:`ModelFormatError` if ``doc`` is not a model document, and the
+    :class:`PSOMError` subclass of the check that fails (``GridError``,
+    ``PrototypeError``, ...) if its nodes, prototypes or options are not valid.
+    """
     if not isinstance(doc, Mapping):
         raise ModelFormatError("a model document must be a JSON object")
     if doc.get("format", FORMAT) != FORMAT:
@@ -75,8 +80,13 @@ def load(path) -> PSOM:
 
 
 def content_hash(psom: PSOM) -> str:
-    """``sha256:<hex>`` of the model's numbers and names: equal models hash equal."""
+    """``sha256:<hex>`` of everything that decides the model's answers.
+
+    The numbers, the names and the search options (margin, bounds, starts, iterations):
+    two models hash equal exactly when they complete every query alike, so a cache keyed
+    by the hash (the PSOM server's batch processes) never serves a replaced model.
+    """
     doc = to_dict(psom)
-    canonical = json.dumps({k: doc[k] for k in ("nodes", "prototypes", "dims")},
+    canonical = json.dumps({k: doc[k] for k in ("nodes", "prototypes", "dims", "options")},
                            separators=(",", ":"), sort_keys=True)
     return "sha256:" + hashlib.sha256(canonical.encode()).hexdigest()

@@ -270,6 +270,18 @@ def test_save_load_round_trip(tmp_path):
     assert other.content_hash() != psom.content_hash()
 
 
+@pytest.mark.parametrize("option", [{"margin": 5.0}, {"n_starts": 3}, {"max_iter": 7},
+                                    {"bounds": [(0.0, 0.5), (None, None)]}])
+def test_content_hash_covers_the_search_options(option):
+    """Options change the answers, so a model with other options is another model."""
+    rng = np.random.default_rng(5)
+    psom = smooth_psom(rng, d=2, D=4, n=3)
+    same = PSOM(psom.nodes).fit(psom.prototypes_)
+    changed = PSOM(psom.nodes, **option).fit(psom.prototypes_)
+    assert same.content_hash() == psom.content_hash()
+    assert changed.content_hash() != psom.content_hash()
+
+
 @pytest.mark.parametrize("doc, match", [
     ([1, 2], "JSON object"),
     ({"format": "other", "nodes": [], "prototypes": []}, "not a sensorimotor.psom"),
