@@ -21,7 +21,7 @@ import numpy as np
 import pybullet as p
 import pybullet_data
 
-from sensorimotor.checks import is_integer
+from sensorimotor.checks import as_generator, is_integer
 from sensorimotor.scenes.camera import CameraInfo, Lighting, make_camera, render
 from sensorimotor.scenes.errors import PlacementFailedError, SceneConfigError, UnknownClassError
 from sensorimotor.scenes.shapes import CLASS_NAMES, CLASSES, ToyClass, create_toy, footprint_radius
@@ -142,18 +142,24 @@ class ToySceneGenerator:
     ----------
     config : :class:`SceneConfig`.
     seed : scene ``i`` is drawn from ``numpy.random.default_rng([seed, i])``, so any scene
-        can be regenerated alone, in any order.
+        can be regenerated alone, in any order. An integer >= 0; a numpy Generator or
+        None (fresh entropy) stands for the integer drawn from it once, here
+        (:attr:`seed` then says which, so the scenes can be made again).
     classes : the toy classes to draw from (default all of :data:`CLASSES`).
 
     Use as a context manager or call :meth:`close` to release the pybullet client.
     """
 
-    def __init__(self, config: SceneConfig | None = None, seed: int = 0,
+    def __init__(self, config: SceneConfig | None = None,
+                 seed: int | np.random.Generator | None = 0,
                  classes: Sequence[ToyClass] = CLASSES) -> None:
         self.config = config or SceneConfig()
         self.config.validate()
-        if not (is_integer(seed) and seed >= 0):  # scene i is drawn from default_rng([seed, i])
-            raise SceneConfigError(f"seed must be an integer >= 0, got {seed!r}")
+        if not is_integer(seed):  # scene i is drawn from default_rng([seed, i]): an integer
+            seed = as_generator(seed, SceneConfigError, "seed").integers(2**63)
+        elif seed < 0:
+            raise SceneConfigError(f"seed must be None, an integer >= 0 or a numpy Generator, "
+                                   f"got {seed!r}")
         self.seed = int(seed)
         self.classes = tuple(classes)
         self._client = p.connect(p.DIRECT)

@@ -85,9 +85,20 @@ def test_fixed_classes_and_errors(generator):
         generator.scene(52, ["duck"] * 6)
     with pytest.raises(SceneConfigError):
         ToySceneGenerator(SceneConfig(n_objects=(0, 9)))
-    for seed in (-1, 1.5, "a", None):
+    for seed in (-1, 1.5, "a", True):
         with pytest.raises(SceneConfigError, match="seed"):
             ToySceneGenerator(seed=seed)
+
+
+def test_a_generator_or_none_stands_for_the_seed_drawn_from_it():
+    """Like every seed argument of the library: a Generator or None, drawn from once."""
+    with ToySceneGenerator(seed=np.random.default_rng(8)) as a, \
+            ToySceneGenerator(seed=np.random.default_rng(8)) as b, \
+            ToySceneGenerator(seed=None) as fresh:
+        assert a.seed == b.seed != fresh.seed
+        np.testing.assert_array_equal(a.scene(0).rgb, b.scene(0).rgb)
+        with ToySceneGenerator(seed=a.seed) as again:  # the seed says how to make them again
+            np.testing.assert_array_equal(again.scene(0).rgb, a.scene(0).rgb)
 
 
 def test_projection_hits_rendered_markers():
