@@ -201,3 +201,27 @@ def test_publish_time_stated_by_the_message(tmp_path):
         w.write_json("ns/exchange/a/b", {"reply_time": time_msg(T)}, log_time=T + 2,
                      publish_time=T - 9)  # a Zenoh timestamp wins
     assert [m.publish_time for _, _, m in mcap_triples(path)] == [T - 5, T + 1, T - 9]
+
+
+def test_every_published_stream_is_recorded_with_its_own_schema():
+    """The rules come from Keys: each stream's real key finds its schema, not AnyObject."""
+    from sensorimotor.service.keys import Keys
+    from sensorimotor_services.recorder.topics import topic_schemas
+
+    keys = Keys("ns/deep")
+    resolve = topic_schemas(keys)
+    expected = {
+        keys.exchange("psom", "complete"): "exchange",
+        keys.http_exchange(): "http-exchange",
+        keys.arm_state("puma"): "arm-state",
+        keys.arm_joint_command("redundant"): "arm-joint-command",
+        keys.arm_joint_rejected("puma"): "arm-joint-rejection",
+        keys.camera_image("hand"): "camera-image",
+        keys.scene_hand(): "hand-truth",
+        keys.vision_objects("table"): "vision-objects",
+        keys.attention_fingertips("hand"): "fingertips",
+        keys.attention_posture("hand"): "hand-posture",
+    }
+    assert {key: resolve(key).name for key in expected} == {
+        key: f"sensorimotor.{name}" for key, name in expected.items()}
+    assert resolve(Keys("other").arm_state("puma")) is None  # another namespace's key
