@@ -36,7 +36,7 @@ import queue
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -160,6 +160,7 @@ class _Lane:
         self.executor = executor
         self.capacity = capacity
         self.pending = 0
+        self.dropped = 0  # subscriptions: samples refused while full
         self._lock = threading.Lock()
 
     def try_acquire(self) -> bool:
@@ -174,11 +175,11 @@ class _Lane:
             self.pending -= 1
 
 
-@dataclass
+@dataclass(frozen=True)
 class ServiceOptions:
     """Tuning of the base (the defaults suit a small machine)."""
 
-    lanes: dict[str, int] = field(default_factory=lambda: {FAST: 4, SLOW: 1})
+    lanes: Mapping[str, int] = field(default_factory=lambda: {FAST: 4, SLOW: 1})
     """Lanes and their threads: ``fast`` for single queries, ``slow`` for batches; a service
     may add its own (e.g. one for uploads, so that they never wait behind a batch)."""
     max_pending: int = 512
@@ -187,7 +188,6 @@ class ServiceOptions:
     """Largest query payload; a larger one is answered ``payload_too_large`` unparsed."""
     validate_replies: bool = True
     """Check each reply against its schema before sending it (cheap: jsonschema-rs)."""
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 class Service:
@@ -271,18 +271,34 @@ class Service:
     def subscribe(self, key: str, callback: Callable[[str, Any], None], *,
                   schema: str | None = None) -> None:
         """Call ``callback(key, document)`` for each sample on ``key``, in order, off the
-        dispatcher thread; samples that fail parsing or validation are logged and dropped."""
-        executor = _Workers(1, f"{self.name}-sub", self.log)
-        self._lanes[f"sub:{key}:{len(self._lanes)}"] = _Lane(executor, self.options.max_pending)
+        dispatcher thread; samples that fail parsing or validation are logged and dropped.
+
+        At most ``options.max_pending`` samples wait or run; while the callback is that far
+        behind, new samples are dropped (counted in :meth:`dropped`, logged), so a slow
+        callback never grows memory without bound or stalls Zenoh's dispatcher.
+        """
+        lane = _Lane(_Workers(1, f"{self.name}-sub", self.log), self.options.max_pending)
+        self._lanes[f"sub:{key}:{len(self._lanes)}"] = lane
 
         def on_sample(sample: zenoh.Sample) -> None:
+            if not lane.try_acquire():
+                lane.dropped += 1
+                if lane.dropped in (1, 10, 100) or lane.dropped % 1000 == 0:
+                    self.log.warning("subscription %s is %d samples behind: dropped %d so far",
+                                     key, lane.capacity, lane.dropped)
+                return
             key_text, raw = str(sample.key_expr), sample.payload.to_bytes()
             try:
-                executor.submit(self._deliver, callback, schema, key_text, raw)
+                lane.executor.submit(self._deliver, lane, callback, schema, key_text, raw)
             except RuntimeError:  # stopping: the executor no longer takes work
-                pass
+                lane.release()
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
+
+    def dropped(self, key: str) -> int:
+        """Samples of the subscription(s) on ``key`` dropped because the callback lagged."""
+        return sum(lane.dropped for name, lane in self._lanes.items()
+                   if name.startswith(f"sub:{key}:"))
 
     def publish(self, key: str, document: Any, *, schema: str | None = None) -> None:
         """Publish ``document`` as JSON on ``key`` (validated against ``schema`` if given)."""
@@ -511,8 +527,8 @@ class Service:
                 self._declared.append(publisher)
             return publisher
 
-    def _deliver(self, callback: Callable[[str, Any], None], schema: str | None, key: str,
-                 raw: bytes) -> None:
+    def _deliver(self, lane: _Lane, callback: Callable[[str, Any], None], schema: str | None,
+                 key: str, raw: bytes) -> None:
         try:
             document = messages.loads(raw)
             if schema is not None:
@@ -522,6 +538,8 @@ class Service:
             self.log.warning("dropped a sample on %s: %s", key, exc)
         except Exception:  # a bug in the callback: log it, keep the subscription alive
             self.log.exception("subscriber callback failed on %s", key)
+        finally:
+            lane.release()
 
 
 def stop_on_signals(stop: threading.Event,

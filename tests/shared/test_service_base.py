@@ -197,3 +197,57 @@ def test_a_signal_sets_stop_even_when_it_finds_stop_locked():
         assert stop.wait(5.0)
     finally:
         signal.signal(signal.SIGUSR1, previous[signal.SIGUSR1])
+
+
+class Listener(Service):
+    name = "listener"
+
+    def __init__(self, settings, options=None):
+        super().__init__(settings, options)
+        self.release = threading.Event()
+        self.got: list[int] = []
+        self.all_in = threading.Event()
+
+    def setup(self) -> None:
+        self.subscribe(f"{self.keys.namespace}/in", self.on_sample)
+
+    def on_sample(self, key: str, document) -> None:
+        self.release.wait(10)
+        self.got.append(document["i"])
+        if document["i"] == -1:
+            self.all_in.set()
+
+
+def test_a_lagging_subscription_drops_beyond_its_bound_and_then_catches_up():
+    endpoint, namespace = free_endpoint(), f"base-{uuid.uuid4().hex[:8]}"
+    router = open_session(router_settings(endpoint))
+    session = open_session(local_settings(endpoint, namespace))
+    service = Listener(local_settings(endpoint, namespace), ServiceOptions(max_pending=3))
+    alive = client.AliveServices(session, service.keys)
+    service.start()
+    try:
+        assert alive.wait_for(["listener"], 10)
+        key = f"{namespace}/in"
+        publisher = session.declare_publisher(key)
+        deadline = time.monotonic() + 10
+        i = 0
+        while service.dropped(key) < 5:  # the callback is blocked: 3 are held, the rest drop
+            assert time.monotonic() < deadline, "no sample was dropped"
+            publisher.put(messages.dumps({"i": i}))
+            i += 1
+            time.sleep(0.002)  # pace the publisher, not a synchronisation
+        service.release.set()
+        while not service.all_in.is_set():  # once it caught up, samples get through again
+            assert time.monotonic() < deadline, "the subscription did not recover"
+            publisher.put(messages.dumps({"i": -1}))
+            service.all_in.wait(0.05)
+        first = service.got[0]  # samples before it were put before the route existed
+        assert service.got[:3] == [first, first + 1, first + 2]  # three held, in order
+        assert len(service.got) - service.got.count(-1) == 3
+        assert service.dropped(key) == i - first - 3  # every later one dropped
+    finally:
+        service.release.set()
+        service.stop()
+        alive.close()
+        session.close()
+        router.close()
