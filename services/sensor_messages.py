@@ -159,9 +159,3 @@ def decode_image(message: dict[str, Any], *, need_camera: bool = False) -> Decod
                                   else "pose")
     return DecodedImage(pixels, message["camera"], int(message["sequence"]),
                         stamp_ns(message["timestamp"]), K, rotation, position)
-
-
-def frame_counters(received: int, processed: int, dropped: int, failed: int = 0
-                   ) -> dict[str, int]:
-    return {"received": int(received), "processed": int(processed), "dropped": int(dropped),
-            "failed": int(failed)}

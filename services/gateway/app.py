@@ -12,7 +12,7 @@ from fastapi import Depends, FastAPI
 from sensorimotor import __version__
 from sensorimotor.service.config import ZenohSettings
 from sensorimotor_services.gateway import handlers
-from sensorimotor_services.gateway.deps import require_token
+from sensorimotor_services.gateway.deps import declare_bearer_scheme
 from sensorimotor_services.gateway.link import ZenohLink
 from sensorimotor_services.gateway.middleware import GatewayMiddleware
 from sensorimotor_services.gateway.routes import (
@@ -28,8 +28,16 @@ from sensorimotor_services.gateway.settings import GatewaySettings
 log = logging.getLogger("sensorimotor.service.gateway")
 
 DESCRIPTION = """\
-Completion queries on PSOM associative memories (partial vectors and weights), and the
-models they run on. The gateway talks to the PSOM server over Zenoh.
+The HTTP face of sensorimotor's Zenoh services:
+
+- **completion** and **models**: completion queries on PSOM associative memories (partial
+  vectors and weights), and the models they run on (PSOM server);
+- **arms**: the simulated arms' descriptions, state, forward kinematics and moves (arm
+  simulator);
+- **vision**: objects recognised on the table camera, or in an image sent (vision service);
+- **attention**: fingertips and hand posture in hand images (attention service).
+
+Every request is passed to its service over Zenoh.
 
 Errors are JSON: `{"error": {"code", "status", "message", "where"}}`.
 """
@@ -64,7 +72,7 @@ def create_app(settings: GatewaySettings, zenoh_settings: ZenohSettings, *,
     app.state.link = link
     handlers.install(app)
     app.include_router(health.router)
-    protected = [Depends(require_token)]
+    protected = [Depends(declare_bearer_scheme)]
     app.include_router(models.router, dependencies=protected)
     app.include_router(completions.router, dependencies=protected)
     for sensor_routes in (arms, vision, attention):

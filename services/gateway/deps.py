@@ -38,7 +38,7 @@ _bearer = HTTPBearer(auto_error=False, description="the API token (SENSORIMOTOR_
                      "required when the gateway is bound beyond loopback")
 
 
-async def require_token(credentials: Annotated[
+async def declare_bearer_scheme(credentials: Annotated[
         HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> None:
     """Declare the bearer scheme in the OpenAPI document (the docs' "Authorize" button).
 

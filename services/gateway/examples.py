@@ -6,8 +6,6 @@ The PUMA pose is the forward kinematics of q = home + (0.2, -0.1, 0.15, 0.3, -0.
 
 from __future__ import annotations
 
-EXAMPLE_MODEL = "puma-ik"
-
 POSE = {"x": 0.6579, "y": -0.0197, "z": -0.0314, "ax": 0.9853, "ay": 0.0331, "az": -0.1677,
         "nx": -0.1696, "ny": 0.313, "nz": -0.9345}
 

@@ -15,7 +15,7 @@ DESCRIPTION = "the PSOM associative-memory server (completions, model uploads)"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--models-dir", type=Path, metavar="DIR",
-                        help="where uploads and deletions are kept (default "
+                        help="where uploaded models are kept (default "
                         "$SENSORIMOTOR_PSOM_MODELS_DIR or ~/.local/share/sensorimotor/models)")
     parser.add_argument("--no-builtins", action="store_true",
                         help="do not serve the built-in models")

@@ -40,7 +40,7 @@ class PsomServerSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_PSOM_", frozen=True)
 
     models_dir: Path | None = Field(
-        None, description="folder where uploaded models (and deletions of built-ins) are kept; "
+        None, description="folder where uploaded models are kept; "
         "default $XDG_DATA_HOME/sensorimotor/models")
     builtins: bool = Field(True, description="serve the built-in models")
     workers: int = Field(4, ge=1, le=64, description="threads answering single queries")

@@ -58,7 +58,6 @@ class RecordingSink:
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self.written = 0
         self.failure: BaseException | None = None
-        self._written_cond = threading.Condition()
         self._closed = threading.Event()
         self._thread.start()
 
@@ -88,13 +87,6 @@ class RecordingSink:
             raise RecordingError(f"recording to {self.writer.path} failed: "
                                  f"{self.failure}") from self.failure
 
-    def wait_written(self, count: int, timeout: float) -> bool:
-        """Block until ``count`` messages are in the writer (for tests and ``--duration``)."""
-        with self._written_cond:
-            return self._written_cond.wait_for(
-                lambda: self.written >= count or self._closed.is_set(), timeout) and (
-                    self.written >= count)
-
     def _run(self) -> None:
         try:
             while True:
@@ -118,8 +110,6 @@ class RecordingSink:
             except OSError as exc:
                 self.failure = self.failure or exc
             self._closed.set()
-            with self._written_cond:
-                self._written_cond.notify_all()
 
     def _write(self, item: Received) -> None:
         self.writer.write(item.topic, item.payload, log_time=item.log_time,

@@ -112,18 +112,6 @@ def _select(candidates, X, y, folds: int, seed: int):
 
 
 # ----------------------------------------------------------------------------- data
-@dataclass
-class _Split:
-    """Features of one image kind (colour or grey) for training and test."""
-
-    X_train: np.ndarray
-    y_train: np.ndarray
-    raw_train: np.ndarray
-    test_features: list  # per test frame: (n_blobs, D)
-    test_raw: list
-    test_match: list  # per test frame: blob index of each object (-1: missed)
-
-
 def raw_roi(image: np.ndarray, blobs, window: int, size: int) -> np.ndarray:
     """Raw pixels of each blob's ROI (isolated, centred on the fixation), shape (n, size^2 c)."""
     img = np.asarray(image, np.float32)

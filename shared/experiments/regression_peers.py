@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -174,9 +174,3 @@ def fit_predict(method: str, X_train: np.ndarray, Y_train: np.ndarray, X_test: n
     return PeerPrediction(method=method, Y_pred=Yz * sy + my, fit_seconds=t1 - t0,
                           predict_seconds_per_query=(t2 - t1) / max(len(X_test), 1),
                           train_samples=len(X_train), params=params)
-
-
-def predict_all(X_train: np.ndarray, Y_train: np.ndarray, X_test: np.ndarray, seed: int = 0,
-                methods: Sequence[str] = PEER_METHODS) -> list[PeerPrediction]:
-    """:func:`fit_predict` for each method in ``methods``, in order."""
-    return [fit_predict(m, X_train, Y_train, X_test, seed) for m in methods]

@@ -33,7 +33,6 @@ ARM_DIMS = [
     "theta0", "theta1", "theta2", "theta3", "x", "y", "z",
     "joint_variance", "middle_elevation", "distal_from_vertical",
 ]  # fmt: skip
-FEATURE_DIMS = ARM_DIMS[7:]
 
 
 def link_elevations(q: np.ndarray) -> np.ndarray:

@@ -62,17 +62,6 @@ def activities(d: np.ndarray, beta: float) -> np.ndarray:
     return g
 
 
-def node_outputs(X: np.ndarray, w_in: np.ndarray, w_out: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """Every node's answer y_r(x) of eq. (1).
-
-    Returns
-    -------
-    shape (n, N, M)
-    """
-    offset = w_out - np.einsum("rml,rl->rm", A, w_in)  # (N, M)
-    return np.einsum("rml,nl->nrm", A, X) + offset[None]
-
-
 def blend(
     X: np.ndarray, g: np.ndarray, w_in: np.ndarray, w_out: np.ndarray, A: np.ndarray
 ) -> np.ndarray:

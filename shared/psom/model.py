@@ -58,8 +58,9 @@ def _nearest(Xa: np.ndarray, Ca: np.ndarray, Wa: np.ndarray, k: int) -> np.ndarr
 def _pool() -> ThreadPoolExecutor:
     """The threads batches are split over: one per CPU this process may use."""
     global _POOL
-    if _POOL is None:
-        _POOL = ThreadPoolExecutor(len(os.sched_getaffinity(0)), thread_name_prefix="psom")
+    with _CACHE_LOCK:  # queries on several threads may ask for it first at once
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(len(os.sched_getaffinity(0)), thread_name_prefix="psom")
     return _POOL
 
 

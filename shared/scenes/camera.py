@@ -41,11 +41,6 @@ class CameraInfo:
     intrinsics: np.ndarray = field(repr=False)
 
     @property
-    def world_to_camera(self) -> np.ndarray:
-        """Shape (4, 4): OpenGL eye coordinates (x right, y up, looking down -z)."""
-        return self.view_matrix
-
-    @property
     def extrinsics(self) -> np.ndarray:
         """Shape (4, 4): world -> OpenCV camera coordinates (x right, y down, z forward)."""
         return np.diag([1.0, -1.0, -1.0, 1.0]) @ self.view_matrix
