@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -79,17 +80,17 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-@pytest.fixture()
-def bus():
+@contextlib.contextmanager
+def running(make_service):
+    """A router, a client session and ``make_service(settings)`` started on it."""
     endpoint, namespace = free_endpoint(), f"base-{uuid.uuid4().hex[:8]}"
     router = open_session(router_settings(endpoint))
     session = open_session(local_settings(endpoint, namespace))
-    service = Echo(local_settings(endpoint, namespace),
-                   ServiceOptions(lanes={FAST: 2, SLOW: 1}, max_pending=2))
+    service = make_service(local_settings(endpoint, namespace))
     alive = client.AliveServices(session, service.keys)
     service.start()
-    assert alive.wait_for(["echo"], 10)
     try:
+        assert alive.wait_for([service.name], 10)
         yield service, session, alive
     finally:
         service.release.set()
@@ -97,6 +98,13 @@ def bus():
         alive.close()
         session.close()
         router.close()
+
+
+@pytest.fixture()
+def bus():
+    with running(lambda settings: Echo(settings, ServiceOptions(lanes={FAST: 2, SLOW: 1},
+                                                                max_pending=2))) as parts:
+        yield parts
 
 
 def test_replies_and_structured_errors(bus):
@@ -206,12 +214,15 @@ class Listener(Service):
         super().__init__(settings, options)
         self.release = threading.Event()
         self.got: list[int] = []
+        self.first: int | None = None  # the first sample the callback saw
         self.all_in = threading.Event()
 
     def setup(self) -> None:
         self.subscribe(f"{self.keys.namespace}/in", self.on_sample)
 
     def on_sample(self, key: str, document) -> None:
+        if self.first is None:
+            self.first = document["i"]
         self.release.wait(10)
         self.got.append(document["i"])
         if document["i"] == -1:
@@ -219,15 +230,9 @@ class Listener(Service):
 
 
 def test_a_lagging_subscription_drops_beyond_its_bound_and_then_catches_up():
-    endpoint, namespace = free_endpoint(), f"base-{uuid.uuid4().hex[:8]}"
-    router = open_session(router_settings(endpoint))
-    session = open_session(local_settings(endpoint, namespace))
-    service = Listener(local_settings(endpoint, namespace), ServiceOptions(max_pending=3))
-    alive = client.AliveServices(session, service.keys)
-    service.start()
-    try:
-        assert alive.wait_for(["listener"], 10)
-        key = f"{namespace}/in"
+    with running(lambda settings: Listener(settings, ServiceOptions(max_pending=3))) as (
+            service, session, _):
+        key = f"{service.keys.namespace}/in"
         publisher = session.declare_publisher(key)
         deadline = time.monotonic() + 10
         i = 0
@@ -236,18 +241,17 @@ def test_a_lagging_subscription_drops_beyond_its_bound_and_then_catches_up():
             publisher.put(messages.dumps({"i": i}))
             i += 1
             time.sleep(0.002)  # pace the publisher, not a synchronisation
+        # samples before the first were put before the route existed; wait for the ones
+        # still in flight: all but the three held must be dropped before the callback runs
+        while service.dropped(key) < i - service.first - 3:
+            assert time.monotonic() < deadline, "samples were neither held nor dropped"
+            time.sleep(0.005)
         service.release.set()
         while not service.all_in.is_set():  # once it caught up, samples get through again
             assert time.monotonic() < deadline, "the subscription did not recover"
             publisher.put(messages.dumps({"i": -1}))
             service.all_in.wait(0.05)
-        first = service.got[0]  # samples before it were put before the route existed
+        first = service.first
         assert service.got[:3] == [first, first + 1, first + 2]  # three held, in order
         assert len(service.got) - service.got.count(-1) == 3
         assert service.dropped(key) == i - first - 3  # every later one dropped
-    finally:
-        service.release.set()
-        service.stop()
-        alive.close()
-        session.close()
-        router.close()
