@@ -13,6 +13,7 @@ standard library's parser with checks, which also says what is wrong.
 from __future__ import annotations
 
 import json
+import re
 from typing import Any
 
 import pydantic_core
@@ -60,12 +61,45 @@ def loads(raw: bytes | str) -> Any:
     """
     if isinstance(raw, str):
         raw = raw.encode("utf-8", "surrogatepass")
+    document = _UNPARSED
     if not _may_overflow(raw):
         try:
-            return pydantic_core.from_json(raw, allow_inf_nan=False)
+            document = pydantic_core.from_json(raw, allow_inf_nan=False)
         except ValueError:
             pass  # the checked parser below gives the reason
-    return _loads_checked(raw)
+    if document is _UNPARSED:
+        document = _loads_checked(raw)
+    if _SURROGATE_ESCAPE.search(raw):  # rare: only then look for a lone one
+        _refuse_lone_surrogates(document, "")
+    return document
+
+
+_UNPARSED = object()
+# A \uD800-\uDFFF escape: half of a pair (one character, fine) or a lone surrogate, which
+# is not Unicode: no UTF-8 writer (the replies', the recorder's) can write it back.
+_SURROGATE_ESCAPE = re.compile(rb"\\u[dD][89a-fA-F]")
+
+
+def _refuse_lone_surrogates(node: Any, path: str) -> None:
+    if isinstance(node, str):
+        _check_text(node, path)
+    elif isinstance(node, dict):
+        for key, value in node.items():
+            _check_text(key, f"a key of {path}" if path else "a key")
+            _refuse_lone_surrogates(value, f"{path}.{key}" if path else key)
+    elif isinstance(node, list):
+        for i, value in enumerate(node):
+            _refuse_lone_surrogates(value, f"{path}[{i}]")
+
+
+def _check_text(text: str, path: str) -> None:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        where = f" (in {path})" if path else ""
+        raise StrictJSONError(
+            f"a string holds the lone surrogate \\u{ord(text[exc.start]):04x}{where}, which is "
+            "not Unicode: escape whole characters (a surrogate pair) or send UTF-8") from None
 
 
 def _reject_constant(token: str) -> Any:
@@ -87,11 +121,15 @@ def _bounded_int(token: str) -> int:
 
 def _loads_checked(raw: bytes) -> Any:
     try:
-        return json.loads(raw, parse_constant=_reject_constant, parse_float=_finite_float,
+        text = raw.decode("utf-8")  # json.loads would guess UTF-16/32 from bytes
+    except UnicodeDecodeError as exc:
+        raise StrictJSONError(f"the body is not UTF-8 text: {exc}") from None
+    try:
+        return json.loads(text, parse_constant=_reject_constant, parse_float=_finite_float,
                           parse_int=_bounded_int)
     except StrictJSONError:
         raise
-    except (ValueError, UnicodeDecodeError) as exc:
+    except ValueError as exc:
         raise StrictJSONError(f"the body is not valid JSON: {exc}") from exc
     except RecursionError as exc:
         raise StrictJSONError("the body is nested too deeply") from exc

@@ -99,19 +99,45 @@ def validate(name: str, document: Any, *, where: str = "") -> Any:
     try:
         if check.is_valid(document):
             return document
+        _refuse_overlong(name, document, where)
         errors = []
         for error in check.iter_errors(document):
             errors.append(error)
             if len(errors) == 10:
                 break
-    except ValueError as exc:  # jsonschema-rs: "Recursion limit reached"
-        raise InvalidMessageError(f"does not follow schema {name!r}: the document is nested "
-                                  f"too deeply to check ({exc})", where=where or None) from None
+    except InvalidMessageError:
+        raise
+    except ValueError as exc:  # jsonschema-rs: a recursion limit, or text it cannot encode
+        reason = ("a string is not Unicode (a lone surrogate)" if "encode" in str(exc)
+                  else "the document is nested too deeply to check")
+        raise InvalidMessageError(f"does not follow schema {name!r}: {reason} ({exc})",
+                                  where=where or None) from None
     details = [{"where": format_path(e.instance_path, where), "message": _short(e.message)}
                for e in errors]
     first = errors[0]
     raise InvalidMessageError(f"does not follow schema {name!r}: {_short(first.message)}",
                               where=format_path(first.instance_path, where), details=details)
+
+
+@functools.cache
+def _length_limits(name: str) -> tuple[tuple[str, int], ...]:
+    """(property, maxItems) of the top-level arrays of schema ``name`` that have a limit."""
+    properties = load_schema(name).get("properties", {})
+    return tuple((key, sub["maxItems"]) for key, sub in properties.items()
+                 if isinstance(sub, dict) and "maxItems" in sub)
+
+
+def _refuse_overlong(name: str, document: Any, where: str) -> None:
+    """Refuse a top-level array beyond its ``maxItems`` before the validator does: its error
+    converts the whole faulty value (measured: 8-10 s for a batch of 5 million queries)."""
+    if not isinstance(document, dict):
+        return
+    for key, limit in _length_limits(name):
+        value = document.get(key)
+        if isinstance(value, list) and len(value) > limit:
+            raise InvalidMessageError(
+                f"does not follow schema {name!r}: {key} has {len(value)} items, more than "
+                f"{limit}", where=format_path([key], where))
 
 
 def _short(message: str, limit: int = MAX_MESSAGE_CHARS) -> str:

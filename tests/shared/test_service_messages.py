@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 
 import jsonschema
 import jsonschema_rs
@@ -64,8 +65,10 @@ def test_validation_names_the_fault_and_where():
 @pytest.mark.parametrize("raw, fault", [
     (b"NaN", "not a number"), (b"[1, -Infinity]", "not a number"),
     (b"[1e400]", "too large"), (b"[-2.5E+309]", "too large"), (b"[" + b"9" * 400 + b"]", "large"),
-    (b"[1.0" + b"0" * 400 + b"]", None), (b"\xff\xfe", "not valid JSON"), (b"{,}", "not valid"),
+    (b"[1.0" + b"0" * 400 + b"]", None), (b"\xff\xfe", "not UTF-8"), (b"{,}", "not valid"),
     (b"[" * 20000 + b"]" * 20000, "nested"),
+    (b'{"given": {"\\ud800": 1}}', "lone surrogate"), (b'["x\\uDC00"]', "lone surrogate"),
+    ('{"a": 1}'.encode("utf-16"), "not UTF-8"),
 ])
 def test_strict_json_refuses_what_is_not_finite_json(raw, fault):
     if fault is None:  # many digits but a small value: fine
@@ -73,6 +76,19 @@ def test_strict_json_refuses_what_is_not_finite_json(raw, fault):
         return
     with pytest.raises(InvalidMessageError, match=fault):
         messages.loads(raw)
+
+
+def test_escaped_surrogate_pairs_and_backslashes_are_text():
+    assert messages.loads(b'["\\ud83d\\ude00", "\\\\ud800"]') == ["\U0001f600", "\\ud800"]
+
+
+def test_an_overlong_batch_is_refused_at_once_with_where():
+    body = {"queries": [{"x": [0.1]}] * 2_000_000}
+    started = time.perf_counter()
+    with pytest.raises(InvalidMessageError, match="2000000 items, more than 10000") as info:
+        messages.validate("completion-batch-request", body, where="body")
+    assert info.value.where == "body.queries"
+    assert time.perf_counter() - started < 1.0  # the validator's own error took seconds
 
 
 def test_small_exponents_take_the_fast_path_and_stay_exact():
