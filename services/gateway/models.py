@@ -138,7 +138,8 @@ class ModelUpload(_Message):
     format: Literal["sensorimotor.psom"] = None  # type: ignore[assignment]
     version: Literal[1] = None  # type: ignore[assignment]
     nodes: list[Annotated[list[Number], Field(min_length=2, max_length=1000)]] = Field(
-        min_length=1, max_length=12, description="one array of node positions per grid axis")
+        min_length=1, max_length=12, description="one array of node positions per grid axis "
+        "(the PSOM server serves at most SENSORIMOTOR_PSOM_MAX_AXES of them, 8 by default)")
     prototypes: list[Annotated[list[Number], Field(min_length=1, max_length=4096)]] = Field(
         min_length=2, description="prod(n_i) rows of D numbers, C order (last axis fastest)")
     dims: list[Annotated[Text, Field(min_length=1, max_length=64)]] | None = Field(

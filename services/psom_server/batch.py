@@ -56,7 +56,11 @@ def _answer_batch(model: ServedModel, body: Any, validate_replies: bool,
     reply = {"results": queries.replies(model, queries.complete(model, prepared,
                                                                   where="queries"))}
     if validate_replies:
-        messages.validate("completion-batch-reply", reply)
+        try:
+            messages.validate("completion-batch-reply", reply)
+        except InvalidMessageError as exc:  # the server's fault, not the caller's
+            raise InternalServiceError(f"the complete-batch reply breaks its schema: {exc}"
+                                       ) from None
     try:
         return messages.dumps(reply)
     except ValueError as exc:

@@ -62,10 +62,11 @@ class PsomServer(Service):
                                       validate_replies=self.settings.validate_replies,
                                       limits=self.store.limits)
         k = self.keys
+        # read-only: any payload is ignored (parse=False), like a body on an HTTP GET
         self.queryable(k.psom_models(), self.list_models, operation=K.OP_MODELS,
-                       reply_schema="model-list")
+                       reply_schema="model-list", parse=False)
         self.queryable(k.psom_any_model(K.OP_MODEL_GET), self.model_info,
-                       operation=K.OP_MODEL_GET, reply_schema="model-info")
+                       operation=K.OP_MODEL_GET, reply_schema="model-info", parse=False)
         self.queryable(k.psom_any_model(K.OP_COMPLETE), self.complete, operation=K.OP_COMPLETE,
                        request_schema="completion-request", reply_schema="completion-reply")
         self.queryable(k.psom_any_model(K.OP_COMPLETE_BATCH), self.complete_batch,

@@ -123,9 +123,7 @@ def build_model(document: Any, limits: ModelLimits) -> PSOM:
     options = document.get("options") or {}
     _check_limits(document["nodes"], document["prototypes"], options, limits)
     _check_values(np.asarray(document["prototypes"], dtype=float))
-    dims = document.get("dims")
-    if dims is None:
-        dims = [f"x{i}" for i in range(len(document["prototypes"][0]))]
+    dims = _dims(document.get("dims"), len(document["prototypes"][0]))
     try:
         psom = PSOM.from_dict({**document, "dims": dims})
     except SensorimotorError as exc:
@@ -140,6 +138,20 @@ def build_model(document: Any, limits: ModelLimits) -> PSOM:
             "use a smaller grid, fewer dimensions, a lower max_iter or fewer n_starts",
             where="options" if options else "nodes")
     return psom
+
+
+def _dims(dims: list[str] | None, D: int) -> list[str]:
+    """The names of the D dimensions (default ``x0, x1, ...``); refuse a wrong count or repeats."""
+    if dims is None:
+        return [f"x{i}" for i in range(D)]
+    if len(dims) != D:
+        raise ModelRejectedError(f"{len(dims)} names for {D} dimensions: give one per "
+                                 "prototype column", where="dims")
+    repeated = sorted({n for n in dims if dims.count(n) > 1})
+    if repeated:
+        raise ModelRejectedError(f"dimension names must be unique; repeated: {repeated}",
+                                 where="dims")
+    return dims
 
 
 def _check_limits(nodes: list, prototypes: list, options: dict, limits: ModelLimits) -> None:

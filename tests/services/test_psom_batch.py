@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from sensorimotor.psom import PSOM
-from sensorimotor.service.errors import InvalidMessageError
-from sensorimotor_services.psom_server.batch import BatchProcesses
+from sensorimotor.service.errors import InternalServiceError, InvalidMessageError
+from sensorimotor_services.psom_server.batch import BatchProcesses, _answer_batch
 from sensorimotor_services.psom_server.settings import ModelLimits
 from sensorimotor_services.psom_server.store import ServedModel
 
@@ -55,3 +55,17 @@ def test_batches_are_checked_against_the_servers_limits():
         assert len(answer(unlimited, line(0.1))) == 2
     finally:
         unlimited.close()
+
+
+def test_a_reply_that_breaks_its_schema_is_the_servers_fault():
+    """A name no JSON writer can write (a lone surrogate: uploads refuse it) is a 500."""
+    model = ServedModel.of("line", PSOM(NODES).fit(PROTOTYPES, dims=["a", "\ud800"]),
+                           "uploaded")
+    with pytest.raises(InternalServiceError, match="breaks its schema"):
+        _answer_batch(model, json.loads(BATCH), validate_replies=True)
+
+
+def test_an_overlong_batch_is_refused_quickly(one_process):
+    raw = b'{"queries":[' + b'{"x":[0.1]},' * 200_000 + b'{"x":[0.1]}]}'
+    with pytest.raises(InvalidMessageError, match="200001 items, more than 10000"):
+        one_process.run(line(0.1), raw)

@@ -105,6 +105,17 @@ def test_degenerate_or_huge_uploads_are_refused(tmp_path, doc, fault):
     assert store.names() == [] and not list(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize("dims, fault", [(["a"], "1 names for 2 dimensions"),
+                                         (["a", "b", "c"], "3 names"),
+                                         (["a", "a"], r"repeated: \['a'\]")])
+def test_wrong_dimension_names_are_refused_where_they_are(tmp_path, dims, fault):
+    store = ModelStore(tmp_path, {})
+    doc = {"nodes": [[0.0, 1.0]], "prototypes": [[0.0, 1.0], [1.0, 2.0]], "dims": dims}
+    with pytest.raises(ModelRejectedError, match=fault) as info:
+        store.put("m", doc)
+    assert info.value.where == "dims"
+
+
 def test_bad_names_are_refused(tmp_path):
     store = ModelStore(tmp_path, {})
     for name in ("a/b", "*", "", "x" * 65, "../up"):

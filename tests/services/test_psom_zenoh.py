@@ -169,3 +169,29 @@ def test_malformed_payload_over_zenoh(system):
     with pytest.raises(InvalidMessageError, match="not a number"):
         client.query(system.session, system.keys.psom_complete("puma-ik"),
                      payload=b'{"x": [NaN]}')
+
+
+def test_read_only_queryables_ignore_any_payload(system):
+    """Listing and describing take nothing: a payload, even one that is not JSON, is ignored."""
+    keys = system.keys
+    for payload in (b"{oops", b'{"x": [NaN]}', b"[1, 2, 3]"):
+        listing = client.query(system.session, keys.psom_models(), payload=payload)
+        assert "puma-ik" in [m["name"] for m in listing["models"]]
+        info = client.query(system.session, keys.psom_model_get("puma-ik"), payload=payload)
+        assert info["name"] == "puma-ik"
+    with pytest.raises(NotFoundError):  # the key still counts
+        client.query(system.session, keys.psom_model_get("nope"), payload=b"{oops")
+
+
+def test_lone_surrogates_are_refused_as_not_unicode(system):
+    """JSON may escape half a surrogate pair; it is not text, and no reply could carry it."""
+    with pytest.raises(InvalidMessageError, match="lone surrogate"):
+        client.query(system.session, system.keys.psom_complete("puma-ik"),
+                     payload=b'{"given": {"\\ud800": 1}}')
+    upload = {"nodes": [[0, 1], [0, 1]], "prototypes": [[0, 0, 0], [0, 1, 1], [1, 0, 1],
+                                                        [1, 1, 2]], "dims": ["a", "b", "\ud800"]}
+    with pytest.raises(InvalidMessageError, match="lone surrogate"):
+        client.query(system.session, system.keys.psom_model_put("surrogate"),
+                     payload=json.dumps(upload).encode())
+    assert "surrogate" not in [m["name"] for m in client.query(
+        system.session, system.keys.psom_models())["models"]]
