@@ -19,16 +19,25 @@ key                                what (schemas)                               
 ``<ns>/scene/objects``             none -> scene-objects (ground truth)         queryable
 =================================  ===========================================  ==========
 
-A joint command outside the limits, with NaN/inf or of the wrong length is refused
-(``invalid_joints``, 422, naming the joint) and the arm keeps doing what it did. Streams
-are rendered and published only while someone subscribes to them.
+A joint command is parsed strictly, like the fk and move requests; one outside the limits,
+with NaN/inf or a number beyond float range, or of the wrong length is refused
+(``invalid_joints``, 422, naming the joint or ``speed``) and the arm keeps doing what it
+did. A command to an arm that does not exist is refused with ``unknown_arm`` (404), whatever
+the key's arm chunk. Each refusal echoes the command's ``id``. A newer command supersedes an
+older one, so when commands come faster than they are applied the newest win (see
+:class:`~sensorimotor_services.arm_sim.commands.CommandQueue`): after a burst the arm heads
+for the last command's target.
+
+The read-only queryables (``arms``, ``info``, ``current``, ``scene/objects``) ignore the
+payload. The state stream counts its samples in ``sequence`` from 0 without gaps (a gap is a
+lost sample); the ``current`` reply carries the ``sequence`` of the latest state published on
+the stream (none before the first), so queries never consume stream numbers. Streams are
+rendered and published only while someone subscribes to them.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-import queue
 import threading
 import time
 from collections.abc import Callable
@@ -48,10 +57,13 @@ from sensorimotor.service.errors import (
     InternalServiceError,
     InvalidMessageError,
     NotFoundError,
+    OverloadedError,
     ServiceError,
 )
 from sensorimotor.sim import JointCommandError, SimWorld, UnknownSimArmError
 from sensorimotor.sim.arms import default_arms
+from sensorimotor_services.arm_sim import commands
+from sensorimotor_services.arm_sim.commands import InvalidJointsError
 from sensorimotor_services.arm_sim.hand_camera import HandCamera
 from sensorimotor_services.arm_sim.settings import ArmSimSettings
 from sensorimotor_services.sensor_messages import image_message, now_stamp, pose, vector3
@@ -60,12 +72,10 @@ MOTION = "motion"
 REACH_REGION = Region((0.5, 0.0), (0.15, 0.15))
 """Where the toys lie: within 15 cm of the table centre (both arms reach all of it)."""
 JSON = zenoh.Encoding.APPLICATION_JSON
-
-
-class InvalidJointsError(InvalidMessageError):
-    """A joint command the simulator refuses (limits, NaN/inf, length, speed)."""
-
-    code = "invalid_joints"
+COMMANDS_WAITING = 64
+"""Most joint commands waiting to be applied (see :class:`commands.CommandQueue`)."""
+ARM_CHARS = 256
+"""Longest arm chunk echoed in a refusal (schema arm-joint-rejection)."""
 
 
 class UnknownArmError(NotFoundError):
@@ -95,7 +105,7 @@ class ArmSimulator(Service):
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._streams: dict[str, zenoh.Publisher] = {}
-        self._commands: queue.Queue[tuple[str, bytes]] = queue.Queue(maxsize=64)
+        self._commands = commands.CommandQueue(COMMANDS_WAITING)
         self._sequence: dict[str, int] = {}
         self._sequence_lock = threading.Lock()
 
@@ -115,18 +125,20 @@ class ArmSimulator(Service):
         if s.hand_rate_hz > 0:
             self.hand = HandCamera(s.hand_seed)
         k = self.keys
-        self.queryable(k.arms(), self.list_arms, operation=K.OP_ARMS, reply_schema="arm-list")
+        # the read-only queryables take no request: they ignore the payload (parse=False)
+        self.queryable(k.arms(), self.list_arms, operation=K.OP_ARMS, reply_schema="arm-list",
+                       parse=False)
         self.queryable(k.arm_any(K.OP_ARM_INFO), self.info, operation=K.OP_ARM_INFO,
-                       reply_schema="arm-info")
+                       reply_schema="arm-info", parse=False)
         self.queryable(k.arm_any(K.OP_ARM_CURRENT), self.current, operation=K.OP_ARM_CURRENT,
-                       reply_schema="arm-state")
+                       reply_schema="arm-state", parse=False)
         self.queryable(k.arm_any(K.OP_ARM_FK), self.fk, operation=K.OP_ARM_FK,
                        request_schema="arm-fk-request", reply_schema="arm-fk-reply")
         self.queryable(k.arm_any(K.OP_ARM_MOVE), self.move, operation=K.OP_ARM_MOVE,
                        request_schema="arm-move-request", reply_schema="arm-move-reply",
                        lane=MOTION)
         self.queryable(k.scene_objects(), self.objects, operation=K.OP_SCENE_OBJECTS,
-                       reply_schema="scene-objects")
+                       reply_schema="scene-objects", parse=False)
         self._subscriber = self.session.declare_subscriber(
             k.arm_joint_command("*"), self._on_command)
         self._spawn("arm-sim-ticks", self._tick_loop)
@@ -163,7 +175,7 @@ class ArmSimulator(Service):
     def _arm(self, request: Request) -> str:
         name = self.keys.arm_of_key(request.key)
         if name not in self.world.arm_names:
-            raise UnknownArmError(f"no arm named {name!r}; arms: "
+            raise UnknownArmError(f"no arm named {name[:ARM_CHARS]!r}; arms: "
                                   f"{', '.join(self.world.arm_names)}", where="arm")
         return name
 
@@ -174,7 +186,10 @@ class ArmSimulator(Service):
         return self._info(self._arm(request))
 
     def current(self, request: Request) -> dict[str, Any]:
-        return self._state(self._arm(request))
+        """The arm now; ``sequence`` is that of the latest state published on the stream
+        (absent before the first): a query takes no number from the stream."""
+        name = self._arm(request)
+        return self._state(name, self._last_sequence(self.keys.arm_state(name)))
 
     def fk(self, request: Request) -> dict[str, Any]:
         arm = self._arm(request)
@@ -215,69 +230,90 @@ class ArmSimulator(Service):
                 "park": [float(v) for v in spec.park], "max_speed": spec.max_speed,
                 "model": spec.model}
 
-    def _state(self, name: str) -> dict[str, Any]:
+    def _state(self, name: str, sequence: int | None) -> dict[str, Any]:
         state = self.world.state(name)
-        sequence = self._next_sequence(name)
-        return {"arm": name, "timestamp": now_stamp(), "sequence": sequence,
-                "sim_time": state.time, "joints": state.joints.tolist(),
-                "target": state.target.tolist(), "moving": state.moving,
-                "command": state.command,
-                "tool": pose(state.tool_position, state.tool_orientation)}
+        message = {"arm": name, "timestamp": now_stamp(), "sim_time": state.time,
+                   "joints": state.joints.tolist(), "target": state.target.tolist(),
+                   "moving": state.moving, "command": state.command,
+                   "tool": pose(state.tool_position, state.tool_orientation)}
+        if sequence is not None:
+            message["sequence"] = sequence
+        return message
 
     def _next_sequence(self, stream: str) -> int:
+        """The number of the next sample on ``stream``: 0, 1, 2... with no gaps."""
         with self._sequence_lock:
             sequence = self._sequence.get(stream, 0)
             self._sequence[stream] = sequence + 1
             return sequence
 
+    def _last_sequence(self, stream: str) -> int | None:
+        """The number of the latest sample on ``stream`` (None before the first)."""
+        with self._sequence_lock:
+            return self._sequence[stream] - 1 if stream in self._sequence else None
+
     # -- joint commands (subscribed) ---------------------------------------------------------
     def _on_command(self, sample: zenoh.Sample) -> None:
-        """On Zenoh's thread: queue the command (bounded), never block."""
+        """On Zenoh's thread: queue the command, never block.
+
+        When the queue is full the newest command wins: it drops the oldest one waiting for
+        the same arm, which it supersedes anyway. With none waiting for that arm (the queue
+        holds other arms' commands) it is refused as ``overloaded`` (503).
+        """
         key, raw = str(sample.key_expr), sample.payload.to_bytes()
-        try:
-            self._commands.put_nowait((key, raw))
-        except queue.Full:
-            self._reject(self.keys.arm_of_key(key), raw, None, ServiceError(
-                "the simulator has 64 joint commands waiting; send fewer"))
+        dropped = self._commands.dropped
+        if not self._commands.put(key, raw):
+            self._reject(self.keys.arm_of_key(key), raw, commands.lenient(raw), OverloadedError(
+                f"the simulator has {COMMANDS_WAITING} joint commands of other arms waiting; "
+                "retry"))
+        elif self._commands.dropped != dropped and _worth_logging(self._commands.dropped):
+            self.log.warning("joint commands come faster than they are applied: %d older "
+                             "ones dropped so far (superseded by newer ones)",
+                             self._commands.dropped)
 
     def _command_loop(self) -> None:
         while not self._stop.is_set():
-            try:
-                key, raw = self._commands.get(timeout=0.1)
-            except queue.Empty:
+            item = self._commands.get(timeout=0.1)
+            if item is None:
                 continue
+            key, raw = item
             arm = self.keys.arm_of_key(key)
             try:
                 self._apply_command(arm, raw)
             except Exception as exc:  # a bug: refuse the command, keep the thread alive
-                self.log.exception("a joint command for %s failed", arm)
+                self.log.exception("a joint command for %s failed", arm[:ARM_CHARS])
                 self._reject(arm, raw, None, InternalServiceError(
                     f"{type(exc).__name__} while applying the command"))
 
     def _apply_command(self, arm: str, raw: bytes) -> None:
-        body: Any = None
         try:
-            # parsed leniently so that NaN and Infinity get a named refusal, not silence
-            body = json.loads(raw)
-            messages.validate("arm-joint-command", _finite_only(body))
+            body = messages.loads(raw)
+        except InvalidMessageError as exc:  # parsed again leniently to say where, echo the id
+            body = commands.lenient(raw)
+            self._reject(arm, raw, body, commands.located(exc, body))
+            return
+        try:
+            messages.validate("arm-joint-command", body)
             if arm not in self.world.arm_names:
-                raise UnknownArmError(f"no arm named {arm!r}", where="arm")
+                raise UnknownArmError(f"no arm named {arm[:ARM_CHARS]!r}", where="arm")
             with _joint_errors():
                 self.world.command(arm, body["joints"], body.get("speed"))
         except ServiceError as exc:
             self._reject(arm, raw, body, exc)
-        except (ValueError, UnicodeDecodeError) as exc:
-            self._reject(arm, raw, None, InvalidMessageError(f"not JSON: {exc}"))
-        except RecursionError:
-            self._reject(arm, raw, None, InvalidMessageError("the command is nested too deeply"))
 
     def _reject(self, arm: str, raw: bytes, body: Any, error: ServiceError) -> None:
-        self.log.warning("refused a joint command for %s: %s", arm, error)
-        message = {"arm": arm, "timestamp": now_stamp(), "command": _echo(body, raw),
-                   "id": _command_id(body), "error": error.to_body()}
+        """Publish a refusal on the command's own ``joints/rejected`` key, whatever its arm
+        chunk (put, not a declared publisher: arbitrary chunks must not pile up publishers)."""
+        self.log.warning("refused a joint command for %s: %s", arm[:ARM_CHARS], error)
+        if "*" in arm:  # a put on a wildcard key: a refusal there would reach every arm's
+            return      # subscribers
+        message = {"arm": arm[:ARM_CHARS], "timestamp": now_stamp(),
+                   "command": commands.echo(body, raw), "id": commands.command_id(body),
+                   "error": error.to_body()}
         try:
-            self.publish(self.keys.arm_joint_rejected(arm), message,
-                         schema="arm-joint-rejection")
+            messages.validate("arm-joint-rejection", message)
+            self.session.put(self.keys.arm_joint_rejected(arm), messages.dumps(message),
+                             encoding=JSON)
         except (zenoh.ZError, ServiceError) as exc:
             self.log.warning("could not publish the refusal: %s", exc)
 
@@ -321,7 +357,8 @@ class ArmSimulator(Service):
         for arm in self.world.arm_names:
             publisher = self._stream(self.keys.arm_state(arm))
             if publisher is not None:
-                self._put(publisher, self._state(arm), "arm-state")
+                sequence = self._next_sequence(self.keys.arm_state(arm))
+                self._put(publisher, self._state(arm, sequence), "arm-state")
 
     def _publish_image(self) -> None:
         name = self.settings.camera
@@ -363,45 +400,6 @@ class _joint_errors:
         return False
 
 
-def _finite_only(body: Any) -> Any:
-    """``body`` with NaN/inf refused by name (the lenient parse let them through)."""
-    if isinstance(body, dict) and isinstance(body.get("joints"), list):
-        for i, v in enumerate(body["joints"]):
-            if isinstance(v, float) and not np.isfinite(v):
-                raise InvalidJointsError(f"joints[{i}] is {v}: joint angles must be finite",
-                                         where=f"joints[{i}]")
-    return body
-
-
-ECHO_BYTES = 2048
-"""Largest command echoed in a refusal as it came; a larger one is echoed as cut text."""
-
-
-def _echo(body: Any, raw: bytes) -> Any:
-    """The refused command for the refusal message: the parsed command when it is a small
-    object of the expected shape, else (also for one nested too deeply to walk) its first
-    characters as text."""
-    if (len(raw) <= ECHO_BYTES and isinstance(body, dict)
-            and all(isinstance(v, (int, float, str, type(None))) for k, v in body.items()
-                    if k != "joints")
-            and isinstance(body.get("joints", []), list)
-            and all(isinstance(v, (int, float)) for v in body.get("joints", []))):
-        return _jsonable(body)
-    text = raw[:ECHO_BYTES].decode("utf-8", "replace")
-    return text + ("..." if len(raw) > ECHO_BYTES else "")
-
-
-def _command_id(body: Any) -> str | None:
-    ident = body.get("id") if isinstance(body, dict) else None
-    return ident[:128] if isinstance(ident, str) else None
-
-
-def _jsonable(value: Any) -> Any:
-    """``value`` with NaN/inf written as strings, so that the refusal is valid JSON."""
-    if isinstance(value, float) and not np.isfinite(value):
-        return str(value)
-    if isinstance(value, list):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    return value
+def _worth_logging(count: int) -> bool:
+    """Log a growing count at 1, 10, 100, then every 1000 (not at each one)."""
+    return count in (1, 10, 100) or count % 1000 == 0
