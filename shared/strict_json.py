@@ -76,7 +76,9 @@ def loads(raw: bytes | str) -> Any:
 
 _UNPARSED = object()
 # A \uD800-\uDFFF escape: half of a pair (one character, fine) or a lone surrogate, which
-# is not Unicode: no UTF-8 writer (the replies', the recorder's) can write it back.
+# is not Unicode: no UTF-8 writer (the replies', the recorder's) can write it back. The
+# search costs 0.3 us on a completion request, 30 us on a 60 KB camera image (15 % of its
+# parse; measured, faster than a plain ``in`` test).
 _SURROGATE_ESCAPE = re.compile(rb"\\u[dD][89a-fA-F]")
 
 
