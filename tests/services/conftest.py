@@ -176,9 +176,11 @@ class Tools:
     free_port = staticmethod(free_port)
     spawn = staticmethod(spawn)
     stop = staticmethod(stop)
+    wait_for_port = staticmethod(wait_for_port)
 
 
 @pytest.fixture(scope="session")
 def tools() -> Tools:
-    """Helpers for tests that run processes of their own: free_port, spawn, stop."""
+    """Helpers for tests that run processes of their own: free_port, spawn, stop,
+    wait_for_port."""
     return Tools()

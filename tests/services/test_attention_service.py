@@ -11,17 +11,15 @@ import time
 import httpx
 import numpy as np
 import pytest
+from trained_models import small_models_env  # tests/services/
 
 from sensorimotor.hand import HandRenderer
 from sensorimotor.service import messages
 from sensorimotor.service.client import query
 from sensorimotor.service.errors import InvalidMessageError
 from sensorimotor_services.attention.service import posture_query
+from sensorimotor_services.gateway.sensor_models import LocateReply
 from sensorimotor_services.sensor_messages import image_message
-from sensorimotor_services.trained import CACHE_ENV
-
-TRAIN_ENV = {"SENSORIMOTOR_ATTENTION_TRAIN_IMAGES": "120",
-             "SENSORIMOTOR_ATTENTION_AUGMENT_TO": "360"}
 
 
 class Collect:
@@ -44,7 +42,7 @@ class Collect:
 @pytest.fixture(scope="module")
 def att(new_system, tools, tmp_path_factory):
     system = new_system(tmp_path_factory.mktemp("attention"))
-    env = {CACHE_ENV: str(tmp_path_factory.getbasetemp() / "model-cache"), **TRAIN_ENV}
+    env = small_models_env(tmp_path_factory)
     procs = []
     try:
         system.start_router()
@@ -113,11 +111,13 @@ def test_locate_and_latest(att):
 
 def test_http_routes(att):
     with httpx.Client(base_url=att.url, timeout=30.0) as http:
-        r = http.get("/v1/attention/hand/latest")
-        assert r.status_code == 200 and len(r.json()["fingertips"]["fingertips"]) == 5
+        r = http.get("/v1/attention/hand/latest")  # passed through: the response model holds
+        assert r.status_code == 200
+        assert len(LocateReply.model_validate(r.json()).fingertips.fingertips) == 5
         assert http.get("/v1/attention/eye/latest").status_code == 404
         r = http.post("/v1/attention/locate", json=hand_image())
-        assert r.status_code == 200 and r.json()["posture"]["model"] == "hand-posture"
+        assert r.status_code == 200
+        assert LocateReply.model_validate(r.json()).posture.model == "hand-posture"
         r = http.post("/v1/attention/locate", json={**hand_image(), "sequence": -1})
         assert r.status_code == 422
 
@@ -143,6 +143,7 @@ def test_without_the_posture_model_fingertips_still_come_with_the_reason(att, to
         assert streamed["posture"] is None and "fingertips only" in streamed["reason"]
         assert len(tips.wait(1)[0]["fingertips"]) == 5
         reply = query(att.session, keys.attention_locate(), image, timeout=30)
+        LocateReply.model_validate(reply)  # what the gateway would pass through, posture null
         assert len(reply["fingertips"]["fingertips"]) == 5
         assert reply["posture"]["posture"] is None
         assert "fingertips only" in reply["posture"]["reason"]

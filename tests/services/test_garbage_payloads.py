@@ -116,35 +116,37 @@ def check_answer(operation: str, kind: str, payload: bytes) -> None:
     assert "Traceback" not in error["message"]
 
 
-@settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-@given(garbage=GARBAGE, parameters=PARAMETERS,
-       target=st.sampled_from(["models", "info", "complete", "complete-batch", "put",
-                               "delete", "wildcard", "unknown"]))
-def test_every_psom_queryable_answers_garbage_with_an_error(served, garbage, parameters,
-                                                            target):
+def test_every_psom_queryable_answers_garbage_with_an_error_and_still_serves(served):
     system, _ = served
     keys = system.keys
-    operation, key = {
-        "models": ("models", keys.psom_models()),
-        "info": ("info", keys.psom_model_get("puma-position")),
-        "complete": ("complete", keys.psom_complete("puma-position")),
-        "complete-batch": ("complete-batch", keys.psom_complete_batch("puma-position")),
-        "put": ("put", keys.psom_model_put("garbage-target")),
-        "delete": ("delete", keys.psom_model_delete("garbage-target")),
-        "wildcard": ("complete", keys.psom_any_model("complete")),
-        "unknown": ("complete", keys.psom_complete("no-such-model")),
-    }[target]
-    selector = f"{key}?{parameters}" if parameters else key
-    kind, payload = ask(system.session, selector, garbage)
-    check_answer(operation, kind, payload)
-    if target in ("wildcard", "unknown"):
-        assert kind == "err"
+    answered: list[str] = []
 
+    @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @given(garbage=GARBAGE, parameters=PARAMETERS,
+           target=st.sampled_from(["models", "info", "complete", "complete-batch", "put",
+                                   "delete", "wildcard", "unknown"]))
+    def answers_garbage(garbage: bytes, parameters: str, target: str) -> None:
+        operation, key = {
+            "models": ("models", keys.psom_models()),
+            "info": ("info", keys.psom_model_get("puma-position")),
+            "complete": ("complete", keys.psom_complete("puma-position")),
+            "complete-batch": ("complete-batch", keys.psom_complete_batch("puma-position")),
+            "put": ("put", keys.psom_model_put("garbage-target")),
+            "delete": ("delete", keys.psom_model_delete("garbage-target")),
+            "wildcard": ("complete", keys.psom_any_model("complete")),
+            "unknown": ("complete", keys.psom_complete("no-such-model")),
+        }[target]
+        selector = f"{key}?{parameters}" if parameters else key
+        kind, payload = ask(system.session, selector, garbage)
+        check_answer(operation, kind, payload)
+        if target in ("wildcard", "unknown"):
+            assert kind == "err"
+        answered.append(target)
 
-def test_the_psom_server_still_serves_after_the_garbage(served):
-    """Runs after the hypothesis test: same process, same answers as before."""
-    system, _ = served
+    answers_garbage()
+    assert len(answered) >= EXAMPLES // 2, f"only {len(answered)} garbage queries drawn"
+    # after the garbage: the same process, the same answers as before
     assert system.processes["psom"].poll() is None
     kind, payload = ask(system.session, system.keys.psom_complete("puma-position"),
                         json_bytes(QUERY))
@@ -178,26 +180,28 @@ def test_overflowing_values_are_the_querys_fault_not_a_500(served):
         == "queries[1]"
 
 
-@pytest.fixture(scope="module")
-def published() -> list[str]:
-    """Keys of the garbage samples published, in order (filled by the test below)."""
-    return []
+def publish_garbage(system, wheres: list[str], examples: int = 60) -> list[str]:
+    """Hypothesis-drawn garbage put on ``<ns>/<where>`` for each drawn ``where``: the keys
+    put to, in order (the caller then checks what the garbage did)."""
+    published: list[str] = []
+
+    @settings(max_examples=examples, deadline=None, derandomize=True, database=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @given(garbage=GARBAGE, where=st.sampled_from(wheres))
+    def put(garbage: bytes, where: str) -> None:
+        key = f"{system.namespace}/{where}"
+        system.session.put(key, garbage)
+        published.append(key)
+
+    put()
+    assert len(published) >= examples // 2, f"only {len(published)} garbage samples drawn"
+    return published
 
 
-@settings(max_examples=60, deadline=None, derandomize=True, database=None,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-@given(garbage=GARBAGE, where=st.sampled_from(["garbage/a", "exchange/psom/complete",
-                                               "gateway/http", "arm/left/joints/cmd"]))
-def test_garbage_samples_are_published_to_the_recorder(served, published, garbage, where):
-    system, _ = served
-    key = f"{system.namespace}/{where}"
-    system.session.put(key, garbage)
-    published.append(key)
-
-
-def test_the_recorder_wrote_every_garbage_sample_and_a_complete_file(served, published):
+def test_the_recorder_records_every_garbage_sample_and_writes_a_complete_file(served):
     system, path = served
-    assert len(published) >= 30, "the publishing test did not run"
+    published = publish_garbage(system, ["garbage/a", "exchange/psom/complete", "gateway/http",
+                                         "arm/left/joints/cmd"])
     # a valid exchange after the garbage: the recorder must still record it
     ask(system.session, system.keys.psom_complete("puma-position"), json_bytes(QUERY))
     assert system.processes["recorder"].poll() is None
@@ -208,9 +212,11 @@ def test_the_recorder_wrote_every_garbage_sample_and_a_complete_file(served, pub
         topics = [channel.topic for _, channel, _ in reader.iter_messages()]
     for where in ("garbage/a", "arm/left/joints/cmd"):
         key = f"{system.namespace}/{where}"
+        assert published.count(key) > 0, f"no garbage drawn for {key}"
         assert topics.count(key) == published.count(key), key
     for where in ("exchange/psom/complete", "gateway/http"):
         key = f"{system.namespace}/{where}"
+        assert published.count(key) > 0, f"no garbage drawn for {key}"
         assert topics.count(key) >= published.count(key), key
     complete = [t for t in topics if t == f"{system.namespace}/exchange/psom/complete"]
     assert len(complete) > published.count(f"{system.namespace}/exchange/psom/complete")
@@ -375,17 +381,28 @@ def test_every_sensor_queryable_answers_garbage_with_an_error(sensors, garbage, 
     assert len(payload) <= MAX_ERROR_BYTES
 
 
-@settings(max_examples=60, deadline=None, derandomize=True, database=None,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-@given(garbage=GARBAGE, where=st.sampled_from(["arm/puma/joints/cmd", "arm/redundant/joints/cmd",
-                                               "camera/table/image", "camera/hand/image"]))
-def test_sensor_subscribers_take_garbage(sensors, garbage, where):
-    system, _ = sensors
-    system.session.put(f"{system.namespace}/{where}", garbage)
+def _joint_command_applies(system, target: list[float], timeout: float = 10.0) -> None:
+    """Command the PUMA to ``target``; until its state shows that target."""
+    system.session.put(system.keys.arm_joint_command("puma"), json_bytes({"joints": target}))
+    deadline = time.monotonic() + timeout
+    while True:
+        kind, payload = ask(system.session, system.keys.arm_op("puma", "current"), None)
+        state = json.loads(payload)
+        if kind == "ok" and state.get("target") == pytest.approx(target, abs=1e-6):
+            return
+        assert time.monotonic() < deadline, f"the joint command was never applied: {state}"
+        time.sleep(0.05)
 
 
-def test_the_sensor_services_still_serve(sensors):
-    system, _ = sensors
+def test_the_sensor_services_take_garbage_samples_and_still_serve(sensors):
+    system, logs = sensors
+    wheres = ["arm/puma/joints/cmd", "arm/redundant/joints/cmd", "camera/table/image",
+              "camera/hand/image"]
+    published = publish_garbage(system, wheres)
+    for where in wheres:
+        assert f"{system.namespace}/{where}" in published, f"no garbage drawn for {where}"
+    # the joint command thread still runs: a valid command after the garbage applies
+    _joint_command_applies(system, [round(j + 0.03, 6) for j in HOME])
     kind, payload = ask(system.session, system.keys.arm_op("puma", "fk"),
                         json_bytes({"joints": HOME}))
     assert kind == "ok", payload
@@ -398,6 +415,7 @@ def test_the_sensor_services_still_serve(sensors):
         assert kind == "err" and json.loads(payload)["error"]["status"] == 422, (target, payload)
     for name in SENSORS:
         assert system.processes[name].poll() is None, f"{name} died"
+        assert "Traceback" not in logs[name].read_text(), f"{name} logged a traceback"
 
 
 # (arm-sim: a joint command nested too deeply used to end its command thread; fixed in
@@ -406,14 +424,5 @@ def test_the_sensor_services_still_serve(sensors):
 def test_no_sensor_service_logged_a_traceback_and_joint_commands_still_apply(sensors, name):
     system, logs = sensors
     if name == "arm-sim":
-        target = [round(j + 0.05, 6) for j in HOME]
-        system.session.put(system.keys.arm_joint_command("puma"), json_bytes({"joints": target}))
-        deadline = time.monotonic() + 10
-        while True:
-            kind, payload = ask(system.session, system.keys.arm_op("puma", "current"), None)
-            state = json.loads(payload)
-            if kind == "ok" and state.get("target") == pytest.approx(target, abs=1e-6):
-                break
-            assert time.monotonic() < deadline, f"the joint command was never applied: {state}"
-            time.sleep(0.05)
+        _joint_command_applies(system, [round(j + 0.05, 6) for j in HOME])
     assert "Traceback" not in logs[name].read_text(), f"{name} logged a traceback"

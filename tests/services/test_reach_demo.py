@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from trained_models import small_models_env  # tests/services/
 
 from sensorimotor.recording import open_recording
 from sensorimotor.service.client import AliveServices
@@ -19,20 +20,18 @@ from sensorimotor_services.demos.reach import Constraint, ReachOptions, ik_reque
 from sensorimotor_services.recorder.golden import SYSTEMS, golden_files, recorded_services
 from sensorimotor_services.recorder.plan import make_plan
 from sensorimotor_services.recorder.replay import ReplayOptions, replay
-from sensorimotor_services.trained import CACHE_ENV
 
 ROOT = Path(__file__).resolve().parents[2]
 PSOM_ONLY = {"psom", "gateway", "recorder"}
 NEEDS_SIM = [p for p in golden_files(ROOT / "recordings")
              if (recorded_services(p) or PSOM_ONLY) - PSOM_ONLY]
-TRAIN_ENV = {"SENSORIMOTOR_VISION_TRAIN_VIEWS_PER_CLASS": "10"}
 
 
 @pytest.fixture(scope="module")
 def loop(new_system, tools, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("reach")
     system = new_system(tmp)
-    env = {CACHE_ENV: str(tmp_path_factory.getbasetemp() / "model-cache"), **TRAIN_ENV}
+    env = small_models_env(tmp_path_factory)
     procs = []
     system.recording = tmp / "demo.mcap"
     try:

@@ -198,7 +198,7 @@ def tls_system(tmp_path_factory, new_system, tools):
                          str(tmp / "router.json5"), "--log-level", "WARNING")
     system.processes["router"] = router
     try:
-        _wait_for_port(port, router)
+        tools.wait_for_port(port, router)
         system.session = open_session(ZenohSettings(
             mode="client", connect=(system.endpoint,), namespace=system.namespace,
             config_file=str(tmp / "service.json5")))
@@ -211,18 +211,6 @@ def tls_system(tmp_path_factory, new_system, tools):
         yield system, certs, tmp, port
     finally:
         system.close()
-
-
-def _wait_for_port(port: int, process: subprocess.Popen, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while True:
-        assert process.poll() is None, f"the router exited with {process.returncode}"
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-            return
-        except OSError:
-            assert time.monotonic() < deadline, f"nothing listens on {port}"
-            time.sleep(0.02)
 
 
 def test_the_system_runs_over_tls(tls_system):

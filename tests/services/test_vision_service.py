@@ -12,20 +12,15 @@ import httpx
 import numpy as np
 import pytest
 import zenoh
+from trained_models import small_models_env  # tests/services/
 
 from sensorimotor.service import messages
 from sensorimotor.service.client import query
 from sensorimotor.service.errors import InvalidMessageError, ServiceUnavailableError
 from sensorimotor_services.frames import Frame, NewestFrames
+from sensorimotor_services.gateway.sensor_models import VisionObjects
 from sensorimotor_services.sensor_messages import stamp_ns, vec
 from sensorimotor_services.trained import CACHE_ENV, Trained
-
-TRAIN_ENV = {"SENSORIMOTOR_VISION_TRAIN_VIEWS_PER_CLASS": "10"}
-
-
-def cache_dir(tmp_path_factory):
-    """One cache for the session, so that the small model is trained once."""
-    return str(tmp_path_factory.getbasetemp() / "model-cache")
 
 
 class Latest:
@@ -53,7 +48,7 @@ class Latest:
 @pytest.fixture(scope="module")
 def vis(new_system, tools, tmp_path_factory):
     system = new_system(tmp_path_factory.mktemp("vision"))
-    env = {CACHE_ENV: cache_dir(tmp_path_factory), **TRAIN_ENV}
+    env = small_models_env(tmp_path_factory)  # one cache: the small model is trained once
     procs = []
     try:
         system.start_router()
@@ -149,12 +144,12 @@ def test_detect_answers_what_the_stream_publishes(vis):
 def test_http_routes(vis):
     image = table_frame(vis)
     with httpx.Client(base_url=vis.url, timeout=30.0) as http:
-        r = http.get("/v1/vision/table/objects")
-        assert r.status_code == 200 and r.json()["camera"] == "table"
+        r = http.get("/v1/vision/table/objects")  # passed through: the response model holds
+        assert r.status_code == 200 and VisionObjects.model_validate(r.json()).camera == "table"
         r = http.get("/v1/vision/attic/objects")
         assert r.status_code == 404 and "attic" in r.json()["error"]["message"]
         r = http.post("/v1/vision/detect", json=image)
-        assert r.status_code == 200 and len(r.json()["objects"]) == 4
+        assert r.status_code == 200 and len(VisionObjects.model_validate(r.json()).objects) == 4
         r = http.post("/v1/vision/detect", json={**image, "width": "160"})
         assert r.status_code == 422 and r.json()["error"]["where"] == "width"
         r = http.post("/v1/vision/detect", json={**image, "data": "!!"})

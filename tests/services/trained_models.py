@@ -16,7 +16,8 @@ from sensorimotor_services.trained import CACHE_ENV
 SMALL_MODELS = {"SENSORIMOTOR_VISION_TRAIN_VIEWS_PER_CLASS": "10",
                 "SENSORIMOTOR_ATTENTION_TRAIN_IMAGES": "120",
                 "SENSORIMOTOR_ATTENTION_AUGMENT_TO": "360"}
-"""The small models of the vision and attention tests."""
+"""The small models of every test that starts the vision or attention service (through
+:func:`small_models_env`: one definition, one cache, so each is trained once a session)."""
 
 
 def small_models_env(tmp_path_factory) -> dict[str, str]:

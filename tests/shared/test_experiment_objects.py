@@ -9,7 +9,10 @@ import pytest
 
 from sensorimotor import experiments
 from sensorimotor.experiments import objects
+from sensorimotor.vision.gabor import GaborBankConfig
+from sensorimotor.vision.optimize import BankSearchSpace, fisher_criterion, optimise_bank
 
+OPTIMISE_STARTS, OPTIMISE_EVALS = 1, 4
 RESULT_KEYS = {"classes", "train_views_per_class", "test_views", "accuracy", "accuracy_grey",
                "per_class", "frames_per_s"}
 
@@ -18,7 +21,7 @@ RESULT_KEYS = {"classes", "train_views_per_class", "test_views", "accuracy", "ac
 def result():
     cfg = objects.ObjectsConfig(
         train_views_per_class=4, n_test_scenes=6, cv_folds=2, sheet_scenes=4,
-        optimise_starts=1, optimise_evals=4,
+        optimise_starts=OPTIMISE_STARTS, optimise_evals=OPTIMISE_EVALS,
         optimise_grid={"nodes_per_class": (1,), "beta_train": (1.0,), "ridge": (1.0,)},
         llm_grid={"nodes_per_class": (1,), "beta_train": (1.0, 2.0), "ridge": (1.0,)})
     return objects.run(seed=0, progress=False, config=cfg)
@@ -71,13 +74,50 @@ def test_table_and_plot(result, tmp_path):
         assert p.read_bytes()[:4] == b"\x89PNG"
 
 
-def test_gabor_optimisation_raises_the_criterion(result):
+def test_gabor_optimisation_runs_the_configured_search_inside_its_bounds(result):
+    """The search the config asks for: the start, then optimise_evals evaluations per start
+    (scipy stops Nelder-Mead at maxfev; 4 cannot even fill the 7-point simplex), and a bank
+    inside the search space that keeps the base bank's scales and orientations."""
     opt = result["gabor_optimisation"]
     assert set(opt["settings"]) == {"fixation jet", "fixation + rings"}
+    space = BankSearchSpace()
     for s in opt["settings"].values():
-        assert s["optimised"]["fisher"] >= s["default"]["fisher"] - 1e-9
-        assert 0.0 <= s["optimised"]["accuracy_grey"] <= 1.0
-        assert s["evaluations"] >= 4
+        assert s["evaluations"] == 1 + OPTIMISE_STARTS * OPTIMISE_EVALS
+        default, bank = s["default"]["bank"], s["optimised"]["bank"]
+        assert bank["n_orientations"] == default["n_orientations"]
+        assert len(bank["wavelengths"]) == len(default["wavelengths"])
+        for value, (low, high) in [*((w, space.wavelength) for w in bank["wavelengths"]),
+                                   (bank["sigma_per_wavelength"], space.sigma_per_wavelength),
+                                   (bank["gamma"], space.gamma)]:
+            assert low - 1e-3 <= value <= high + 1e-3  # the document rounds them
+        for which in ("default", "optimised"):
+            assert 0.0 <= s[which]["accuracy_grey"] <= 1.0
+        assert s["accuracy_gain"] == pytest.approx(
+            s["optimised"]["accuracy_grey"] - s["default"]["accuracy_grey"])
+
+
+def test_optimise_bank_returns_the_best_bank_it_evaluated_and_counts_every_evaluation():
+    """Bookkeeping, on a cheap criterion (tests/shared/test_vision.py checks a real gain):
+    the answer is the best of all evaluations, not the last search's end point."""
+    labels = np.repeat([0, 1], 10)
+    noise = np.random.default_rng(0).normal(size=(20, 3))
+
+    def features(cfg: GaborBankConfig) -> np.ndarray:  # the classes separate best at 9 px
+        gap = np.exp(-np.log(cfg.wavelengths[0] / 9.0) ** 2) * cfg.gamma
+        return noise + labels[:, None] * gap
+
+    base = GaborBankConfig(wavelengths=(4.0,), n_orientations=2, pyramid_wavelength=0)
+    seen: list[tuple[int, float]] = []
+    res = optimise_bank(features, labels, base, n_starts=2, max_evals=6,
+                        progress=lambda n, best: seen.append((n, best)))
+    criteria = [j for j, _ in res.history]
+    assert res.evaluations == len(res.history) == 1 + 2 * 6
+    assert res.start_criterion == criteria[0] == fisher_criterion(features(base), labels)
+    best = int(np.argmax(criteria))
+    assert res.criterion == criteria[best] and res.config == res.history[best][1]
+    assert res.criterion == fisher_criterion(features(res.config), labels)
+    assert res.criterion > res.start_criterion  # the criterion varies: the max is a choice
+    assert seen == list(zip(range(1, 14), np.maximum.accumulate(criteria), strict=True))
 
 
 def test_raw_roi_features_are_isolated_and_sized():
