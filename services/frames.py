@@ -25,6 +25,8 @@ import zenoh
 
 from sensorimotor.service import messages
 from sensorimotor.service.base import Service
+from sensorimotor.service.errors import InvalidMessageError
+from sensorimotor.service.keys import Keys
 from sensorimotor_services.sensor_messages import loads_frame
 
 log = logging.getLogger("sensorimotor.service.frames")
@@ -203,15 +205,25 @@ class FrameStream:
                                 time.time_ns()))
 
 
-def camera_image(frame: Frame) -> dict[str, Any]:
-    """The frame's camera-image message, validated.
+def camera_image(frame: Frame, keys: Keys) -> dict[str, Any]:
+    """The frame's camera-image message, validated, of the camera its key names.
+
+    The key (``<ns>/camera/<camera>/image``) decides the camera: results go out under it
+    and subscribers route on it, so a message naming another camera is refused rather than
+    published under a camera that never sent it.
 
     Raises
     ------
     ServiceError
-        Not JSON or not a camera-image (see ``loads_frame`` and ``messages.validate``).
+        Not JSON, not a camera-image (see ``loads_frame`` and ``messages.validate``), or
+        its ``camera`` is not the key's.
     """
-    return messages.validate("camera-image", loads_frame(frame.payload))
+    message = messages.validate("camera-image", loads_frame(frame.payload))
+    camera = keys.camera_of_key(frame.key, "camera")
+    if message["camera"] != camera:
+        raise InvalidMessageError(f"the image names camera {message['camera']!r} but came on "
+                                  f"{frame.key}, the key of camera {camera!r}", where="camera")
+    return message
 
 
 class FrameStreamService(Service):

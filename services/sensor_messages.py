@@ -104,6 +104,32 @@ def image_message(image: np.ndarray, camera: str, sequence: int, captured_ns: in
     return message
 
 
+def intrinsics(message: dict[str, Any]) -> np.ndarray:
+    """K (3, 3) of a (schema-valid) ``camera-image`` message with intrinsics.
+
+    The schema bounds fx, fy and the skew and fixes the third row to [0, 0, 1]; here the
+    principal point must lie within the image widened by its size on every side (beyond
+    that a K is a mistake, not a camera, and every position from it would be wrong).
+
+    Raises
+    ------
+    InvalidMessageError
+        K holds a number beyond float range, or its principal point is that far off.
+    """
+    try:
+        K = np.asarray(message["intrinsics"]["K"], float).reshape(3, 3)
+    except OverflowError:
+        raise InvalidMessageError("K holds a number beyond float range",
+                                  where="intrinsics.K") from None
+    width, height = message["width"], message["height"]
+    cx, cy = K[0, 2], K[1, 2]
+    if not (-width <= cx <= 2 * width and -height <= cy <= 2 * height):
+        raise InvalidMessageError(
+            f"the principal point ({cx:g}, {cy:g}) of K is farther than the image's size "
+            f"({width} x {height} px) outside the image", where="intrinsics.K")
+    return K
+
+
 @dataclass
 class DecodedImage:
     """A received frame: pixels (H, W, 3) or (H, W), and the camera if the message had it."""
@@ -124,7 +150,8 @@ def decode_image(message: dict[str, Any], *, need_camera: bool = False) -> Decod
     ------
     InvalidMessageError
         The data is not base64 of ``height * step`` bytes, ``step`` does not fit
-        ``width`` and the encoding, or (``need_camera``) intrinsics or pose are missing.
+        ``width`` and the encoding, K is wrong (see :func:`intrinsics`), or
+        (``need_camera``) intrinsics or pose are missing.
     """
     channels = CHANNELS[message["encoding"]]
     width, height, step = message["width"], message["height"], message["step"]
@@ -140,16 +167,8 @@ def decode_image(message: dict[str, Any], *, need_camera: bool = False) -> Decod
                                   f"{height * step}", where="data")
     pixels = np.frombuffer(raw, np.uint8).reshape((height, width, channels) if channels > 1
                                                   else (height, width))
-    K = rotation = position = None
-    if "intrinsics" in message:
-        try:
-            K = np.asarray(message["intrinsics"]["K"], float).reshape(3, 3)
-        except OverflowError:
-            raise InvalidMessageError("K holds a number beyond float range",
-                                      where="intrinsics.K") from None
-        if not np.all(np.isfinite(K)) or abs(np.linalg.det(K)) < 1e-12:
-            raise InvalidMessageError("the intrinsics matrix K is singular or not finite",
-                                      where="intrinsics.K")
+    K = intrinsics(message) if "intrinsics" in message else None
+    rotation = position = None
     if "pose" in message:
         rotation = rotation_of(quat(message["pose"]["orientation"]))
         position = vec(message["pose"]["position"])

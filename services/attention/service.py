@@ -18,7 +18,9 @@ it. The posture comes from a completion query to the PSOM server's ``hand-postur
 with the fingertips it embeds (found from the model's dimension names,
 ``<finger>_u``/``<finger>_v``). When that model is not served (or the PSOM server is
 absent) the fingertips are still published and the posture message says why it has none.
-Frames are taken newest first (:class:`~sensorimotor_services.frames.FrameStream`).
+Frames are taken newest first (:class:`~sensorimotor_services.frames.FrameStream`); a
+frame's camera is the one its key names, and a frame whose ``camera`` field names another
+is refused (counted as failed). ``latest`` ignores any payload.
 """
 
 from __future__ import annotations
@@ -98,7 +100,7 @@ class AttentionService(FrameStreamService):
         k = self.keys
         self.queryable(k.attention_locate(), self.locate, operation=K.OP_LOCATE,
                        request_schema="camera-image", reply_schema="attention-locate-reply")
-        self.queryable(k.attention_latest("*"), self.latest, operation=K.OP_LATEST,
+        self.queryable(k.attention_latest("*"), self.latest, operation=K.OP_LATEST, parse=False,
                        reply_schema="attention-locate-reply")
         self.stream.start(self.session, [k.camera_image(camera)
                                          for camera in camera_list(self.settings.cameras)])
@@ -110,7 +112,7 @@ class AttentionService(FrameStreamService):
     # -- streams ----------------------------------------------------------------------------
     def _process(self, frame: Frame) -> bool:
         try:
-            message = camera_image(frame)
+            message = camera_image(frame, self.keys)
             reply = self._locate(message)
         except (ServiceError, SensorimotorError) as exc:
             self.log.warning("dropped a hand image of %s: %s", frame.key, exc)
@@ -190,6 +192,7 @@ class AttentionService(FrameStreamService):
         return self._locate(request.body)
 
     def latest(self, request: Request) -> dict[str, Any]:
+        """The last result of the queried camera; the payload, if any, is ignored."""
         camera = self.keys.camera_of_key(request.key, "attention")
         reply = self.stream.latest(camera)
         if reply is None:

@@ -14,7 +14,9 @@ key                              what (schemas)                               ki
 Frames are taken newest first from a one-frame slot per camera
 (:class:`~sensorimotor_services.frames.FrameStream`): when the pipeline is slower than
 the camera, older frames are dropped and counted (``frames`` in every message). Until
-the model is trained (or loaded) frames are dropped too and ``detect`` answers 503.
+the model is trained (or loaded) frames are dropped too and ``detect`` answers 503. A
+frame's camera is the one its key names; a frame whose ``camera`` field names another is
+refused (counted as failed). ``latest`` ignores any payload.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from sensorimotor.errors import SensorimotorError
 from sensorimotor.service import keys as K
 from sensorimotor.service import messages
 from sensorimotor.service.base import Request
@@ -69,7 +72,7 @@ class VisionService(FrameStreamService):
         k = self.keys
         self.queryable(k.vision_detect(), self.detect, operation=K.OP_DETECT,
                        request_schema="camera-image", reply_schema="vision-objects")
-        self.queryable(k.vision_latest("*"), self.latest, operation=K.OP_LATEST,
+        self.queryable(k.vision_latest("*"), self.latest, operation=K.OP_LATEST, parse=False,
                        reply_schema="vision-objects")
         cameras = camera_list(self.settings.cameras) or ["*"]
         self.stream.start(self.session, [k.camera_image(camera) for camera in cameras])
@@ -78,12 +81,12 @@ class VisionService(FrameStreamService):
     # -- streams ----------------------------------------------------------------------------
     def _process(self, frame: Frame) -> bool:
         try:
-            message = camera_image(frame)
+            message = camera_image(frame, self.keys)
             if message["encoding"] != "rgb8":
                 raise InvalidMessageError("the vision service needs rgb8 images",
                                           where="encoding")
             reply = self._recognise(message)
-        except ServiceError as exc:
+        except (ServiceError, SensorimotorError) as exc:
             self.log.warning("dropped a frame of %s: %s", frame.key, exc)
             return False
         camera = message["camera"]
@@ -112,6 +115,7 @@ class VisionService(FrameStreamService):
         return self._recognise(request.body)
 
     def latest(self, request: Request) -> dict[str, Any]:
+        """The last result of the queried camera; the payload, if any, is ignored."""
         camera = self.keys.camera_of_key(request.key, "vision")
         reply = self.stream.latest(camera)
         if reply is None:

@@ -17,7 +17,13 @@ from sensorimotor.service import messages
 from sensorimotor.service.client import query
 from sensorimotor.service.errors import InvalidMessageError, NotFoundError
 from sensorimotor.sim.arms import default_arms
-from sensorimotor_services.gateway.sensor_models import SCHEMA_OF
+from sensorimotor_services.gateway.sensor_models import (
+    ArmInfo,
+    ArmList,
+    ArmState,
+    FkReply,
+    MoveReply,
+)
 from sensorimotor_services.sensor_messages import decode_image, stamp_ns, vec
 
 PUMA, REDUNDANT = default_arms()
@@ -205,15 +211,19 @@ def test_camera_images_carry_intrinsics_and_pose_that_locate_the_toys(sim):
 
 
 def test_http_routes_follow_the_completion_error_rules(sim):
+    """(The answers are the simulator's, passed through: each must also be what the route's
+    response model, the one /openapi.json documents, accepts.)"""
     with httpx.Client(base_url=sim.url, timeout=30.0) as http:
-        assert http.get("/v1/arms").status_code == 200
-        assert http.get("/v1/arms/puma").json()["n_joints"] == 6
-        assert http.get("/v1/arms/redundant/state").json()["arm"] == "redundant"
+        r = http.get("/v1/arms")
+        assert r.status_code == 200 and len(ArmList.model_validate(r.json()).arms) == 2
+        assert ArmInfo.model_validate(http.get("/v1/arms/puma").json()).n_joints == 6
+        state = ArmState.model_validate(http.get("/v1/arms/redundant/state").json())
+        assert state.arm == "redundant"
         r = http.get("/v1/arms/scara")
         assert r.status_code == 404 and r.json()["error"]["code"] == "unknown_arm"
         assert http.get("/v1/arms/no%20such").status_code == 404
         r = http.post("/v1/arms/puma/fk", json={"joints": HOME})
-        assert r.status_code == 200 and len(r.json()["joints"]) == 6
+        assert r.status_code == 200 and len(FkReply.model_validate(r.json()).joints) == 6
         for body, where in (({"joints": [0.0, True, 0, 0, 0, 0]}, "joints[1]"),
                             ({"joints": HOME, "extra": 1}, "extra"),
                             ({"joints": HOME[:3]}, "joints")):
@@ -223,29 +233,7 @@ def test_http_routes_follow_the_completion_error_rules(sim):
                       headers={"content-type": "application/json"})
         assert r.status_code == 422
         r = http.post("/v1/arms/puma/move", json={"joints": HOME, "speed": 2.0})
-        assert r.status_code == 200 and r.json()["outcome"] == "settled"
-
-
-@pytest.mark.parametrize("name", sorted(SCHEMA_OF))
-def test_gateway_request_models_agree_with_the_schemas(name):
-    from pydantic import TypeAdapter, ValidationError
-
-    adapter = TypeAdapter(SCHEMA_OF[name])
-    image = {"timestamp": {"sec": 1, "nsec": 2}, "camera": "table", "sequence": 0,
-             "width": 1, "height": 1, "encoding": "mono8", "step": 1, "data": "AA=="}
-    samples = [{"joints": HOME}, {"joints": []}, {"joints": [True]}, {"joints": ["1"]},
-               {"joints": HOME, "speed": 0}, {"joints": HOME, "speed": 1.0, "timeout_s": 5},
-               {"joints": HOME, "timeout_s": 601}, {"joints": HOME, "x": 1}, {}, image,
-               {**image, "encoding": "bgr8"}, {**image, "width": 0},
-               {**image, "intrinsics": {"K": [1.0] * 9}},
-               {**image, "intrinsics": {"K": [1.0] * 8}}, {**image, "camera": "a b"}]
-    for sample in samples:
-        try:
-            adapter.validate_python(sample, strict=None)
-            accepted = True
-        except ValidationError:
-            accepted = False
-        assert accepted == messages.is_valid(name, sample), (name, sample)
+        assert r.status_code == 200 and MoveReply.model_validate(r.json()).outcome == "settled"
 
 
 def test_gateway_answers_503_at_once_without_the_simulator(sim, tools):

@@ -1,0 +1,207 @@
+"""What the vision and attention services take from their inputs: the camera from the key a
+frame came on (not from its payload), only sane intrinsics K, and nothing from the payload of
+a ``latest`` query."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+from test_attention_service import hand_image  # tests/services/
+from test_vision_service import Latest, table_frame
+from trained_models import small_models_env, wait_models_ready
+
+from sensorimotor.service import messages
+from sensorimotor.service.client import query
+from sensorimotor.service.errors import InvalidMessageError, NotFoundError, ServiceError
+from sensorimotor_services.sensor_messages import decode_image
+
+
+@pytest.fixture(scope="module")
+def inputs(new_system, tools, tmp_path_factory):
+    """Arm simulator (both cameras), vision and attention, each service watching a spare
+    camera key too (``vspare``, ``aspare``) that only the tests publish on; the services'
+    logs go to files (``system.logs``)."""
+    tmp = tmp_path_factory.mktemp("inputs")
+    system = new_system(tmp)
+    env = small_models_env(tmp_path_factory)
+    system.logs = {name: tmp / f"{name}.log" for name in ("vision", "attention")}
+    procs, files = {}, []
+    try:
+        system.start_router()
+        procs["arm-sim"] = tools.spawn("serve", "arm-sim", *system.common(), "--camera-rate",
+                                       "2", "--hand-rate", "2", "--state-rate", "0")
+        for name, cameras in (("vision", "table,vspare"), ("attention", "hand,aspare")):
+            files.append(system.logs[name].open("w"))
+            procs[name] = tools.spawn("serve", name, *system.common(), "--cameras", cameras,
+                                      env=env, stderr=files[-1])
+        for name, process in procs.items():
+            system.wait_alive(name, process)
+        wait_models_ready(system)
+        system.table = Latest(system.session, system.keys.vision_objects("table"))
+        system.hand = Latest(system.session, system.keys.attention_fingertips("hand"))
+        yield system
+    finally:
+        for process in reversed(procs.values()):
+            tools.stop(process)
+        for file in files:
+            file.close()
+        system.close()
+
+
+def failed_so_far(stream: Latest) -> int:
+    """The failed-frames counter of the newest message of ``stream``."""
+    return stream.wait(lambda m: True)["frames"]["failed"]
+
+
+def put_and_see_it_fail(system, stream: Latest, camera_key: str, image: dict) -> None:
+    """Publish ``image`` on the camera key; wait until the service counted it as failed."""
+    before = failed_so_far(stream)
+    system.session.put(camera_key, messages.dumps(image))
+    stream.wait(lambda m: m["frames"]["failed"] > before, timeout=60)
+
+
+def log_lines(system, service: str, text: str) -> list[str]:
+    return [line for line in system.logs[service].read_text().splitlines() if text in line]
+
+
+# -- 1. the key names the camera -------------------------------------------------------------
+def test_vision_refuses_a_frame_naming_another_camera_than_its_key(inputs):
+    keys = inputs.keys
+    fake = Latest(inputs.session, keys.vision_objects("fake"))
+    spare = Latest(inputs.session, keys.vision_objects("vspare"))
+    image = table_frame(inputs)
+    put_and_see_it_fail(inputs, inputs.table, keys.camera_image("vspare"),
+                        {**image, "camera": "fake"})
+    assert fake.messages == [] and spare.messages == []
+    with pytest.raises(NotFoundError):
+        query(inputs.session, keys.vision_latest("fake"), timeout=30)
+    assert len(log_lines(inputs, "vision", "names camera 'fake'")) == 1
+    # the same frame naming its key's camera goes through, under that camera
+    inputs.session.put(keys.camera_image("vspare"), messages.dumps({**image, "camera": "vspare"}))
+    assert spare.wait(lambda m: True, timeout=60)["camera"] == "vspare"
+    assert fake.messages == []
+    for stream in (fake, spare):
+        stream.sub.undeclare()
+
+
+def test_attention_refuses_a_frame_naming_another_camera_than_its_key(inputs):
+    keys = inputs.keys
+    fake = Latest(inputs.session, keys.attention_fingertips("fakehand"))
+    spare = Latest(inputs.session, keys.attention_fingertips("aspare"))
+    image = hand_image()
+    put_and_see_it_fail(inputs, inputs.hand, keys.camera_image("aspare"),
+                        {**image, "camera": "fakehand"})
+    assert fake.messages == [] and spare.messages == []
+    with pytest.raises(NotFoundError):
+        query(inputs.session, keys.attention_latest("fakehand"), timeout=30)
+    assert len(log_lines(inputs, "attention", "names camera 'fakehand'")) == 1
+    inputs.session.put(keys.camera_image("aspare"), messages.dumps({**image, "camera": "aspare"}))
+    assert spare.wait(lambda m: True, timeout=60)["camera"] == "aspare"
+    assert fake.messages == []
+    for stream in (fake, spare):
+        stream.sub.undeclare()
+
+
+def test_the_queries_taking_an_image_keep_the_payloads_camera(inputs):
+    image = {**table_frame(inputs), "camera": "elsewhere"}
+    assert query(inputs.session, inputs.keys.vision_detect(), image,
+                 timeout=30)["camera"] == "elsewhere"
+    reply = query(inputs.session, inputs.keys.attention_locate(),
+                  {**hand_image(), "camera": "elsewhere"}, timeout=30)
+    assert reply["fingertips"]["camera"] == reply["posture"]["camera"] == "elsewhere"
+
+
+# -- 2. sane intrinsics only -----------------------------------------------------------------
+def with_k(image: dict, **entries: float) -> dict:
+    """``image`` with entries of its row-major K replaced (``k8=5.0``: K[2][2] = 5)."""
+    changed = copy.deepcopy(image)
+    for name, value in entries.items():
+        changed["intrinsics"]["K"][int(name[1:])] = value
+    return changed
+
+
+BAD_K = {"K[2][2] = 5": {"k8": 5.0}, "negative fx": {"k0": -180.0}, "fx = 1e200": {"k0": 1e200},
+         "third row [3, 4, 1]": {"k6": 3.0, "k7": 4.0}, "fy = 0": {"k4": 0.0},
+         "fy = 2e6": {"k4": 2e6}, "skew = 1e200": {"k1": 1e200}, "tiny K[2][0]": {"k6": 1e-9},
+         "cx far right": {"k2": 1e7}, "cy far above": {"k5": -1e5}, "all zero": {
+             f"k{i}": 0.0 for i in range(9)}}
+
+
+def test_detect_refuses_a_wrong_k_naming_it(inputs):
+    image = table_frame(inputs)
+    assert len(query(inputs.session, inputs.keys.vision_detect(), image,
+                     timeout=30)["objects"]) == 4
+    for what, entries in BAD_K.items():
+        with pytest.raises(InvalidMessageError) as info:
+            query(inputs.session, inputs.keys.vision_detect(), with_k(image, **entries),
+                  timeout=30)
+        assert info.value.status == 422 and info.value.where.startswith("intrinsics.K"), what
+
+
+def test_a_streamed_frame_with_a_wrong_k_is_a_failed_frame(inputs):
+    spare = Latest(inputs.session, inputs.keys.vision_objects("vspare"))
+    image = {**table_frame(inputs), "camera": "vspare"}
+    put_and_see_it_fail(inputs, inputs.table, inputs.keys.camera_image("vspare"),
+                        with_k(image, k8=5.0))
+    assert spare.messages == []
+    assert log_lines(inputs, "vision", "intrinsics.K[8]")
+    # a K the schema lets through whose rays miss the table (fx, fy 1e-300: the field of
+    # view nearly 180 degrees): failed with the reason, not a traceback
+    put_and_see_it_fail(inputs, inputs.table, inputs.keys.camera_image("vspare"),
+                        with_k(image, k0=1e-300, k4=1e-300))
+    assert spare.messages == []
+    assert log_lines(inputs, "vision", "does not meet the plane")
+    assert "Traceback" not in inputs.logs["vision"].read_text()
+    spare.sub.undeclare()
+
+
+def mono_image(**intrinsics) -> dict:
+    """A 4 x 2 mono8 camera-image message with ``intrinsics``."""
+    return {"timestamp": {"sec": 1, "nsec": 0}, "camera": "c", "sequence": 0, "width": 4,
+            "height": 2, "encoding": "mono8", "step": 4, "data": "AAAAAAAAAAA=",
+            "intrinsics": intrinsics}
+
+
+def test_the_schema_bounds_k_and_decoding_the_principal_point():
+    good = [100.0, 0.0, 2.0, 0, 90.0, 1.0, 0.0, 0, 1]
+    assert messages.is_valid("camera-image", mono_image(K=good))
+    assert np.array_equal(decode_image(mono_image(K=good)).intrinsics,
+                          np.reshape(good, (3, 3)))
+    assert messages.is_valid("camera-image", mono_image(K=[1e6, -3.0, 2, 0, 1e-3, 1, 0, 0, 1.0]))
+    for i, value in ((0, 0.0), (0, -1.0), (0, 1.1e6), (4, -1.0), (1, 2e6), (3, 0.5),
+                     (6, 1e-12), (7, -1.0), (8, 1.0 + 1e-9), (8, 0.0), (2, "1")):
+        k = list(good)
+        k[i] = value
+        assert not messages.is_valid("camera-image", mono_image(K=k)), (i, value)
+    # cx in [-width, 2 width], cy in [-height, 2 height]; beyond that (or beyond float
+    # range, which a frame's fast parser lets through as an integer) K is refused
+    for cx, cy in ((-4.0, -2.0), (8.0, 4.0)):
+        decode_image(mono_image(K=[100.0, 0, cx, 0, 100.0, cy, 0, 0, 1]))
+    for cx, cy in ((-4.5, 1.0), (8.5, 1.0), (2.0, -2.5), (2.0, 4.5), (10 ** 400, 1.0)):
+        image = mono_image(K=[100.0, 0, cx, 0, 100.0, cy, 0, 0, 1])
+        with pytest.raises(InvalidMessageError) as info:
+            decode_image(image)
+        assert info.value.where == "intrinsics.K", (cx, cy)
+
+
+# -- 3. latest ignores the payload -----------------------------------------------------------
+PAYLOADS = [None, b"", b"not json", b"NaN", b'{"a": NaN}', b"\xff\xfe", b'{"a": 1}', b"[]"]
+
+
+@pytest.mark.parametrize("service", ["vision", "attention"])
+def test_latest_ignores_any_payload(inputs, service):
+    keys = inputs.keys
+    key = keys.vision_latest("table") if service == "vision" else keys.attention_latest("hand")
+    missing = (keys.vision_latest("attic") if service == "vision"
+               else keys.attention_latest("attic"))
+    for payload in PAYLOADS:
+        reply = query(inputs.session, key, payload=payload, timeout=30)
+        messages.validate("vision-objects" if service == "vision"
+                          else "attention-locate-reply", reply)
+        with pytest.raises(ServiceError) as info:
+            query(inputs.session, missing, payload=payload, timeout=30)
+        assert info.value.status == 404, (payload, json.dumps(info.value.to_body()))
+
