@@ -68,41 +68,28 @@ def log_lines(system, service: str, text: str) -> list[str]:
 
 
 # -- 1. the key names the camera -------------------------------------------------------------
-def test_vision_refuses_a_frame_naming_another_camera_than_its_key(inputs):
+@pytest.mark.parametrize("service, spare, fake", [("vision", "vspare", "fake"),
+                                                   ("attention", "aspare", "fakehand")])
+def test_a_frame_naming_another_camera_than_its_key_is_refused(inputs, service, spare, fake):
     keys = inputs.keys
-    fake = Latest(inputs.session, keys.vision_objects("fake"))
-    spare = Latest(inputs.session, keys.vision_objects("vspare"))
-    image = table_frame(inputs)
-    put_and_see_it_fail(inputs, inputs.table, keys.camera_image("vspare"),
-                        {**image, "camera": "fake"})
-    assert fake.messages == [] and spare.messages == []
+    if service == "vision":
+        results, latest, stream = keys.vision_objects, keys.vision_latest, inputs.table
+        image = table_frame(inputs)
+    else:
+        results, latest, stream = keys.attention_fingertips, keys.attention_latest, inputs.hand
+        image = hand_image()
+    faked, spared = Latest(inputs.session, results(fake)), Latest(inputs.session, results(spare))
+    put_and_see_it_fail(inputs, stream, keys.camera_image(spare), {**image, "camera": fake})
+    assert faked.messages == [] and spared.messages == []
     with pytest.raises(NotFoundError):
-        query(inputs.session, keys.vision_latest("fake"), timeout=30)
-    assert len(log_lines(inputs, "vision", "names camera 'fake'")) == 1
+        query(inputs.session, latest(fake), timeout=30)
+    assert len(log_lines(inputs, service, f"names camera {fake!r}")) == 1
     # the same frame naming its key's camera goes through, under that camera
-    inputs.session.put(keys.camera_image("vspare"), messages.dumps({**image, "camera": "vspare"}))
-    assert spare.wait(lambda m: True, timeout=60)["camera"] == "vspare"
-    assert fake.messages == []
-    for stream in (fake, spare):
-        stream.sub.undeclare()
-
-
-def test_attention_refuses_a_frame_naming_another_camera_than_its_key(inputs):
-    keys = inputs.keys
-    fake = Latest(inputs.session, keys.attention_fingertips("fakehand"))
-    spare = Latest(inputs.session, keys.attention_fingertips("aspare"))
-    image = hand_image()
-    put_and_see_it_fail(inputs, inputs.hand, keys.camera_image("aspare"),
-                        {**image, "camera": "fakehand"})
-    assert fake.messages == [] and spare.messages == []
-    with pytest.raises(NotFoundError):
-        query(inputs.session, keys.attention_latest("fakehand"), timeout=30)
-    assert len(log_lines(inputs, "attention", "names camera 'fakehand'")) == 1
-    inputs.session.put(keys.camera_image("aspare"), messages.dumps({**image, "camera": "aspare"}))
-    assert spare.wait(lambda m: True, timeout=60)["camera"] == "aspare"
-    assert fake.messages == []
-    for stream in (fake, spare):
-        stream.sub.undeclare()
+    inputs.session.put(keys.camera_image(spare), messages.dumps({**image, "camera": spare}))
+    assert spared.wait(lambda m: True, timeout=60)["camera"] == spare
+    assert faked.messages == []
+    for latest_stream in (faked, spared):
+        latest_stream.sub.undeclare()
 
 
 def test_the_queries_taking_an_image_keep_the_payloads_camera(inputs):
