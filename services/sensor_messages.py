@@ -75,9 +75,10 @@ def loads_frame(raw: bytes) -> Any:
 def rotation_of(quaternion_xyzw) -> np.ndarray:
     """Rotation matrix (3, 3) of a quaternion (x, y, z, w); refuses non-finite or zero ones."""
     q = np.asarray(quaternion_xyzw, float)
-    if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
+    if q.shape != (4,) or not np.all(np.isfinite(q)) or not np.any(q):
         raise InvalidMessageError(f"an orientation is 4 finite numbers, not all 0; got "
                                   f"{q.tolist()}", where="orientation")
+    q = q / np.abs(q).max()  # only the direction counts: 1e300 or 1e-300 scales alike
     return Rotation.from_quat(q).as_matrix()
 
 
@@ -154,7 +155,8 @@ def decode_image(message: dict[str, Any], *, need_camera: bool = False) -> Decod
         (``need_camera``) intrinsics or pose are missing.
     """
     channels = CHANNELS[message["encoding"]]
-    width, height, step = message["width"], message["height"], message["step"]
+    # the schema's integers include 160.0 (JSON Schema counts whole floats as integers)
+    width, height, step = (int(message[k]) for k in ("width", "height", "step"))
     if step != width * channels:
         raise InvalidMessageError(f"step {step} does not match width {width} x {channels} "
                                   f"channel(s) of {message['encoding']}", where="step")

@@ -206,9 +206,9 @@ class ArmSimulator(Service):
             command = self.world.command(arm, body["joints"], body.get("speed"))
         outcome = self.world.wait_settled(arm, command,
                                           body.get("timeout_s", self.settings.move_timeout_s))
-        state = self.world.state(arm)
+        state = self.world.state(arm)  # its target is a newer command's if preempted
         return {"arm": arm, "outcome": outcome, "command": command,
-                "joints": state.joints.tolist(), "target": state.target.tolist(),
+                "joints": state.joints.tolist(), "target": [float(q) for q in body["joints"]],
                 "tool": pose(state.tool_position, state.tool_orientation),
                 "duration_ms": (time.monotonic() - started) * 1e3, "timestamp": now_stamp()}
 

@@ -31,7 +31,7 @@ _ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
 
 def check_endpoint(endpoint: str) -> str:
     """Return ``endpoint`` if it looks like a Zenoh locator such as ``tcp/127.0.0.1:7447``."""
-    if not isinstance(endpoint, str) or not _ENDPOINT_RE.match(endpoint):
+    if not isinstance(endpoint, str) or not _ENDPOINT_RE.fullmatch(endpoint):
         raise ConfigError(
             f"Zenoh endpoint {endpoint!r} is not a locator: write it as PROTOCOL/HOST:PORT, "
             "e.g. tcp/127.0.0.1:7447")

@@ -58,7 +58,7 @@ _NAME_RE = re.compile(NAME_PATTERN)
 
 def check_namespace(namespace: str) -> str:
     """Return ``namespace`` if it is a valid key prefix (chunks of letters, digits, ``_.-``)."""
-    if not isinstance(namespace, str) or not _NAMESPACE_RE.match(namespace):
+    if not isinstance(namespace, str) or not _NAMESPACE_RE.fullmatch(namespace):
         raise ConfigError(
             f"namespace {namespace!r} is not a valid key prefix: use letters, digits, '_', '.', "
             "'-' in one or more '/'-separated chunks, with no wildcard")
@@ -67,7 +67,8 @@ def check_namespace(namespace: str) -> str:
 
 def is_valid_name(name: str) -> bool:
     """Whether ``name`` can be a model or service name (see :data:`NAME_PATTERN`)."""
-    return isinstance(name, str) and bool(_NAME_RE.match(name))
+    return isinstance(name, str) and bool(_NAME_RE.fullmatch(name))  # ("$" matches before
+    # a final newline: match() took "puma\n")
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import time
+from concurrent.futures import ThreadPoolExecutor
 from types import SimpleNamespace
 
 import numpy as np
@@ -179,3 +180,21 @@ def test_the_read_only_queryables_ignore_the_payload(sim, payload):
         messages.validate(schema, query(sim.session, key, payload=payload, timeout=30))
     with pytest.raises(NotFoundError):
         query(sim.session, k.arm_op("nope", "info"), payload=payload, timeout=30)
+
+
+def test_a_preempted_move_reports_its_own_target(sim):
+    home = test_arm_sim.HOME
+    far = [home[0] + 1.0, *home[1:]]
+    move = sim.keys.arm_op("puma", "move")
+    ask(sim, move, {"joints": home, "speed": 2.0})
+    with ThreadPoolExecutor(1) as pool:
+        slow = pool.submit(ask, sim, move, {"joints": far, "speed": 0.3})
+        deadline = time.monotonic() + 10
+        while not ask(sim, sim.keys.arm_op("puma", "current"))["moving"]:
+            assert time.monotonic() < deadline, "the slow move never started"
+            time.sleep(0.02)
+        newer = ask(sim, move, {"joints": home, "speed": 2.0})
+        reply = slow.result(timeout=30)
+    assert (reply["outcome"], newer["outcome"]) == ("preempted", "settled")
+    assert reply["target"] == pytest.approx(far) and newer["target"] == pytest.approx(home)
+    assert reply["command"] < newer["command"]

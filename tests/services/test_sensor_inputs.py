@@ -174,6 +174,21 @@ def test_the_schema_bounds_k_and_decoding_the_principal_point():
         assert info.value.where == "intrinsics.K", (cx, cy)
 
 
+def test_whole_floats_for_sizes_and_any_quaternion_scale_decode_alike():
+    """JSON Schema's integers include 4.0 (the detect route's 500 came from there); only a
+    quaternion's direction counts, at 1e300 or 1e-300 as at 1."""
+    image = {**mono_image(K=[100.0, 0, 2.0, 0, 100.0, 1.0, 0, 0, 1]),
+             "pose": {"position": {"x": 0.0, "y": 0.0, "z": 1.0},
+                      "orientation": {"x": 0.7071, "y": 0.7071, "z": 0.0, "w": 0.0}}}
+    plain = decode_image(image)
+    as_floats = decode_image({**image, "width": 4.0, "height": 2.0, "step": 4.0})
+    assert as_floats.pixels.shape == plain.pixels.shape == (2, 4)
+    for scale in (1e300, 1e-300):
+        q = {"x": scale, "y": scale, "z": 0.0, "w": 0.0}
+        scaled = decode_image({**image, "pose": {**image["pose"], "orientation": q}})
+        np.testing.assert_allclose(scaled.rotation, plain.rotation, atol=1e-4)
+
+
 # -- 3. latest ignores the payload -----------------------------------------------------------
 PAYLOADS = [None, b"", b"not json", b"NaN", b'{"a": NaN}', b"\xff\xfe", b'{"a": 1}', b"[]"]
 

@@ -42,7 +42,8 @@ def test_router_client_and_peer_factories():
     assert local_settings().mode == "peer" and local_settings().keys.namespace == "sensorimotor"
 
 
-@pytest.mark.parametrize("bad", ["127.0.0.1:7447", "tcp:127.0.0.1", "", "http://x"])
+@pytest.mark.parametrize("bad", ["127.0.0.1:7447", "tcp:127.0.0.1", "", "http://x",
+                                 "tcp/127.0.0.1:7447\n"])
 def test_bad_endpoints_are_refused(bad):
     with pytest.raises(ConfigError, match="PROTOCOL/HOST:PORT"):
         check_endpoint(bad)
@@ -55,6 +56,8 @@ def test_bad_settings_are_refused():
         ZenohSettings(mode="client", connect=())
     with pytest.raises(ConfigError, match="namespace"):
         ZenohSettings(namespace="a/*/b")
+    with pytest.raises(ConfigError, match="namespace"):
+        ZenohSettings(namespace="lab\n")
 
 
 def test_keys_are_namespaced():
@@ -68,6 +71,6 @@ def test_keys_are_namespaced():
     assert keys.psom_model_of_key("lab/one/psom/puma-ik/info") == "puma-ik"
     assert keys.service_of_alive_key("lab/one/alive/gateway") == "gateway"
     assert keys.service_of_alive_key("lab/two/alive/gateway") is None
-    for bad in ("", "*", "a/b", "a$b", "-x", "x" * 65):
+    for bad in ("", "*", "a/b", "a$b", "-x", "x" * 65, "puma\n", "x\n"):
         assert not is_valid_name(bad), bad
     assert is_valid_name("puma-ik") and is_valid_name("a.b_c-1")
