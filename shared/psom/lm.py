@@ -105,6 +105,46 @@ def _weighted_sq(c, r):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
+def _leave_flat_point(x, c, s, lower, upper, frozen, A, cost, coef, dcoef, centre, half_span,
+                      shape, Wa, val, der, w_new, jt_new, s_new):  # pragma: no cover
+    """At a point where the gradient vanishes but a residual is left, probe every free axis
+    along which the residual does not change to first order (a start on the flank of a
+    parabola, a saddle): ``s +- h`` with ``h`` a tenth of the grid's half span. Returns
+    True with ``s_new`` the lowest point found if it is lower than ``cost``.
+
+    Gauss-Newton's curvature ``A`` is blind there (0 along that axis), so without this
+    the search stopped at once and called a local maximum "converged". At a regular
+    minimum no axis is flat and nothing is probed.
+    """
+    d, Da = s.size, x.size
+    best, best_room, best_axis, best_value = cost, 0.0, -1, 0.0
+    for i in range(d):
+        h = 0.1 * half_span[i]
+        if frozen[i] or A[i, i] * h * h > 1e-9 * cost:
+            continue
+        for sign in (-1.0, 1.0):
+            s_new[:] = s
+            s_new[i] = min(max(s[i] + sign * h, lower[i]), upper[i])
+            if s_new[i] == s[i]:
+                continue
+            axis_factors(s_new, coef, dcoef, centre, half_span, shape, val, der)
+            manifold(Wa, shape, val, der, False, w_new, jt_new)
+            probe = 0.0
+            for m in range(Da):
+                probe += c[m] * (x[m] - w_new[m]) ** 2
+            room = upper[i] - s[i] if sign > 0 else s[i] - lower[i]
+            tie = abs(probe - best) <= 1e-12 * cost
+            # lower wins; of two alike (a symmetric flank), the side with more room to descend
+            if (probe < best and not tie) or (tie and best_axis >= 0 and room > best_room):
+                best, best_room, best_axis, best_value = probe, room, i, s_new[i]
+    s_new[:] = s
+    if best_axis < 0:
+        return False
+    s_new[best_axis] = best_value
+    return True
+
+
+@njit(cache=True, nogil=True)
 def _search(x, c, s, lower, upper, opts, coef, dcoef, centre, half_span, shape,
             Wa):  # pragma: no cover
     """One search from ``s`` (d,), updated in place; returns (cost, iterations, converged).
@@ -141,7 +181,22 @@ def _search(x, c, s, lower, upper, opts, coef, dcoef, centre, half_span, shape,
             frozen[i] = (s[i] <= lower[i] and g[i] < 0) or (s[i] >= upper[i] and g[i] > 0)
             if not frozen[i]:
                 g_max = max(g_max, abs(g[i]))
-        if g_max <= gtol:  # the projected gradient vanishes
+        if g_max <= gtol:  # the projected gradient vanishes: a minimum, unless flat
+            if cost > floor and _leave_flat_point(x, c, s, lower, upper, frozen, A, cost,
+                                                  coef, dcoef, centre, half_span, shape, Wa,
+                                                  val, der, w_new, jt_new, s_new):
+                iterations += 1
+                s[:] = s_new
+                axis_factors(s, coef, dcoef, centre, half_span, shape, val, der)
+                manifold(Wa, shape, val, der, True, w, jt)
+                for m in range(Da):
+                    r[m] = x[m] - w[m]
+                cost = _weighted_sq(c, r)
+                _normal_equations(jt, c, r, A, g)
+                for i in range(d):
+                    scale = max(scale, A[i, i])
+                mu, nu = tau * scale, 2.0
+                continue
             converged = True
             break
         iterations += 1

@@ -431,3 +431,18 @@ def test_unfitted_psom_says_so():
 def test_all_errors_share_the_library_root():
     for exc in (GridError, PrototypeError, QueryError, NotFittedError, ModelFormatError):
         assert issubclass(exc, SensorimotorError)
+
+
+@given(st.floats(0.005, 0.95))
+@settings(max_examples=40, deadline=None)
+def test_a_start_where_the_gradient_vanishes_but_a_residual_is_left_is_not_the_answer(t):
+    """u -> u^2 from nodes 0, 0.5, 1: for a small u^2 the nearest node is u = 0, where the
+    slope is 0 and Gauss-Newton sees no curvature. The search must leave it (it answered
+    u = 0, "converged", with the residual of a local maximum), for single and batch."""
+    psom = PSOM([[0.0, 0.5, 1.0]]).fit([[0.0, 0.0], [0.5, 0.25], [1.0, 1.0]], dims=["u", "u2"])
+    single = psom.complete([None, t])
+    batch = psom.complete_batch(np.array([[np.nan, t]]))
+    for x, residual, converged in ((single.x, single.residual, single.converged),
+                                   (batch.x[0], batch.residual[0], batch.converged[0])):
+        assert converged and residual < 1e-12
+        assert x[0] == pytest.approx(np.sqrt(t), abs=1e-6)
