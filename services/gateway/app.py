@@ -77,10 +77,34 @@ def create_app(settings: GatewaySettings, zenoh_settings: ZenohSettings, *,
     app.include_router(completions.router, dependencies=protected)
     for sensor_routes in (arms, vision, attention):
         app.include_router(sensor_routes.router, dependencies=protected)
+    app.openapi = _documented_errors_only(app)
     app.add_middleware(GatewayMiddleware, settings=settings,
                        link_of=lambda scope: link if link.session is not None else None,
                        open_paths=open_paths(app))
     return app
+
+
+def _documented_errors_only(app: FastAPI):
+    """``app.openapi`` without FastAPI's automatic 422 (``HTTPValidationError``): every
+    error the gateway sends is an ``ErrorBody``, and a route that can answer 422 says so
+    with its own description (routes that cannot, e.g. a GET by name, are then left
+    without one)."""
+    build = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = build()
+            for operations in schema["paths"].values():
+                for operation in operations.values():
+                    unprocessable = operation.get("responses", {}).get("422", {})
+                    if "HTTPValidationError" in str(unprocessable):
+                        del operation["responses"]["422"]
+            for name in ("HTTPValidationError", "ValidationError"):
+                schema.get("components", {}).get("schemas", {}).pop(name, None)
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    return openapi
 
 
 def open_paths(app: FastAPI) -> tuple[str, ...]:

@@ -289,6 +289,19 @@ def test_every_body_route_documents_415(http):
         assert "415" in spec["paths"][path][method]["responses"], (method, path)
 
 
+def test_every_documented_error_is_the_error_body(http):
+    """FastAPI's own 422 shape ({"detail": [...]}) is never sent, so it is never promised."""
+    spec = http.get("/openapi.json").json()
+    assert "HTTPValidationError" not in str(spec)
+    for path, operations in spec["paths"].items():
+        for method, operation in operations.items():
+            for status, response in operation["responses"].items():
+                if status.startswith(("4", "5")) and path != "/healthz":
+                    assert "ErrorBody" in str(response), (method, path, status)
+    parameter = spec["paths"]["/v1/attention/{camera}/latest"]["get"]["parameters"][0]
+    assert parameter["schema"]["examples"] == ["hand"]  # the camera attention watches
+
+
 def _bound_keys(node, where: str = "") -> list[str]:
     """Where a schema holds pydantic's non-standard ge/le/gt/lt keys (property names aside)."""
     found = []

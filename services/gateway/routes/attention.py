@@ -8,7 +8,7 @@ from fastapi.responses import Response
 from sensorimotor.service.keys import ATTENTION_SERVICE
 from sensorimotor_services.gateway.deps import LinkDep, SettingsDep
 from sensorimotor_services.gateway.guards import JsonBodyRoute
-from sensorimotor_services.gateway.routes.sensors import CameraName, ask, sensor_errors
+from sensorimotor_services.gateway.routes.sensors import HandCamera, ask, sensor_errors
 from sensorimotor_services.gateway.sensor_models import CameraImage, LocateReply
 
 router = APIRouter(prefix="/v1/attention", tags=["attention"], route_class=JsonBodyRoute)
@@ -16,7 +16,7 @@ router = APIRouter(prefix="/v1/attention", tags=["attention"], route_class=JsonB
 
 @router.get("/{camera}/latest", response_model=LocateReply,
             responses=sensor_errors(401, 404, 503, 504))
-async def latest(camera: CameraName, link: LinkDep, settings: SettingsDep) -> Response:
+async def latest(camera: HandCamera, link: LinkDep, settings: SettingsDep) -> Response:
     """The fingertips (zoom cascade) and posture (PSOM) of the camera's last hand image."""
     return await ask(link, settings, link.keys.attention_latest(camera), None,
                      ATTENTION_SERVICE)

@@ -42,14 +42,23 @@ async def arm_name(arm: Annotated[str, Path(description="arm name", examples=["p
     return _checked("arm", arm)
 
 
-async def camera_name(camera: Annotated[str, Path(description="camera name",
-                                                  examples=["table"])]) -> str:
+async def table_camera(camera: Annotated[str, Path(description="camera name (the table "
+                                                   "camera: table)", examples=["table"])]) -> str:
+    """A camera named in the path; a name no camera can have is 404."""
+    return _checked("camera", camera)
+
+
+async def hand_camera(camera: Annotated[str, Path(description="camera name (the hand "
+                                                  "camera: hand)", examples=["hand"])]) -> str:
     """A camera named in the path; a name no camera can have is 404."""
     return _checked("camera", camera)
 
 
 ArmName = Annotated[str, Depends(arm_name)]
-CameraName = Annotated[str, Depends(camera_name)]
+TableCamera = Annotated[str, Depends(table_camera)]
+"""A camera vision watches (the docs' example is the table camera)."""
+HandCamera = Annotated[str, Depends(hand_camera)]
+"""A camera attention watches (the docs' example is the hand camera)."""
 
 
 async def ask(link: LinkDep, settings: SettingsDep, key: str, payload: bytes | None,

@@ -8,7 +8,7 @@ from fastapi.responses import Response
 from sensorimotor.service.keys import VISION_SERVICE
 from sensorimotor_services.gateway.deps import LinkDep, SettingsDep
 from sensorimotor_services.gateway.guards import JsonBodyRoute
-from sensorimotor_services.gateway.routes.sensors import CameraName, ask, sensor_errors
+from sensorimotor_services.gateway.routes.sensors import TableCamera, ask, sensor_errors
 from sensorimotor_services.gateway.sensor_models import CameraImage, VisionObjects
 
 router = APIRouter(prefix="/v1/vision", tags=["vision"], route_class=JsonBodyRoute)
@@ -16,7 +16,7 @@ router = APIRouter(prefix="/v1/vision", tags=["vision"], route_class=JsonBodyRou
 
 @router.get("/{camera}/objects", response_model=VisionObjects,
             responses=sensor_errors(401, 404, 503, 504))
-async def latest_objects(camera: CameraName, link: LinkDep, settings: SettingsDep) -> Response:
+async def latest_objects(camera: TableCamera, link: LinkDep, settings: SettingsDep) -> Response:
     """The objects of the camera's last processed frame: class, confidence, ROI, fixation
     point and position on the table (m), with the service's frame counters."""
     return await ask(link, settings, link.keys.vision_latest(camera), None, VISION_SERVICE)
