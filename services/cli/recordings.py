@@ -66,6 +66,8 @@ def _recover(args) -> int:
     state = "was complete" if report.was_complete else (
         f"had no footer ({report.problem}; {report.lost_bytes} bytes after the last "
         "complete record dropped)")
+    if report.corrupt_chunks:
+        state += f"; {report.corrupt_chunks} corrupt chunk(s) skipped, their messages lost"
     print(f"{report.source} {state}: wrote {report.messages} messages from "
           f"{report.chunks} chunks to {report.output}")
     return 0

@@ -11,8 +11,11 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from contextlib import ExitStack
 from pathlib import Path
+
+import zenoh
 
 from sensorimotor.recording import open_recording
 from sensorimotor.recording.compare import DEFAULT_ATOL, DEFAULT_RTOL, VARYING_FIELDS, Tolerance
@@ -87,19 +90,32 @@ def run(args) -> int:
         settle=args.settle)
     if not recording.complete:
         print(f"warning: {args.file} has no footer; replaying its complete chunks")
-    with ExitStack() as stack:
-        namespace = args.namespace or make_plan(recording).namespace
-        if args.start:
-            system = stack.enter_context(LocalSystem(
-                namespace, services=args.services, models_dir=args.models_dir))
-            args.connect, args.mode = system.endpoint, "client"
-            options = ReplayOptions(**{**options.__dict__, "gateway_url": system.gateway_url})
-        args.namespace = namespace
-        session = stack.enter_context(open_session(zenoh_settings_from(args)))
-        report = replay(recording, session, namespace=namespace, options=options,
-                        source=str(args.file))
-    print(report.format(verbose=args.verbose))
+    for part, text in recording.damaged.items():
+        print(f"error: {part} is damaged: {text}; the replay fails whatever it finds")
+    report = None
+    try:
+        with ExitStack() as stack:
+            namespace = args.namespace or make_plan(recording).namespace
+            if args.start:
+                system = stack.enter_context(LocalSystem(
+                    namespace, services=args.services, models_dir=args.models_dir))
+                args.connect, args.mode = system.endpoint, "client"
+                options = ReplayOptions(**{**options.__dict__,
+                                           "gateway_url": system.gateway_url})
+            args.namespace = namespace
+            session = stack.enter_context(open_session(zenoh_settings_from(args)))
+            report = replay(recording, session, namespace=namespace, options=options,
+                            source=str(args.file))
+            _emit(report, args)  # before closing: a close can hang on a frozen peer
+    except zenoh.ZError as exc:
+        if report is None:
+            raise
+        print(f"warning: closing the Zenoh session failed ({exc})", file=sys.stderr)
+    return max(report.exit_code(), 1 if recording.damaged else 0)
+
+
+def _emit(report, args) -> None:
+    print(report.format(verbose=args.verbose), flush=True)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report.as_dict(), indent=2) + "\n")
-    return report.exit_code()

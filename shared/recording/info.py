@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sensorimotor.recording.reader import McapScan, iter_messages
+from sensorimotor.recording.reader import McapScan, damaged, iter_messages
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,7 @@ class RecordingInfo:
     metadata: dict[str, dict[str, str]]
     complete: bool
     problems: dict[str, str] = field(default_factory=dict)
+    damaged: dict[str, str] = field(default_factory=dict)
 
     @property
     def duration(self) -> float:
@@ -62,7 +63,8 @@ class RecordingInfo:
             "messages": self.messages, "chunks": self.chunks,
             "start_time": self.start_time, "end_time": self.end_time,
             "duration_s": self.duration, "complete": self.complete,
-            "problems": self.problems, "schemas": self.schemas, "metadata": self.metadata,
+            "problems": self.problems, "damaged": self.damaged, "schemas": self.schemas,
+            "metadata": self.metadata,
             "channels": [{"topic": c.topic, "schema": c.schema_name,
                           "schema_encoding": c.schema_encoding,
                           "message_encoding": c.message_encoding, "messages": c.messages,
@@ -105,7 +107,8 @@ def summarize(path: str | Path) -> RecordingInfo:
         end_time=max(last.values()) if last else None,
         channels=channels, schemas=schemas, metadata=metadata,
         complete=all(s.complete for s in scans),
-        problems={str(s.path): s.problem for s in scans if not s.complete})
+        problems={str(s.path): s.problem for s in scans if not s.complete},
+        damaged={str(path): text for path, text in damaged(scans).items()})
 
 
 def format_info(info: RecordingInfo) -> str:
@@ -120,6 +123,10 @@ def format_info(info: RecordingInfo) -> str:
              f"complete:  {'yes' if info.complete else 'NO (no footer; recover it)'}"]
     for path, problem in info.problems.items():
         lines.append(f"  {path}: {problem}")
+    if info.damaged:
+        lines.append("damaged:   YES (the messages of corrupt chunks are lost)")
+    for path, text in info.damaged.items():
+        lines.append(f"  {path}: {text}")
     lines.append("channels:")
     width = max((len(c.topic) for c in info.channels), default=0)
     for c in info.channels:

@@ -2,9 +2,11 @@
 
 A recorder killed with SIGKILL leaves a file with no summary and no footer, so the
 ``mcap`` library's seeking reader fails on it. :class:`McapScan` reads a file
-front to back instead and stops cleanly at the first record that is incomplete (or
-whose chunk fails its CRC): every complete chunk before that is recovered.
-:func:`recover` writes those records into a new, properly finished file.
+front to back instead and stops cleanly at the first record that is incomplete: every
+complete chunk before that is recovered. A chunk that fails its CRC or does not
+decompress (a damaged disk or copy) is skipped and counted (``corrupt_chunks``), and
+reading goes on with the next record. :func:`recover` writes the readable records into a
+new, properly finished file.
 
 Rotated recordings (``<stem>_0000.mcap``, ``<stem>_0001.mcap``, ...) read as one
 stream through :func:`resolve_parts` / :func:`open_recording`.
@@ -26,14 +28,18 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import MAGIC_SIZE, CRCValidationError, breakup_chunk
 from mcap.writer import CompressionType, Writer
+from zstandard import ZstdError
 
 from sensorimotor.recording.errors import (
+    InvalidRecordingOptionError,
     NotARecordingError,
     RecordingNotFoundError,
     TruncatedRecordingError,
 )
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
+_CORRUPT_CHUNK = (CRCValidationError, McapError, struct.error, ZstdError,
+                  RuntimeError)  # lz4 reports a bad frame as RuntimeError
 _RECORD_HEADER = struct.Struct("<BQ")
 
 
@@ -88,6 +94,11 @@ class McapScan:
         Byte offset after the last complete record.
     problem : str
         Why reading stopped early ("" for a complete file).
+    corrupt_chunks : int
+        Chunks skipped because they failed their CRC or did not decompress; ``damage``
+        says why the last one did.
+    orphaned : int
+        Messages skipped because their channel was defined in a corrupt chunk.
     """
 
     path: Path
@@ -99,6 +110,9 @@ class McapScan:
     complete: bool = False
     end_offset: int = 0
     problem: str = ""
+    corrupt_chunks: int = 0
+    damage: str = ""
+    orphaned: int = 0
 
     def __iter__(self) -> Iterator[RecordedMessage]:
         if not self.path.is_file():
@@ -144,17 +158,18 @@ class McapScan:
             record = Metadata.read(stream)
             self.metadata[record.name] = dict(record.metadata)
         elif opcode == Opcode.MESSAGE:
-            yield self._message(Message.read(stream, len(body)))
+            yield from self._message(Message.read(stream, len(body)))
         elif opcode == Opcode.CHUNK:
             try:
                 records = breakup_chunk(Chunk.read(stream), validate_crc=True)
-            except (CRCValidationError, McapError, struct.error) as exc:
-                self.problem = f"corrupt chunk ({exc})"
+            except _CORRUPT_CHUNK as exc:  # skip it: the records after it are intact
+                self.corrupt_chunks += 1
+                self.damage = f"{type(exc).__name__}: {exc}"
                 return
             self.chunks += 1
             for record in records:
                 if isinstance(record, Message):
-                    yield self._message(record)
+                    yield from self._message(record)
                 else:
                     self._define(record)
         elif opcode == Opcode.FOOTER:
@@ -167,12 +182,15 @@ class McapScan:
         elif isinstance(record, Channel):
             self.channels[record.id] = record
 
-    def _message(self, record: Message) -> RecordedMessage:
-        channel = self.channels[record.channel_id]
+    def _message(self, record: Message) -> Iterator[RecordedMessage]:
+        channel = self.channels.get(record.channel_id)
+        if channel is None:  # its channel record was in a corrupt chunk: lost with it
+            self.orphaned += 1
+            return
         schema = self.schemas.get(channel.schema_id)
-        return RecordedMessage(channel.topic, schema.name if schema else "", record.log_time,
-                               record.publish_time, record.sequence, record.data,
-                               record.channel_id)
+        yield RecordedMessage(channel.topic, schema.name if schema else "", record.log_time,
+                              record.publish_time, record.sequence, record.data,
+                              record.channel_id)
 
 
 def resolve_parts(path: str | Path) -> list[Path]:
@@ -196,6 +214,8 @@ class Recording:
     schemas: dict[str, Schema]
     complete: bool
     problems: dict[Path, str]
+    damaged: dict[Path, str] = field(default_factory=dict)
+    """Parts with corrupt chunks (their messages are lost): what was skipped and why."""
 
     def topics(self) -> list[str]:
         return sorted({m.topic for m in self.messages})
@@ -233,7 +253,15 @@ def open_recording(path: str | Path, *, require_complete: bool = False) -> Recor
         schemas.update({s.name: s for s in scan.schemas.values()})
     return Recording([s.path for s in scans], messages, metadata, schemas,
                      all(s.complete for s in scans),
-                     {s.path: s.problem for s in scans if not s.complete})
+                     {s.path: s.problem for s in scans if not s.complete}, damaged(scans))
+
+
+def damaged(scans: list[McapScan]) -> dict[Path, str]:
+    """What each part with corrupt chunks lost, in words."""
+    return {s.path: f"{s.corrupt_chunks} corrupt chunk(s) skipped, their messages lost"
+                    + (f", and {s.orphaned} later messages of the channels defined there"
+                       if s.orphaned else "") + f" ({s.damage})"
+            for s in scans if s.corrupt_chunks or s.orphaned}
 
 
 @dataclass(frozen=True)
@@ -247,12 +275,13 @@ class RecoveryReport:
     was_complete: bool
     lost_bytes: int
     problem: str
+    corrupt_chunks: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         return {"source": str(self.source), "output": str(self.output),
                 "messages": self.messages, "chunks": self.chunks,
                 "was_complete": self.was_complete, "lost_bytes": self.lost_bytes,
-                "problem": self.problem}
+                "problem": self.problem, "corrupt_chunks": self.corrupt_chunks}
 
 
 def recover(source: str | Path, output: str | Path | None = None) -> RecoveryReport:
@@ -268,11 +297,32 @@ def recover(source: str | Path, output: str | Path | None = None) -> RecoveryRep
     source = Path(source)
     output = Path(output) if output else source.with_name(
         f"{source.stem}.recovered{source.suffix or '.mcap'}")
+    if output.exists() and source.exists() and output.resolve() == source.resolve():
+        raise InvalidRecordingOptionError(
+            f"the output {output} is the recording itself: recover writes a new file "
+            "(give another -o, then replace the original if you want)")
+    partial = output.with_name(f".{output.name}.partial")
+    try:
+        report = _copy_readable(source, partial, output)
+    except OSError as exc:
+        partial.unlink(missing_ok=True)
+        if exc.filename != str(partial):
+            raise
+        raise type(exc)(exc.errno, exc.strerror, str(output)) from None  # the path given
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
+    partial.replace(output)  # whole or not at all
+    return report
+
+
+def _copy_readable(source: Path, path: Path, output: Path) -> RecoveryReport:
+    """Write every readable record of ``source`` to ``path``; the report names ``output``."""
     scan = McapScan(source)
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
     count = 0
-    with open(output, "wb") as stream:
+    with open(path, "wb") as stream:
         writer = Writer(stream, compression=CompressionType.ZSTD)
         started = False
         for message in scan:
@@ -295,7 +345,8 @@ def recover(source: str | Path, output: str | Path | None = None) -> RecoveryRep
         writer.finish()
     size = source.stat().st_size
     return RecoveryReport(source, output, count, scan.chunks, scan.complete,
-                          0 if scan.complete else size - scan.end_offset, scan.problem)
+                          0 if scan.complete else size - scan.end_offset, scan.problem,
+                          scan.corrupt_chunks)
 
 
 def _copy_channel(writer: Writer, scan: McapScan, channel_id: int,

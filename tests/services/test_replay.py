@@ -141,6 +141,25 @@ def test_an_edited_reply_fails_replay_and_is_named(fresh, tmp_path):
     assert loose.exit_code() == 0
 
 
+def test_a_damaged_recording_fails_replay_even_where_the_rest_matches(fresh, tmp_path):
+    """A chunk that does not decompress is skipped; the exchanges left all match, but the
+    replay cannot vouch for the lost ones: exit 1, saying why."""
+    source = ROOT / "recordings" / "psom-http.mcap"
+    with open(source, "rb") as stream:
+        chunk = make_reader(stream).get_summary().chunk_indexes[0]
+    data = bytearray(source.read_bytes())
+    data[chunk.chunk_start_offset + 9 + 24 + 4 + 8 + 8 + 20] ^= 0xFF  # inside its zstd data
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    report_path = tmp_path / "report.json"
+    run = cli("replay", str(damaged), "--gateway", fresh.url, "--connect", fresh.endpoint,
+              "--namespace", fresh.namespace, "--json", str(report_path))
+    assert run.returncode == 1, run.stdout + run.stderr
+    assert "is damaged: 1 corrupt chunk(s) skipped" in run.stdout
+    report = json.loads(report_path.read_text())
+    assert report["matched"] == report["replayed"]  # what is left matches; the file does not
+
+
 def test_replay_start_runs_its_own_system():
     run = cli("replay", str(ROOT / "recordings" / "psom-zenoh.mcap"), "--start")
     assert run.returncode == 0, run.stdout + run.stderr

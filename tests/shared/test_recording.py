@@ -145,6 +145,58 @@ def test_any_truncation_recovers_every_complete_chunk(tmp_path_factory, cut) -> 
     assert len(xs) == expected
 
 
+def chunked_points(path: Path, n: int = 200) -> list:
+    """Write ``n`` points in chunks of ~2 KB; the file's chunk indexes."""
+    with RecordingWriter(path, schemas=SCHEMAS,
+                         options=WriterOptions(chunk_size=2048)) as writer:
+        write_points(writer, n)
+    with open(path, "rb") as stream:
+        return list(make_reader(stream).get_summary().chunk_indexes)
+
+
+@pytest.mark.parametrize("where", ["crc", "compressed"])
+def test_a_corrupt_chunk_is_skipped_and_reported_and_the_rest_kept(tmp_path, where) -> None:
+    """A flipped byte in one chunk (its CRC field, or its zstd data) loses that chunk only."""
+    path = tmp_path / "full.mcap"
+    chunks = chunked_points(path)
+    bad = chunks[2]
+    data = bytearray(path.read_bytes())
+    # a chunk record: opcode, length, start, end, uncompressed size, CRC, compression...
+    offset = bad.chunk_start_offset + 9 + 8 + 8 + 8 + (0 if where == "crc" else 4 + 4 + 4 + 40)
+    data[offset] ^= 0xFF
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    scan = McapScan(damaged)
+    xs = [m.decoded()["x"] for m in scan]
+    assert scan.complete and scan.corrupt_chunks == 1 and scan.chunks == len(chunks) - 1
+    lost = sum(1 for _, _, m in mcap_messages(path)
+               if bad.message_start_time <= m.log_time <= bad.message_end_time)
+    assert len(xs) == 200 - lost and xs[-1] == 199 * 0.5  # the chunks after it are read
+    recording = open_recording(damaged)
+    assert recording.damaged and "1 corrupt chunk" in recording.damaged[damaged]
+    info = summarize(damaged)
+    assert info.complete and "damaged:   YES" in format_info(info)
+    report = recover(damaged, tmp_path / "saved.mcap")
+    assert report.corrupt_chunks == 1 and report.messages == len(xs)
+    assert len(mcap_messages(tmp_path / "saved.mcap")) == len(xs)
+
+
+def test_recover_never_writes_over_its_source_nor_leaves_a_part_behind(tmp_path) -> None:
+    path = tmp_path / "cut.mcap"
+    chunked_points(path)
+    path.write_bytes(path.read_bytes()[:-300])  # no footer
+    before = path.read_bytes()
+    for output in (path, tmp_path / "." / "cut.mcap"):
+        with pytest.raises(InvalidRecordingOptionError, match="the recording itself"):
+            recover(path, output)
+        assert path.read_bytes() == before
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    with pytest.raises(NotARecordingError):
+        recover(junk)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap", "junk.mcap"]
+
+
 def test_rotation_by_size_leaves_no_gap(tmp_path: Path) -> None:
     path = tmp_path / "rot.mcap"
     options = WriterOptions(rotation=Rotation(max_bytes=4096), chunk_size=1024)
