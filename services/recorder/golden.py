@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -138,12 +139,16 @@ def make_golden(name: str, out_dir: str | Path) -> Path:
     steps = SETS[name]
     path = Path(out_dir) / f"{name}.mcap"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.unlink(missing_ok=True)
     services, env = SYSTEMS.get(name, (None, {}))
-    with LocalSystem(NAMESPACE, services=services, record=path, extra_env=env) as system:
-        _send(steps, system)
-    _check_complete(path, steps)
-    write_expected(path)
+    # made beside the old pair and swapped in only when whole: a failed run leaves it as it was
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=f".{name}-") as scratch:
+        new = Path(scratch) / path.name
+        with LocalSystem(NAMESPACE, services=services, record=new, extra_env=env) as system:
+            _send(steps, system)
+        _check_complete(new, steps)
+        write_expected(new)
+        new.replace(path)
+        new.with_suffix(".json").replace(path.with_suffix(".json"))
     return path
 
 

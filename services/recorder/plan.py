@@ -12,7 +12,8 @@ A recording holds three kinds of things a replay can act on:
 
 Rules for what is left out, each reported:
 
-1. The recorder's own queries (selector parameter ``origin=recorder``).
+1. The recorder's own queries and replay's (selector parameter ``origin=recorder`` or
+   ``origin=replay``: what a tool asked about the system, not what its users did).
 2. A Zenoh exchange the gateway made while serving a recorded HTTP exchange:
    replaying the HTTP exchange sends it again. The gateway's queries carry
    ``origin=gateway;request=<id>`` and its HTTP exchanges their ``request_id``, which
@@ -43,7 +44,9 @@ Kind = Literal["zenoh", "http", "input"]
 Via = Literal["auto", "zenoh", "http"]
 
 DEFAULT_SKIPPED_PATHS: tuple[str, ...] = ("/healthz", "/docs*", "/redoc*", "/openapi.json")
-RECORDER_PARAMETER = "origin=recorder"
+TOOL_PARAMETERS = {"origin=recorder": "the recorder's own query",
+                   "origin=replay": "a query of an earlier replay"}
+"""Selector parameters that mark the tools' own queries (never replayed)."""
 
 
 @dataclass
@@ -136,8 +139,9 @@ def make_plan(recording: Recording, *, via: Via = "auto", inputs: tuple[str, ...
 def _skip_reason(step: Step, via: Via, inner: dict[int, Step],
                  skip_paths: tuple[str, ...]) -> str:
     if step.kind == "zenoh":
-        if RECORDER_PARAMETER in (step.document.get("parameters") or "").split(";"):
-            return "the recorder's own query"
+        for parameter in (step.document.get("parameters") or "").split(";"):
+            if parameter in TOOL_PARAMETERS:
+                return TOOL_PARAMETERS[parameter]
         if via == "http":
             return "Zenoh exchange (replaying HTTP only)"
         if step.number in inner:

@@ -239,7 +239,7 @@ class _Runner:
         if not recorded:
             return []
         key = f"{Keys(self.namespace).psom_models()}?{REPLAY_PARAMETER}"
-        served: dict[str, str] = {}
+        served: dict[str, str] | None = None
         try:
             for reply in self.session.get(key, timeout=min(self.options.timeout, 5.0)):
                 if reply.ok is not None:
@@ -247,6 +247,10 @@ class _Runner:
                     served = {m["name"]: m["content_hash"] for m in doc.get("models", [])}
         except (zenoh.ZError, KeyError, TypeError, AttributeError) as exc:
             return [f"could not list the served models to check their hashes: {exc}"]
+        if served is None:  # no PSOM server answered: say so, not "every model is gone"
+            return [f"could not list the served models to check their hashes: nobody "
+                    f"answered {key.split('?')[0]} (is the psom service running in "
+                    f"namespace {self.namespace}?)"]
         warnings = []
         for name, digest in sorted(recorded.items()):
             if name not in served:

@@ -2,9 +2,10 @@
 
 The rules, applied recursively to JSON values:
 
-1. Numbers (JSON integers and floats alike, never booleans) match when
-   ``|actual - expected| <= atol + rtol * |expected|`` (numpy's ``isclose``
-   rule); NaN matches NaN and an infinity matches the same infinity.
+1. Numbers (never booleans) match when ``|actual - expected| <= atol + rtol *
+   |expected|`` (numpy's ``isclose`` rule); NaN matches NaN and an infinity matches the
+   same infinity. Two integers (counts, HTTP statuses, iterations) must be equal: no
+   tolerance makes a 201 match a 200 (``ignore`` a field that may vary).
 2. Everything else must be equal exactly: strings, booleans, ``null``, the type of
    each value (a boolean never matches a number, ``null`` never matches ``0``).
 3. Objects must have the same keys; arrays the same length, compared in order.
@@ -46,8 +47,11 @@ class Difference:
     reason: str
 
     def __str__(self) -> str:
-        return (f"{self.path}: {self.reason} (recorded {_short(self.expected)}, "
-                f"replayed {_short(self.actual)})")
+        if isinstance(self.expected, str) and isinstance(self.actual, str):
+            expected, actual = _around_first_difference(self.expected, self.actual)
+        else:
+            expected, actual = _short(self.expected), _short(self.actual)
+        return f"{self.path}: {self.reason} (recorded {expected}, replayed {actual})"
 
     def as_dict(self) -> dict[str, Any]:
         return {"path": self.path, "reason": self.reason,
@@ -80,7 +84,10 @@ def compare(expected: Any, actual: Any, tolerance: Tolerance | None = None,
 
 
 def _diff(expected: Any, actual: Any, tol: Tolerance, path: str) -> Iterator[Difference]:
-    if _is_number(expected) and _is_number(actual):
+    if type(expected) is int and type(actual) is int:
+        if expected != actual:
+            yield Difference(path, expected, actual, "integers differ")
+    elif _is_number(expected) and _is_number(actual):
         if not tol.close(float(expected), float(actual)):
             yield Difference(path, expected, actual, _number_reason(expected, actual, tol))
     elif type(expected) is not type(actual) and not (_is_number(expected)
@@ -141,3 +148,18 @@ def _kind(value: Any) -> str:
 def _short(value: Any, limit: int = 60) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _around_first_difference(expected: str, actual: str, width: int = 50) -> tuple[str, str]:
+    """Both strings cut to a window around their first difference (a long message that
+    differs near its end would otherwise show the same prefix twice)."""
+    first = next((i for i, (a, b) in enumerate(zip(expected, actual, strict=False)) if a != b),
+                 min(len(expected), len(actual)))
+    start = max(0, first - width // 2)
+
+    def cut(text: str) -> str:
+        window = text[start:start + width]
+        return ("..." if start else "") + repr(window)[1:-1] + (
+            "..." if start + width < len(text) else "")
+
+    return f'"{cut(expected)}"', f'"{cut(actual)}"'

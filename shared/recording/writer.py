@@ -109,6 +109,18 @@ def rotated_path(path: Path, index: int) -> Path:
     return path.with_name(f"{path.stem}_{index:04d}{path.suffix or '.mcap'}")
 
 
+def _refuse_earlier_parts(path: Path) -> None:
+    """Parts of an earlier rotated recording under the same name would be read as one
+    recording with the new one (its parts are found by name): refuse to start beside them."""
+    earlier = sorted(path.parent.glob(f"{path.stem}_[0-9][0-9][0-9][0-9]{path.suffix or '.mcap'}"))
+    if earlier:
+        names = ", ".join(p.name for p in earlier[:3]) + (" ..." if len(earlier) > 3 else "")
+        raise InvalidRecordingOptionError(
+            f"{path.parent} already holds parts of a recording named {path.name} ({names}); "
+            "they would be read as one recording with this one: move them or choose another "
+            "name")
+
+
 class _File:
     """One open MCAP file: its stream, writer and channel/schema ids."""
 
@@ -175,6 +187,8 @@ class RecordingWriter:
         self.message_count = 0
         self._file: _File | None = None
         self._closed = False
+        if self.options.rotation is not None:
+            _refuse_earlier_parts(self.path)
         self._open_next()
         for name, data in (metadata or {}).items():
             self.add_metadata(name, data)

@@ -254,6 +254,8 @@ def test_plan_leaves_out_the_recorders_gateways_and_health_exchanges(tmp_path):
                      exchange("ns/psom/m/complete", 21, 31, {"x": [2, None]}, model="m"),
                      log_time=31)
         w.write_json("ns/gateway/http", http("GET", "/healthz", 50, 60), log_time=60)
+        w.write_json("ns/exchange/psom/models", exchange("ns/psom/models", 70, 71, None,
+                                                         "origin=replay"), log_time=71)
     recording = open_recording(path)
     auto = make_plan(recording)
     assert [s.label for s in auto.steps] == [
@@ -263,6 +265,8 @@ def test_plan_leaves_out_the_recorders_gateways_and_health_exchanges(tmp_path):
         "the recorder's own query"
     assert "made by the gateway for exchange #2" in reasons["exchange #3 Zenoh ns/psom/m/complete"]
     assert "not a computation" in reasons["exchange #5 HTTP GET /healthz"]
+    assert reasons["exchange #6 Zenoh ns/psom/models?origin=replay"] == \
+        "a query of an earlier replay"
     assert [s.number for s in make_plan(recording, via="zenoh").steps] == [3, 4]
     assert [s.number for s in make_plan(recording, via="http").steps] == [2]
 
@@ -346,3 +350,18 @@ def test_a_query_left_unanswered_is_said_to_have_timed_out(tmp_path):
     assert held == [] and outcome.status == "error"
     assert "no reply to holder/psom/m/complete within the 1 s timeout" in outcome.detail
     assert "ended" not in outcome.detail
+
+
+def test_without_a_psom_server_the_model_check_says_so_not_that_every_model_is_gone(fresh):
+    from sensorimotor_services.recorder.plan import make_plan as plan_of
+    from sensorimotor_services.recorder.replay import _Runner
+
+    recording = open_recording(ROOT / "recordings" / "psom-http.mcap")
+    assert recording.metadata.get("models")  # the golden lists its models' hashes
+    runner = _Runner(fresh.session, plan_of(recording), "nobody-here",
+                     ReplayOptions(timeout=1.0))
+    try:
+        [warning] = runner.check_models(recording)
+    finally:
+        runner.close()
+    assert "could not list the served models" in warning and "nobody-here" in warning

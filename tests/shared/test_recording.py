@@ -310,3 +310,26 @@ def test_compare_rules() -> None:
     assert compare({"a": 1.0}, {"a": 1.5}, Tolerance(atol=1.0)) == []
     assert "$.a" in str(compare({"a": "x"}, {"a": "y"})[0])
     assert compare({"t_ms": 1}, {"t_ms": 2}, Tolerance(ignore=("*_ms",))) == []
+    # integers are counts and statuses: equal or not, whatever the tolerance
+    assert [d.reason for d in compare({"status": 200}, {"status": 201},
+                                      Tolerance(atol=5, rtol=0.1))] == ["integers differ"]
+    assert compare({"n": 2}, {"n": 2.0}) == []  # a number that is whole either way
+
+
+def test_a_long_string_difference_shows_where_the_strings_differ() -> None:
+    served = "no model named 'nope'; served models: " + ", ".join(f"model-{i}" for i in range(9))
+    more = served.replace("model-7,", "model-7, extra,")
+    text = str(compare({"message": served}, {"message": more})[0])
+    assert "extra" in text and text.count("model-7") == 2
+
+
+def test_a_rotated_recording_does_not_start_beside_an_earlier_ones_parts(tmp_path) -> None:
+    """Its parts are found by name, so old ones would be read as part of the new one."""
+    options = WriterOptions(rotation=Rotation(max_bytes=4096), chunk_size=1024)
+    with RecordingWriter(tmp_path / "rot.mcap", schemas=SCHEMAS, options=options) as writer:
+        write_points(writer, 200)
+    parts = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(InvalidRecordingOptionError, match="already holds parts"):
+        RecordingWriter(tmp_path / "rot.mcap", schemas=SCHEMAS, options=options)
+    assert sorted(p.name for p in tmp_path.iterdir()) == parts  # nothing touched
+    RecordingWriter(tmp_path / "other.mcap", schemas=SCHEMAS, options=options).close()
