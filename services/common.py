@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Callable
 
+import zenoh
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -76,6 +77,21 @@ non_negative_int = _number_type(int, "an integer of 0 or more", lambda v: v >= 0
 positive_float = _number_type(float, "a number above 0", lambda v: v > 0)
 non_negative_float = _number_type(float, "a number of 0 or more", lambda v: v >= 0)
 tcp_port = _number_type(int, "a port number (1-65535)", lambda v: 1 <= v <= 65535)
+megabytes = _number_type(float, "a size in MB of at least 0.01 (10 kB)", lambda v: v >= 0.01)
+
+
+def key_expression(text: str) -> str:
+    """An argparse ``type``: a Zenoh key expression (under the namespace), checked here so
+    that a typo like ``camera//image`` is an option error, not a traceback later."""
+    try:
+        zenoh.KeyExpr(f"ns/{text}")
+    except zenoh.ZError as exc:
+        reason = str(exc).split(": ", 1)[-1].split(" at /", 1)[0]  # no Rust source path
+        raise argparse.ArgumentTypeError(f"not a key expression: {text!r} ({reason})") from None
+    return text
+
+
+key_expression.__name__ = "a key expression"
 
 
 def is_loopback_endpoint(endpoint: str) -> bool:

@@ -23,6 +23,7 @@ from sensorimotor.service.config import open_session
 from sensorimotor_services.cli.recordings import refuse_empty
 from sensorimotor_services.common import (
     add_zenoh_arguments,
+    key_expression,
     non_negative_float,
     positive_float,
     setup_logging,
@@ -65,6 +66,7 @@ def register(subparsers) -> None:
                         help="which exchanges to re-send (default auto: HTTP ones, and Zenoh "
                         "ones the gateway did not make)")
     parser.add_argument("--input", action="append", default=[], metavar="KEYEXPR",
+                        type=key_expression,
                         help="a stream (key expression under the namespace) to publish again "
                         "and compare the services' answers to (repeatable)")
     parser.add_argument("--speed", type=non_negative_float, default=1.0,

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from sensorimotor.service.config import ZenohSettings
 from sensorimotor.service.errors import ConfigError
-from sensorimotor_services.common import non_negative_int, positive_float
+from sensorimotor_services.common import megabytes, non_negative_int, positive_float
 from sensorimotor_services.recorder.service import Recorder, RecorderSettings
 
 DESCRIPTION = "the recorder: every message and exchange of the namespace into an MCAP file"
@@ -23,7 +23,7 @@ def add_recorder_options(parser) -> None:
                         help="longest time a message stays in memory (default 0.5 s: with the "
                         "queue and scheduling delays of a busy machine a kill then loses at "
                         "most the last second)")
-    parser.add_argument("--rotate-size", type=positive_float, metavar="MB",
+    parser.add_argument("--rotate-size", type=megabytes, metavar="MB",
                         help="start a new part FILE_NNNN.mcap at this size")
     parser.add_argument("--rotate-duration", type=positive_float, metavar="S",
                         help="start a new part after this many seconds")
@@ -60,7 +60,7 @@ def add_up_arguments(parser) -> None:
     parser.add_argument("--record", metavar="FILE", type=Path,
                         help="also start the recorder (added to --services too), writing "
                         "everything to FILE (MCAP)")
-    parser.add_argument("--record-rotate-size", type=positive_float, metavar="MB",
+    parser.add_argument("--record-rotate-size", type=megabytes, metavar="MB",
                         dest="rotate_size",
                         help="with --record: start a new part FILE_NNNN.mcap at this size")
     parser.add_argument("--record-rotate-duration", type=positive_float, metavar="S",

@@ -61,6 +61,7 @@ def test_no_command_prints_the_help(capsys):
     (["replay", "F", "--timeout", "0"], "--timeout"),
     (["up", "--port", "99999"], "--port"),
     (["serve", "gateway", "--port", "0"], "--port"),
+    (["record", "F", "--rotate-size", "0.0005"], "--rotate-size"),
 ])
 def test_a_wrong_number_is_refused_naming_the_option(argv, option, capsys):
     with pytest.raises(SystemExit) as exit_:
@@ -69,6 +70,15 @@ def test_a_wrong_number_is_refused_naming_the_option(argv, option, capsys):
     err = capsys.readouterr().err
     assert f"error: argument {option}: expected " in err or f"argument {option}: not valid" in err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("bad", ["camera//image", "/camera/*/image", "camera/*/image/"])
+def test_a_bad_input_key_is_an_option_error_not_a_traceback(bad, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["replay", "F", "--input", bad])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument --input: not a key expression: {bad!r}" in err and "rs:" not in err
 
 
 def test_a_wrong_constraint_is_refused_with_its_format(capsys):
