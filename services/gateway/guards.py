@@ -37,6 +37,13 @@ class UnsupportedMediaTypeError(ServiceError):
     status = 415
 
 
+class BodyTimeoutError(ServiceError):
+    """The request's body did not arrive in time (a stalled or very slow client)."""
+
+    code = "request_timeout"
+    status = 408
+
+
 def unauthorized() -> UnauthorizedError:
     return UnauthorizedError("send the API token as 'Authorization: Bearer <token>'",
                              where="Authorization")

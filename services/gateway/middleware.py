@@ -4,7 +4,9 @@ A request without the right token (when the gateway has one) gets 401 before its
 is read (:class:`~.guards.TokenGuard`). uvicorn has no body-size limit of its own, so
 the body is read here, up to the limit of its route (model uploads and batches may be
 larger than the rest), and handed to the application; a larger one gets 413 without
-being read to the end.
+being read to the end, and one that has not arrived within ``body_timeout_s`` 408 (nor
+does uvicorn time out a stalled body: 150 clients stopping mid-body held their
+connections for good).
 When someone subscribes to the gateway's exchange key, each request and response
 (method, path, status, bodies, latency, request id) is published once the response is
 sent. Each request gets an id that its Zenoh queries carry (see :mod:`.link`).
@@ -12,6 +14,7 @@ sent. Each request gets an id that its Zenoh queries carry (see :mod:`.link`).
 
 from __future__ import annotations
 
+import asyncio
 import re
 import time
 from collections.abc import Awaitable, Callable
@@ -20,7 +23,7 @@ from typing import Any
 from sensorimotor.service import messages
 from sensorimotor.service.errors import PayloadTooLargeError, ServiceError
 from sensorimotor_services.gateway.fast import CompletionFastPath
-from sensorimotor_services.gateway.guards import TokenGuard
+from sensorimotor_services.gateway.guards import BodyTimeoutError, TokenGuard
 from sensorimotor_services.gateway.link import current_request, new_request_id
 from sensorimotor_services.gateway.settings import GatewaySettings
 
@@ -90,7 +93,14 @@ class GatewayMiddleware:
             return b""
         limit = body_limit(self.settings, scope["method"], scope["path"])
         fast_model = self.fast.model_of(scope) if link is not None else None
-        body = await _read_body(scope, receive, limit)
+        try:
+            async with asyncio.timeout(self.settings.body_timeout_s):
+                body = await _read_body(scope, receive, limit)
+        except TimeoutError:
+            await _send_error(send, BodyTimeoutError(
+                f"the body did not arrive within {self.settings.body_timeout_s:g} s; send it "
+                "whole"), [(b"connection", b"close")])
+            return b""
         if body is None:
             await _too_large(send, limit)
             return b""

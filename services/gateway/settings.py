@@ -49,6 +49,8 @@ class GatewaySettings(BaseSettings):
     batch_timeout_s: float = Field(300.0, gt=0, description="wait this long for a batch (504)")
     admin_timeout_s: float = Field(60.0, gt=0, description="wait this long for a model change")
     max_body_bytes: int = Field(1 * MIB, ge=1024, description="largest body (413)")
+    body_timeout_s: float = Field(30.0, gt=0, description="longest time a request's body may "
+                                  "take to arrive (408): a client that stops mid-body is cut")
     max_batch_body_bytes: int = Field(16 * MIB, ge=1024, description="largest batch body")
     max_model_body_bytes: int = Field(64 * MIB, ge=1024, description="largest model upload")
     record_http: bool = Field(True, description="publish each HTTP exchange for the recorder")

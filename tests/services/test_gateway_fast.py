@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import time
 from unittest import mock
 
 import pytest
@@ -245,3 +246,35 @@ def test_health_and_docs_stay_open_with_a_token(path):
     assert _call(app, path, b"", {}, "GET")[0] == 200
     assert _call(app, "/v1/models", b"", {}, "GET")[0] == 401
     assert _call(app, "/v1/nothing", b"", {}, "GET")[0] == 401  # no route list for strangers
+
+
+def test_a_body_that_stops_arriving_gets_408_and_the_connection_closed():
+    """uvicorn does not time out a stalled body; the gateway does (body_timeout_s)."""
+    app = create_app(load_settings(body_timeout_s=0.2), ZenohSettings(namespace="slow"))
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
+             "method": "POST", "scheme": "http", "path": "/v1/arms/puma/fk",
+             "raw_path": b"/v1/arms/puma/fk", "query_string": b"", "root_path": "",
+             "client": ("127.0.0.1", 1), "server": ("127.0.0.1", 8000),
+             "headers": [(b"content-type", b"application/json"), (b"content-length", b"100")]}
+    sent: list[dict] = []
+    parts = [{"type": "http.request", "body": b'{"joints": [0,', "more_body": True}]
+
+    async def receive():
+        if parts:
+            return parts.pop()
+        await asyncio.sleep(3600)  # the client stalls mid-body
+
+    async def send(message):
+        sent.append(message)
+
+    async def run():
+        await asyncio.wait_for(app(scope, receive, send), timeout=10)
+
+    started = time.monotonic()
+    asyncio.run(run())
+    assert time.monotonic() - started < 5
+    start = next(m for m in sent if m["type"] == "http.response.start")
+    body = json.loads(b"".join(m.get("body", b"") for m in sent
+                               if m["type"] == "http.response.body"))
+    assert start["status"] == 408 and (b"connection", b"close") in start["headers"]
+    assert body["error"]["code"] == "request_timeout" and "0.2 s" in body["error"]["message"]
