@@ -120,7 +120,8 @@ def build_model(document: Any, limits: ModelLimits) -> PSOM:
         messages.validate("model-upload", document)
     except InvalidMessageError as exc:
         raise ModelRejectedError(exc.message, where=exc.where, details=exc.details) from None
-    options = document.get("options") or {}
+    options = _whole_counts(document.get("options") or {})
+    document = {**document, "options": options}
     _check_limits(document["nodes"], document["prototypes"], options, limits)
     _check_values(np.asarray(document["prototypes"], dtype=float))
     dims = _dims(document.get("dims"), len(document["prototypes"][0]))
@@ -138,6 +139,13 @@ def build_model(document: Any, limits: ModelLimits) -> PSOM:
             "use a smaller grid, fewer dimensions, a lower max_iter or fewer n_starts",
             where="options" if options else "nodes")
     return psom
+
+
+def _whole_counts(options: dict) -> dict:
+    """``options`` with a count written 2.0 taken as 2, as JSON (and its Schema) mean it; a
+    completion query's ``n_starts`` is read the same way."""
+    return {k: int(v) if k in ("n_starts", "max_iter") and isinstance(v, float)
+            and v.is_integer() else v for k, v in options.items()}
 
 
 def _dims(dims: list[str] | None, D: int) -> list[str]:

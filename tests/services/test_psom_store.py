@@ -145,3 +145,12 @@ def test_readers_never_see_a_half_replaced_model(tmp_path):
         stop.set()
         thread.join()
     assert all(abs(v - 1.0) < 1e-9 or abs(v - 2.0) < 1e-9 for v in seen), seen
+
+
+def test_whole_number_counts_in_options_are_counts(tmp_path):
+    """JSON does not tell 2 from 2.0 (a completion query's n_starts took 2.0 already)."""
+    store = ModelStore(tmp_path, {})
+    model, _ = store.put("m", {**line(), "options": {"n_starts": 2.0, "max_iter": 10.0}})
+    assert (model.psom.n_starts, model.psom.max_iter) == (2, 10)
+    with pytest.raises(ModelRejectedError, match="n_starts must be an integer"):
+        store.put("m", {**line(), "options": {"n_starts": 2.5}})
