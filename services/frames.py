@@ -25,7 +25,7 @@ import zenoh
 
 from sensorimotor.service import messages
 from sensorimotor.service.base import Service
-from sensorimotor.service.errors import InvalidMessageError
+from sensorimotor.service.errors import InvalidMessageError, NotFoundError
 from sensorimotor.service.keys import Keys
 from sensorimotor_services.sensor_messages import loads_frame
 
@@ -237,3 +237,13 @@ class FrameStreamService(Service):
 
     def teardown(self) -> None:
         self.stream.close()
+
+    def no_result(self, camera: str, what: str) -> NotFoundError:
+        """The 404 of ``latest`` for a camera with no result: one it does not watch is named
+        as such, with the ones it does (not "not processed yet", which never ends)."""
+        watched = camera_list(self.settings.cameras)
+        if "*" in watched or camera in watched:
+            return NotFoundError(f"no {what} of camera {camera!r} processed yet (frames: "
+                                 f"{self.stream.counters()})", where="camera")
+        return NotFoundError(f"{self.name} watches no camera named {camera!r}; it watches: "
+                             f"{', '.join(watched)}", where="camera")

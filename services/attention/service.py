@@ -198,6 +198,5 @@ class AttentionService(FrameStreamService):
         if reply is None:
             if self.model.ready.is_set():
                 self.model.get()  # 503 if it could not be made
-            raise NotFoundError(f"no hand image of camera {camera!r} processed yet (frames: "
-                                f"{self.stream.counters()})", where="camera")
+            raise self.no_result(camera, "hand image")
         return reply

@@ -29,7 +29,7 @@ from sensorimotor.service import keys as K
 from sensorimotor.service import messages
 from sensorimotor.service.base import Request
 from sensorimotor.service.config import ZenohSettings
-from sensorimotor.service.errors import InvalidMessageError, NotFoundError, ServiceError
+from sensorimotor.service.errors import InvalidMessageError, ServiceError
 from sensorimotor.vision.tabletop import TabletopDetection, TabletopVision
 from sensorimotor_services.frames import (
     Frame,
@@ -120,6 +120,5 @@ class VisionService(FrameStreamService):
         reply = self.stream.latest(camera)
         if reply is None:
             self.model.get()  # 503 while training
-            raise NotFoundError(f"no frame of camera {camera!r} processed yet (frames: "
-                                f"{self.stream.counters()})", where="camera")
+            raise self.no_result(camera, "frame")
         return reply

@@ -207,3 +207,11 @@ def test_latest_ignores_any_payload(inputs, service):
             query(inputs.session, missing, payload=payload, timeout=30)
         assert info.value.status == 404, (payload, json.dumps(info.value.to_body()))
 
+
+
+def test_latest_of_a_camera_not_watched_says_which_are(inputs):
+    for key, service in ((inputs.keys.vision_latest("nope"), "vision"),
+                         (inputs.keys.attention_latest("table"), "attention")):
+        with pytest.raises(NotFoundError, match=f"{service} watches no camera named") as info:
+            query(inputs.session, key, timeout=30)
+        assert "it watches: " in str(info.value)
