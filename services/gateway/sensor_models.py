@@ -177,7 +177,8 @@ class MoveReply(_Message):
     command: AtLeastOne = Field(description="the number of this move's command (the arm "
                                 "state counts them)")
     joints: JointList = Field(description="joint angles reached (rad)")
-    target: JointList = Field(description="the target (rad)")
+    target: JointList = Field(description="this move's target (rad); when it was preempted "
+                              "the arm heads for the newer command's (see the arm state)")
     tool: Pose
     duration_ms: NonNegative = Field(  # type: ignore[assignment]
         None, description="wall time from the command to the reply")

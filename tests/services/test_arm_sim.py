@@ -180,7 +180,8 @@ def test_move_errors_are_typed_and_a_newer_command_preempts(sim):
     sim.session.put(sim.keys.arm_joint_command("puma"), json.dumps({"joints": HOME}))
     thread.join(30)
     assert outcome["reply"]["outcome"] == "preempted"
-    assert np.allclose(outcome["reply"]["target"], HOME)
+    assert np.allclose(outcome["reply"]["target"], [0.5, *HOME[1:]])  # its own target
+    assert np.allclose(ask(sim, sim.keys.arm_op("puma", "current"))["target"], HOME)
 
 
 def test_camera_images_carry_intrinsics_and_pose_that_locate_the_toys(sim):
