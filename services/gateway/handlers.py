@@ -65,11 +65,21 @@ async def on_http_error(request: Request, exc: HTTPException) -> Response:
         error: ServiceError = NotFoundError(f"no route {request.method} {request.url.path}; "
                                             "see /docs", where="path")
     elif exc.status_code == 400:  # FastAPI could not parse the body (e.g. nested too deeply)
-        error = InvalidMessageError(f"malformed body: {exc.detail}")
+        error = await _why_unparsable(request, str(exc.detail))
     else:
         code = "method_not_allowed" if exc.status_code == 405 else "http_error"
         error = RemoteError(code, exc.status_code, str(exc.detail), where="path")
     return error_response(error, dict(exc.headers) if exc.headers else None)
+
+
+async def _why_unparsable(request: Request, detail: str) -> InvalidMessageError:
+    """The strict parser's reason (nested too deeply, a number beyond float range, ...):
+    FastAPI's own is only 'There was an error parsing the body'."""
+    try:
+        messages.loads(await request.body())
+    except InvalidMessageError as exc:
+        return InvalidMessageError(f"malformed body: {exc.message}")
+    return InvalidMessageError(f"malformed body: {detail}")
 
 
 async def on_recursion(request: Request, exc: RecursionError) -> Response:

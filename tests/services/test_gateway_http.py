@@ -371,3 +371,14 @@ def test_http_exchanges_are_published(system, http):
     assert ok["latency_ms"] > 0
     bad = next(d for d in seen if d["status"] == 422)
     assert bad["reply_body"]["error"]["where"] == "x[0]"
+
+
+@pytest.mark.parametrize("body, reason", [
+    (b"[" * 20_000, "nested too deeply"),
+    (b'{"given": {"x": ' + b"9" * 5000 + b"}}", "too large for a 64-bit float"),
+])
+def test_a_body_fastapi_cannot_parse_gets_the_strict_parsers_reason(http, body, reason):
+    response = http.post("/v1/models/puma-ik/complete", content=body,
+                         headers={"content-type": "application/json"})
+    error = assert_error(response, 422)
+    assert reason in error["message"], error
