@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from sensorimotor.recording import NotARecordingError, recover, resolve_parts
+from sensorimotor.recording import McapScan, NotARecordingError, recover, resolve_parts
+from sensorimotor.recording.errors import InvalidRecordingOptionError
 from sensorimotor.recording.info import format_info, summarize
 from sensorimotor_services.recorder.golden import SETS, make_golden
 
@@ -25,7 +26,10 @@ def register(subparsers) -> None:
 
     rec = sub.add_parser("recover", help="copy every complete chunk into a finished file",
                          description="Read FILE front to back (it may have no footer, e.g. "
-                                     "after SIGKILL) and write every complete chunk to OUTPUT.")
+                                     "after SIGKILL) and write every readable chunk to OUTPUT, "
+                                     "never over FILE. For a rotated recording give its base "
+                                     "name: each part without a footer, or with corrupt "
+                                     "chunks, is recovered beside itself.")
     rec.add_argument("file", metavar="FILE")
     rec.add_argument("-o", "--output", metavar="OUTPUT",
                      help="where to write (default: FILE's name with .recovered)")
@@ -62,7 +66,32 @@ def _info(args) -> int:
 
 def _recover(args) -> int:
     refuse_empty(args.file)
-    report = recover(args.file, args.output)
+    parts = resolve_parts(args.file)
+    if len(parts) == 1:
+        _recover_one(parts[0], args.output)
+        return 0
+    if args.output:
+        raise InvalidRecordingOptionError(
+            f"{args.file} is a rotated recording of {len(parts)} parts: drop -o, each part is "
+            "recovered beside itself")
+    damaged = [part for part in parts if _needs_recovery(part)]
+    for part in damaged:
+        _recover_one(part, None)
+    if not damaged:
+        print(f"every one of the {len(parts)} parts of {args.file} is complete: nothing to do")
+    return 0
+
+
+def _needs_recovery(part: Path) -> bool:
+    """Whether a part lacks its footer or holds corrupt chunks (read through to know)."""
+    scan = McapScan(part)
+    for _ in scan:
+        pass
+    return not scan.complete or scan.corrupt_chunks > 0
+
+
+def _recover_one(path: Path, output: str | None) -> None:
+    report = recover(path, output)
     state = "was complete" if report.was_complete else (
         f"had no footer ({report.problem}; {report.lost_bytes} bytes after the last "
         "complete record dropped)")
@@ -70,7 +99,6 @@ def _recover(args) -> int:
         state += f"; {report.corrupt_chunks} corrupt chunk(s) skipped, their messages lost"
     print(f"{report.source} {state}: wrote {report.messages} messages from "
           f"{report.chunks} chunks to {report.output}")
-    return 0
 
 
 def _golden(args) -> int:

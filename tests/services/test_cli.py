@@ -227,3 +227,23 @@ def test_up_help_says_what_starts(capsys):
         cli.main(["--help"])
     help_line = " ".join(capsys.readouterr().out.split())
     assert "up start the whole system here (a Zenoh router and every service" in help_line
+
+
+def test_recover_takes_a_rotated_recordings_base_name(tmp_path, capsys):
+    """Each part without a footer is recovered beside itself; -o cannot name several."""
+    from sensorimotor.recording import RecordingWriter, Rotation, WriterOptions
+
+    options = WriterOptions(rotation=Rotation(max_bytes=4096), chunk_size=1024)
+    with RecordingWriter(tmp_path / "rot.mcap", options=options) as writer:
+        for i in range(300):
+            writer.write_json("ns/topic", {"i": i, "pad": "x" * 40}, log_time=i + 1)
+    parts = sorted(tmp_path.glob("rot_*.mcap"))
+    assert len(parts) >= 3
+    parts[1].write_bytes(parts[1].read_bytes()[:-200])  # as if killed: no footer
+    assert cli.main(["recordings", "recover", str(tmp_path / "rot.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert parts[1].name in out and "had no footer" in out and out.count("wrote") == 1
+    assert (tmp_path / f"{parts[1].stem}.recovered.mcap").is_file()
+    assert cli.main(["recordings", "recover", str(tmp_path / "rot.mcap"), "-o",
+                     str(tmp_path / "x.mcap")]) == 2
+    assert "drop -o" in capsys.readouterr().err
