@@ -17,6 +17,7 @@ from tqdm import tqdm
 
 from sensorimotor.kinematics import puma
 from sensorimotor.psom import PSOM
+from sensorimotor_services.common import non_negative_int
 
 DESCRIPTION = ("PSOM completion latency and batched throughput beside "
                "scipy.optimize.least_squares(method='lm'), puma6 (729 nodes) and position3 (27)")
@@ -28,7 +29,8 @@ def add_arguments(parser) -> None:
                         help="random target poses per model (default 1000)")
     parser.add_argument("--scipy-queries", type=int, default=200,
                         help="queries solved by the scipy peer (default 200)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, metavar="N",
+                        help="random seed (default 0)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 

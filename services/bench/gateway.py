@@ -38,7 +38,7 @@ from sensorimotor.service.config import ZenohSettings, open_session
 from sensorimotor.service.keys import Keys
 from sensorimotor_services.bench.harness import LoopbackSystem, closed_loop, latency_ms, log
 from sensorimotor_services.bench.http_client import KeepAliveHttp
-from sensorimotor_services.common import is_loopback_endpoint
+from sensorimotor_services.common import is_loopback_endpoint, non_negative_int
 
 DESCRIPTION = ("HTTP, Zenoh and in-process completion latency and sustained rate (puma-ik), "
                "so that each layer's overhead shows")
@@ -54,8 +54,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=5.0,
                         help="seconds of sustained load per layer (5)")
     parser.add_argument("--concurrency", type=int, default=8, help="requests in flight (8)")
-    parser.add_argument("--kinds", default="ik,fk", help="query kinds: ik, fk (both)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--kinds", default="ik,fk", metavar="LIST",
+                        help="comma-separated query kinds: ik (the pose given), fk (the angles "
+                        "given); default ik,fk")
+    parser.add_argument("--seed", type=non_negative_int, default=0, metavar="N",
+                        help="random seed of the queries (default 0)")
     parser.add_argument("--url", help="a running gateway (else one is started)")
     parser.add_argument("--connect", metavar="ENDPOINT", help="its Zenoh router")
     parser.add_argument("--namespace", default="sensorimotor", help="with --url/--connect")

@@ -53,6 +53,7 @@ from sensorimotor.service.keys import Keys
 from sensorimotor_services import registry
 from sensorimotor_services.bench.harness import LoopbackSystem, latency_ms, log
 from sensorimotor_services.bench.http_client import KeepAliveHttp
+from sensorimotor_services.common import non_negative_int
 
 DESCRIPTION = ("a bounded mixed load (completions, batches, model reads, arm commands) at a "
                "fixed rate through the gateway and over Zenoh, recorded: errors, latency, "
@@ -77,7 +78,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-in-flight", type=int, default=256,
                         help="requests outstanding before new ones count as errors (256)")
     parser.add_argument("--no-arm", action="store_true", help="leave the arm simulator out")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=non_negative_int, default=0, metavar="N",
+                        help="random seed of the request mix (default 0)")
 
 
 # -- what is sent ------------------------------------------------------------------------------

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from sensorimotor import experiments
+from sensorimotor_services.common import non_negative_int
 
 
 def register(subparsers) -> None:
@@ -21,10 +22,13 @@ def register(subparsers) -> None:
         ),
     )
     parser.add_argument("experiment", choices=[*names, "all"], metavar="EXPERIMENT",
-                        help="one of: " + ", ".join([*names, "all"]))
+                        help="one of: " + ", ".join([*names, "all"]) + " (on 2 cores about: "
+                        "puma-position 10 s, puma-ik 25 s, redundant-arm and hand-posture 1 min, "
+                        "objects 2.5 min, zoom 8 min)")
     parser.add_argument("--json", metavar="FILE", help="write the result JSON here")
     parser.add_argument("--plot", metavar="FILE", help="write the picture (PNG) here")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, metavar="N",
+                        help="random seed (default 0)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.set_defaults(func=_run)
 
