@@ -105,6 +105,19 @@ def _weighted_sq(c, r):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
+def _evaluate(x, c, s, coef, dcoef, centre, half_span, shape, Wa, val, der, w, jt, r, A,
+              g):  # pragma: no cover
+    """At ``s``: the manifold point ``w``, its Jacobian ``jt``, the residual ``r``, the normal
+    equations ``A``, ``g``; returns the weighted cost."""
+    axis_factors(s, coef, dcoef, centre, half_span, shape, val, der)
+    manifold(Wa, shape, val, der, True, w, jt)
+    for m in range(x.size):
+        r[m] = x[m] - w[m]
+    _normal_equations(jt, c, r, A, g)
+    return _weighted_sq(c, r)
+
+
+@njit(cache=True, nogil=True)
 def _leave_flat_point(x, c, s, lower, upper, frozen, A, cost, coef, dcoef, centre, half_span,
                       shape, Wa, val, der, w_new, jt_new, s_new):  # pragma: no cover
     """At a point where the gradient vanishes but a residual is left, probe every free axis
@@ -163,12 +176,8 @@ def _search(x, c, s, lower, upper, opts, coef, dcoef, centre, half_span, shape,
                                                opts[4], opts[5])
     for i in range(d):
         s[i] = min(max(s[i], lower[i]), upper[i])
-    axis_factors(s, coef, dcoef, centre, half_span, shape, val, der)
-    manifold(Wa, shape, val, der, True, w, jt)
-    for m in range(Da):
-        r[m] = x[m] - w[m]
-    cost = _weighted_sq(c, r)
-    _normal_equations(jt, c, r, A, g)
+    cost = _evaluate(x, c, s, coef, dcoef, centre, half_span, shape, Wa, val, der, w, jt, r, A,
+                     g)
     floor = 1e-30 * (1.0 + _weighted_sq(c, x))
     scale = 1e-300
     for i in range(d):
@@ -187,12 +196,8 @@ def _search(x, c, s, lower, upper, opts, coef, dcoef, centre, half_span, shape,
                                                   val, der, w_new, jt_new, s_new):
                 iterations += 1
                 s[:] = s_new
-                axis_factors(s, coef, dcoef, centre, half_span, shape, val, der)
-                manifold(Wa, shape, val, der, True, w, jt)
-                for m in range(Da):
-                    r[m] = x[m] - w[m]
-                cost = _weighted_sq(c, r)
-                _normal_equations(jt, c, r, A, g)
+                cost = _evaluate(x, c, s, coef, dcoef, centre, half_span, shape, Wa, val, der,
+                                 w, jt, r, A, g)
                 for i in range(d):
                     scale = max(scale, A[i, i])
                 mu, nu = tau * scale, 2.0
