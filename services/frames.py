@@ -238,10 +238,14 @@ class FrameStreamService(Service):
     def teardown(self) -> None:
         self.stream.close()
 
+    def watched_cameras(self) -> list[str]:
+        """The cameras of the ``cameras`` setting; none named means every one (``*``)."""
+        return camera_list(self.settings.cameras) or ["*"]
+
     def no_result(self, camera: str, what: str) -> NotFoundError:
         """The 404 of ``latest`` for a camera with no result: one it does not watch is named
         as such, with the ones it does (not "not processed yet", which never ends)."""
-        watched = camera_list(self.settings.cameras)
+        watched = self.watched_cameras()
         if "*" in watched or camera in watched:
             return NotFoundError(f"no {what} of camera {camera!r} processed yet (frames: "
                                  f"{self.stream.counters()})", where="camera")

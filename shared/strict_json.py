@@ -69,8 +69,8 @@ def loads(raw: bytes | str) -> Any:
             pass  # the checked parser below gives the reason
     if document is _UNPARSED:
         document = _loads_checked(raw)
-    if _SURROGATE_ESCAPE.search(raw):  # rare: only then look for a lone one
-        _refuse_lone_surrogates(document, "")
+    if _SURROGATE_ESCAPE.search(raw) and _SURROGATE_ESCAPE.search(_SURROGATE_PAIR.sub(b"", raw)):
+        _refuse_lone_surrogates(document, "")  # rare: a lone one (or text that reads like it)
     return document
 
 
@@ -80,6 +80,9 @@ _UNPARSED = object()
 # search costs 0.3 us on a completion request, 30 us on a 60 KB camera image (15 % of its
 # parse; measured, faster than a plain ``in`` test).
 _SURROGATE_ESCAPE = re.compile(rb"\\u[dD][89a-fA-F]")
+# A whole pair (an emoji as Python's json.dumps writes it): removed before looking again, so
+# that only a lone half walks the document (for its path).
+_SURROGATE_PAIR = re.compile(rb"\\u[dD][89abAB][0-9a-fA-F]{2}\\u[dD][c-fC-F][0-9a-fA-F]{2}")
 
 
 def _refuse_lone_surrogates(node: Any, path: str) -> None:

@@ -22,9 +22,11 @@ key                                what (schemas)                               
 A joint command is parsed strictly, like the fk and move requests; one outside the limits,
 with NaN/inf or a number beyond float range, or of the wrong length is refused
 (``invalid_joints``, 422, naming the joint or ``speed``) and the arm keeps doing what it
-did. A command to an arm that does not exist is refused with ``unknown_arm`` (404), whatever
-the key's arm chunk. Each refusal echoes the command's ``id``. A newer command supersedes an
-older one, so when commands come faster than they are applied the newest win (see
+did. A well-formed command to an arm that does not exist is refused with ``unknown_arm``
+(404), whatever the key's arm chunk; one put on a wildcard key is refused in the log only (a
+refusal there would reach every arm's subscribers). Each refusal echoes the command's
+``id``. A newer command supersedes an older one, so when commands come faster than they are
+applied the newest win (see
 :class:`~sensorimotor_services.arm_sim.commands.CommandQueue`): after a burst the arm heads
 for the last command's target.
 
@@ -51,7 +53,7 @@ from sensorimotor.scenes.layout import Region, random_layout
 from sensorimotor.scenes.shapes import CLASS_NAMES
 from sensorimotor.service import keys as K
 from sensorimotor.service import messages
-from sensorimotor.service.base import FAST, Request, Service, ServiceOptions
+from sensorimotor.service.base import FAST, Request, Service, ServiceOptions, worth_logging
 from sensorimotor.service.config import ZenohSettings
 from sensorimotor.service.errors import (
     InternalServiceError,
@@ -266,7 +268,7 @@ class ArmSimulator(Service):
             self._reject(self.keys.arm_of_key(key), raw, commands.lenient(raw), OverloadedError(
                 f"the simulator has {COMMANDS_WAITING} joint commands of other arms waiting; "
                 "retry"))
-        elif self._commands.dropped != dropped and _worth_logging(self._commands.dropped):
+        elif self._commands.dropped != dropped and worth_logging(self._commands.dropped):
             self.log.warning("joint commands come faster than they are applied: %d older "
                              "ones dropped so far (superseded by newer ones)",
                              self._commands.dropped)
@@ -398,8 +400,3 @@ class _joint_errors:
         if isinstance(exc, UnknownSimArmError):
             raise UnknownArmError(str(exc), where="arm") from None
         return False
-
-
-def _worth_logging(count: int) -> bool:
-    """Log a growing count at 1, 10, 100, then every 1000 (not at each one)."""
-    return count in (1, 10, 100) or count % 1000 == 0

@@ -24,6 +24,7 @@ import os
 import pickle
 import tempfile
 import threading
+from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -155,7 +156,7 @@ def _dims(dims: list[str] | None, D: int) -> list[str]:
     if len(dims) != D:
         raise ModelRejectedError(f"{len(dims)} names for {D} dimensions: give one per "
                                  "prototype column", where="dims")
-    repeated = sorted({n for n in dims if dims.count(n) > 1})
+    repeated = sorted(n for n, count in Counter(dims).items() if count > 1)
     if repeated:
         raise ModelRejectedError(f"dimension names must be unique; repeated: {repeated}",
                                  where="dims")

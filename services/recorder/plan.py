@@ -44,8 +44,12 @@ Kind = Literal["zenoh", "http", "input"]
 Via = Literal["auto", "zenoh", "http"]
 
 DEFAULT_SKIPPED_PATHS: tuple[str, ...] = ("/healthz", "/docs*", "/redoc*", "/openapi.json")
-TOOL_PARAMETERS = {"origin=recorder": "the recorder's own query",
-                   "origin=replay": "a query of an earlier replay"}
+RECORDER_ORIGIN = "origin=recorder"
+"""The selector parameter of the recorder's own queries."""
+REPLAY_ORIGIN = "origin=replay"
+"""The selector parameter of replay's own queries."""
+TOOL_PARAMETERS = {RECORDER_ORIGIN: "the recorder's own query",
+                   REPLAY_ORIGIN: "a query of an earlier replay"}
 """Selector parameters that mark the tools' own queries (never replayed)."""
 
 

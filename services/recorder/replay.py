@@ -29,6 +29,7 @@ from sensorimotor.recording.schemas import RAW_PAYLOAD
 from sensorimotor.service.keys import Keys
 from sensorimotor_services.recorder.plan import (
     DEFAULT_SKIPPED_PATHS,
+    REPLAY_ORIGIN,
     Plan,
     Step,
     Via,
@@ -38,7 +39,6 @@ from sensorimotor_services.recorder.report import Outcome, ReplayReport
 from sensorimotor_services.recorder.topics import INPUT_TOPICS
 
 JSON = zenoh.Encoding.APPLICATION_JSON
-REPLAY_PARAMETER = "origin=replay"
 ZENOH_TIMEOUT = {"error": "Timeout"}
 """What a query that ran into its timeout gets: Zenoh's own error reply (not a service's)."""
 
@@ -238,7 +238,7 @@ class _Runner:
         recorded = recording.metadata.get("models")
         if not recorded:
             return []
-        key = f"{Keys(self.namespace).psom_models()}?{REPLAY_PARAMETER}"
+        key = f"{Keys(self.namespace).psom_models()}?{REPLAY_ORIGIN}"
         served: dict[str, str] | None = None
         try:
             for reply in self.session.get(key, timeout=min(self.options.timeout, 5.0)):

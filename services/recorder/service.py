@@ -32,11 +32,11 @@ from sensorimotor.service.base import Service, ServiceOptions
 from sensorimotor.service.client import AliveServices, query
 from sensorimotor.service.config import ZenohSettings
 from sensorimotor.service.errors import ServiceError
+from sensorimotor_services.recorder.plan import RECORDER_ORIGIN
 from sensorimotor_services.recorder.sink import Received, RecordingSink
 from sensorimotor_services.recorder.topics import topic_schemas
 
 PSOM_SERVICE = "psom"
-RECORDER_ORIGIN = "origin=recorder"
 """Selector parameter of the recorder's own queries (replay leaves those exchanges out)."""
 
 

@@ -29,14 +29,13 @@ from sensorimotor.service import keys as K
 from sensorimotor.service import messages
 from sensorimotor.service.base import Request
 from sensorimotor.service.config import ZenohSettings
-from sensorimotor.service.errors import InvalidMessageError, ServiceError
+from sensorimotor.service.errors import InvalidMessageError
 from sensorimotor.vision.tabletop import TabletopDetection, TabletopVision
 from sensorimotor_services.frames import (
     Frame,
     FrameStream,
     FrameStreamService,
     camera_image,
-    camera_list,
 )
 from sensorimotor_services.sensor_messages import decode_image, stamp_ns, vector3
 from sensorimotor_services.trained import Trained
@@ -74,8 +73,8 @@ class VisionService(FrameStreamService):
                        request_schema="camera-image", reply_schema="vision-objects")
         self.queryable(k.vision_latest("*"), self.latest, operation=K.OP_LATEST, parse=False,
                        reply_schema="vision-objects")
-        cameras = camera_list(self.settings.cameras) or ["*"]
-        self.stream.start(self.session, [k.camera_image(camera) for camera in cameras])
+        self.stream.start(self.session, [k.camera_image(camera)
+                                         for camera in self.watched_cameras()])
         self.model.start(on_ready=lambda _model: self.stream.resume())
 
     # -- streams ----------------------------------------------------------------------------
@@ -86,7 +85,7 @@ class VisionService(FrameStreamService):
                 raise InvalidMessageError("the vision service needs rgb8 images",
                                           where="encoding")
             reply = self._recognise(message)
-        except (ServiceError, SensorimotorError) as exc:
+        except SensorimotorError as exc:  # ServiceError is one too
             self.log.warning("dropped a frame of %s: %s", frame.key, exc)
             return False
         camera = message["camera"]

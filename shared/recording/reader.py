@@ -36,6 +36,7 @@ from sensorimotor.recording.errors import (
     RecordingNotFoundError,
     TruncatedRecordingError,
 )
+from sensorimotor.recording.writer import rotated_parts
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _CORRUPT_CHUNK = (CRCValidationError, McapError, struct.error, ZstdError,
@@ -142,8 +143,6 @@ class McapScan:
                 self.problem = f"cut inside a {_opcode_name(opcode)} record"
                 return
             yield opcode, body
-            if self.problem:
-                return
             self.end_offset += _RECORD_HEADER.size + length
 
     def _handle(self, opcode: int, body: bytes) -> Iterator[RecordedMessage]:
@@ -198,7 +197,7 @@ def resolve_parts(path: str | Path) -> list[Path]:
     path = Path(path)
     if path.is_file():
         return [path]
-    parts = sorted(path.parent.glob(f"{path.stem}_[0-9][0-9][0-9][0-9]{path.suffix or '.mcap'}"))
+    parts = rotated_parts(path)
     if not parts:
         raise RecordingNotFoundError(path)
     return parts

@@ -109,10 +109,15 @@ def rotated_path(path: Path, index: int) -> Path:
     return path.with_name(f"{path.stem}_{index:04d}{path.suffix or '.mcap'}")
 
 
+def rotated_parts(path: Path) -> list[Path]:
+    """The parts of a rotated recording ``path`` there are now, in order."""
+    return sorted(path.parent.glob(f"{path.stem}_[0-9][0-9][0-9][0-9]{path.suffix or '.mcap'}"))
+
+
 def _refuse_earlier_parts(path: Path) -> None:
     """Parts of an earlier rotated recording under the same name would be read as one
     recording with the new one (its parts are found by name): refuse to start beside them."""
-    earlier = sorted(path.parent.glob(f"{path.stem}_[0-9][0-9][0-9][0-9]{path.suffix or '.mcap'}"))
+    earlier = rotated_parts(path)
     if earlier:
         names = ", ".join(p.name for p in earlier[:3]) + (" ..." if len(earlier) > 3 else "")
         raise InvalidRecordingOptionError(

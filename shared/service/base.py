@@ -283,7 +283,7 @@ class Service:
         def on_sample(sample: zenoh.Sample) -> None:
             if not lane.try_acquire():
                 lane.dropped += 1
-                if lane.dropped in (1, 10, 100) or lane.dropped % 1000 == 0:
+                if worth_logging(lane.dropped):
                     self.log.warning("subscription %s is %d samples behind: dropped %d so far",
                                      key, lane.capacity, lane.dropped)
                 return
@@ -540,6 +540,11 @@ class Service:
             self.log.exception("subscriber callback failed on %s", key)
         finally:
             lane.release()
+
+
+def worth_logging(count: int) -> bool:
+    """Log a growing count at 1, 10, 100, then every 1000 (not at each one)."""
+    return count in (1, 10, 100) or count % 1000 == 0
 
 
 def stop_on_signals(stop: threading.Event,

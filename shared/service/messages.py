@@ -99,24 +99,30 @@ def validate(name: str, document: Any, *, where: str = "") -> Any:
     try:
         if check.is_valid(document):
             return document
-        _refuse_overlong(name, document, where)
+    except ValueError as exc:  # jsonschema-rs: a recursion limit, or text it cannot encode
+        raise _unreadable(name, exc, where) from None
+    _refuse_overlong(name, document, where)
+    try:
         errors = []
         for error in check.iter_errors(document):
             errors.append(error)
             if len(errors) == 10:
                 break
-    except InvalidMessageError:
-        raise
-    except ValueError as exc:  # jsonschema-rs: a recursion limit, or text it cannot encode
-        reason = ("a string is not Unicode (a lone surrogate)" if "encode" in str(exc)
-                  else "the document is nested too deeply to check")
-        raise InvalidMessageError(f"does not follow schema {name!r}: {reason} ({exc})",
-                                  where=where or None) from None
+    except ValueError as exc:
+        raise _unreadable(name, exc, where) from None
     details = [{"where": format_path(e.instance_path, where), "message": _short(e.message)}
                for e in errors]
     first = errors[0]
     raise InvalidMessageError(f"does not follow schema {name!r}: {_short(first.message)}",
                               where=format_path(first.instance_path, where), details=details)
+
+
+def _unreadable(name: str, exc: ValueError, where: str) -> InvalidMessageError:
+    """jsonschema-rs could not walk the document: a recursion limit, or text it cannot encode."""
+    reason = ("a string is not Unicode (a lone surrogate)" if "encode" in str(exc)
+              else "the document is nested too deeply to check")
+    return InvalidMessageError(f"does not follow schema {name!r}: {reason} ({exc})",
+                               where=where or None)
 
 
 @functools.cache
