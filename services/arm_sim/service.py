@@ -267,7 +267,7 @@ class ArmSimulator(Service):
         if not self._commands.put(key, raw):
             self._reject(self.keys.arm_of_key(key), raw, commands.lenient(raw), OverloadedError(
                 f"the simulator has {COMMANDS_WAITING} joint commands of other arms waiting; "
-                "retry"))
+                "retry"), block=False)
         elif self._commands.dropped != dropped and worth_logging(self._commands.dropped):
             self.log.warning("joint commands come faster than they are applied: %d older "
                              "ones dropped so far (superseded by newer ones)",
@@ -303,9 +303,14 @@ class ArmSimulator(Service):
         except ServiceError as exc:
             self._reject(arm, raw, body, exc)
 
-    def _reject(self, arm: str, raw: bytes, body: Any, error: ServiceError) -> None:
+    def _reject(self, arm: str, raw: bytes, body: Any, error: ServiceError, *,
+                block: bool = True) -> None:
         """Publish a refusal on the command's own ``joints/rejected`` key, whatever its arm
-        chunk (put, not a declared publisher: arbitrary chunks must not pile up publishers)."""
+        chunk (put, not a declared publisher: arbitrary chunks must not pile up publishers).
+
+        ``block``: wait for room in a full send queue rather than drop the refusal (a put's
+        default; seen in CI under load) - not on Zenoh's own thread, which must never block.
+        """
         self.log.warning("refused a joint command for %s: %s", arm[:ARM_CHARS], error)
         if "*" in arm:  # a put on a wildcard key: a refusal there would reach every arm's
             return      # subscribers
@@ -315,7 +320,8 @@ class ArmSimulator(Service):
         try:
             messages.validate("arm-joint-rejection", message)
             self.session.put(self.keys.arm_joint_rejected(arm), messages.dumps(message),
-                             encoding=JSON)
+                             encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK
+                             if block else zenoh.CongestionControl.DROP)
         except (zenoh.ZError, ServiceError) as exc:
             self.log.warning("could not publish the refusal: %s", exc)
 
