@@ -1,8 +1,8 @@
 """Argument checks shared by the numeric packages: integers, real numbers and random seeds.
 
 Each package raises its own errors; these helpers only decide (:func:`is_integer`,
-:func:`is_real`) or
-take the error class to raise (:func:`as_generator`).
+:func:`is_real`) or take the error class to raise (:func:`as_real_array`,
+:func:`as_generator`).
 """
 
 from __future__ import annotations
@@ -35,3 +35,19 @@ def as_generator(seed, error: type[Exception], name: str = "random_state"
     if seed is not None and not (is_integer(seed) and seed >= 0):
         raise error(f"{name} must be None, an integer >= 0 or a numpy Generator, got {seed!r}")
     return np.random.default_rng(None if seed is None else int(seed))
+
+
+def as_real_array(value, error: type[Exception], what: str, dtype=np.float64) -> np.ndarray:
+    """``value`` as an array of ``dtype``, refusing what is not real numbers.
+
+    Strings and complex numbers are refused (numpy would parse ``"0.5"`` and drop an
+    imaginary part with only a warning), as are ragged lists and object arrays of
+    non-numbers; ``error(f"{what} (<reason>)")`` is raised. Finiteness is not checked.
+    """
+    try:
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "biufO":
+            raise TypeError(f"dtype {arr.dtype}")
+        return arr.astype(dtype)
+    except (TypeError, ValueError) as exc:
+        raise error(f"{what} ({exc})") from None

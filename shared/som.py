@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sensorimotor.checks import MAX_ABS, as_generator, is_integer, is_real
+from sensorimotor.checks import MAX_ABS, as_generator, as_real_array, is_integer, is_real
 from sensorimotor.errors import InvalidInputError
 
 
@@ -43,13 +43,7 @@ def _rng(random_state) -> np.random.Generator:
 
 def _as_data(X, n_cols: int | None = None) -> np.ndarray:
     """``X`` as a finite float64 (n, L) array, n, L >= 1, |x| <= ``MAX_ABS``."""
-    try:
-        arr = np.asarray(X)
-        if arr.dtype.kind not in "biufO":
-            raise TypeError(f"dtype {arr.dtype}")
-        arr = arr.astype(np.float64)
-    except (TypeError, ValueError) as exc:  # strings, objects, ragged rows
-        raise SOMError(f"X must be a rectangular array of real numbers ({exc})") from exc
+    arr = as_real_array(X, SOMError, "X must be a rectangular array of real numbers")
     want = "L" if n_cols is None else n_cols
     if arr.ndim != 2 or 0 in arr.shape or (n_cols is not None and arr.shape[1] != n_cols):
         raise SOMError(f"X must be a non-empty (n, {want}) array, got shape {arr.shape}")
@@ -72,7 +66,8 @@ def grid_lattice(shape: tuple[int, ...]) -> np.ndarray:
     -------
     shape (prod(shape), len(shape)), in C order.
     """
-    if len(shape) == 0 or not all(is_integer(s) and s >= 1 for s in shape):
+    if not isinstance(shape, tuple | list) or len(shape) == 0 \
+            or not all(is_integer(s) and s >= 1 for s in shape):
         raise SOMError(f"grid shape must be a non-empty tuple of positive ints, got {shape!r}")
     axes = [np.arange(int(s), dtype=np.float64) for s in shape]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(shape))
@@ -139,6 +134,9 @@ class SOM:
                 f"topology must be a grid shape tuple or a finite (N, q) coordinate array; "
                 f"got shape {lat.shape}"
             )
+        if lat.size and float(np.max(np.abs(lat))) > MAX_ABS:
+            raise SOMError(f"topology coordinates beyond {MAX_ABS:g} overflow the "
+                           "neighbourhood; rescale them")
         return lat
 
     def fit(self, X) -> SOM:
@@ -189,9 +187,9 @@ class SOM:
 def _pca_init(X: np.ndarray, lat: np.ndarray) -> np.ndarray:
     """Spread the lattice over the principal plane of the data (the usual SOM start)."""
     mean = X.mean(axis=0)
-    q = lat.shape[1]
     _, s, vt = np.linalg.svd(X - mean, full_matrices=False)
+    q = min(lat.shape[1], s.size)  # fewer samples than lattice axes: the axes they span
     std = s[:q] / np.sqrt(max(len(X) - 1, 1))
-    centred = lat - lat.mean(axis=0)
-    span = np.where(np.ptp(lat, axis=0) > 0, np.ptp(lat, axis=0), 1.0)
+    centred = lat[:, :q] - lat[:, :q].mean(axis=0)
+    span = np.where(np.ptp(lat[:, :q], axis=0) > 0, np.ptp(lat[:, :q], axis=0), 1.0)
     return mean + (centred / span * 2.0 * std[None, :]) @ vt[:q]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sensorimotor.checks import as_generator, is_integer
+from sensorimotor.checks import as_generator, as_real_array, is_integer
 from sensorimotor.kinematics.errors import (
     JointArrayShapeError,
     JointArrayValueError,
@@ -18,15 +18,11 @@ def as_joint_array(q: np.ndarray) -> np.ndarray:
     Raises
     ------
     JointArrayValueError
-        ``q`` is not a rectangular array of real numbers (strings, ragged lists) or holds
-        NaN or infinite angles.
+        ``q`` is not a rectangular array of real numbers (strings, complex numbers, ragged
+        lists) or holds NaN or infinite angles.
     """
-    try:
-        arr = np.asarray(q, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise JointArrayValueError(
-            f"joint angles must be a rectangular array of real numbers (rad): {exc}"
-        ) from exc
+    arr = as_real_array(q, JointArrayValueError,
+                        "joint angles must be a rectangular array of real numbers (rad)")
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[:3].tolist()
         raise JointArrayValueError(

@@ -78,6 +78,9 @@ def fit_local(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-node weighted ridge; returns ``(w_out (N, M), A (N, M, L))``.
 
+    A node with no activity above 1e-12 on any sample gets the mean output and A = 0,
+    as the adaptive rules' start gives an empty Voronoi cell.
+
     Parameters
     ----------
     X : shape (n, L); Y : shape (n, M); g : shape (n, N) activities; w_in : shape (N, L).
@@ -89,6 +92,9 @@ def fit_local(
     A = np.empty((n_nodes, m_out, n_in))
     for r in range(n_nodes):
         sel = g[:, r] > 1e-12
+        if not sel.any():  # a node no sample reaches (e.g. a duplicate prototype under
+            w_out[r], A[r] = Y.mean(axis=0), 0.0  # winner-take-all): the mean, flat
+            continue
         w_out[r], A[r] = weighted_ridge(X[sel] - w_in[r], Y[sel], g[sel, r], ridge)
     return w_out, A
 

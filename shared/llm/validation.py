@@ -113,8 +113,10 @@ def as_labels(labels, name: str = "labels", n_rows: int | None = None) -> np.nda
 
     The labels keep their dtype: floats stay floats, ints ints, strings strings.
     """
+    # a list keeps its elements' types (numpy would turn [1, "a"] into the strings "1", "a")
+    as_objects = isinstance(labels, list | tuple)
     try:
-        arr = np.asarray(labels)
+        arr = np.asarray(labels, dtype=object if as_objects else None)
     except ValueError as exc:
         raise ShapeMismatchError(f"{name} is ragged; pass a 1-D sequence of labels.") from exc
     if arr.ndim != 1:

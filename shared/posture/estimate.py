@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sensorimotor.checks import is_integer, is_real
 from sensorimotor.hand import ParamRanges
 from sensorimotor.posture.errors import EstimatorConfigError
 from sensorimotor.posture.model import (
@@ -89,10 +90,15 @@ class PostureEstimator:
                  ranges: ParamRanges | None = None) -> None:
         if remedy not in REMEDIES:
             raise EstimatorConfigError(f"unknown remedy {remedy!r}; use one of {REMEDIES}")
-        if int(n_starts) < 1:
-            raise EstimatorConfigError(f"n_starts must be >= 1, got {n_starts}")
-        if not restart_residual >= 0:
-            raise EstimatorConfigError(f"restart_residual must be >= 0, got {restart_residual}")
+        if not (is_integer(n_starts) and n_starts >= 1):
+            raise EstimatorConfigError(f"n_starts must be an integer >= 1, got {n_starts!r}")
+        if not (is_real(restart_residual) and restart_residual >= 0):
+            raise EstimatorConfigError(f"restart_residual must be a number >= 0, got "
+                                       f"{restart_residual!r}")
+        if not (isinstance(ensemble_insets, tuple | list)
+                and all(is_real(v) for v in ensemble_insets)):
+            raise EstimatorConfigError(f"ensemble_insets must be a tuple of numbers, got "
+                                       f"{ensemble_insets!r}")
         if remedy == "ensemble" and len(ensemble_insets) < 1:
             raise EstimatorConfigError("an ensemble needs at least one member inset")
         self.remedy = remedy
@@ -103,6 +109,8 @@ class PostureEstimator:
 
     def fit(self, psom: PSOM | None = None) -> PostureEstimator:
         """Build the PSOM(s) from the hand model; ``psom`` replaces the first member."""
+        if psom is not None and not isinstance(psom, PSOM):
+            raise EstimatorConfigError(f"psom must be a fitted PSOM or None, got {psom!r}")
         insets = self.ensemble_insets if self.remedy == "ensemble" else (INSET,)
         self.psoms_ = [psom if (i == 0 and psom is not None) else
                        hand_posture_psom(inset=inset, ranges=self.ranges)

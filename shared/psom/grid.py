@@ -54,6 +54,8 @@ def validate_nodes(nodes: Sequence[Sequence[float]]) -> list[np.ndarray]:
         raise GridError("the grid needs at least one axis")
     axes = []
     for i, axis in enumerate(nodes):
+        if np.iscomplexobj(axis):
+            raise GridError(f"axis {i}: node positions must be real numbers, got complex ones")
         try:
             t = np.asarray(axis, dtype=float)
         except (TypeError, ValueError) as exc:

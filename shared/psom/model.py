@@ -175,6 +175,8 @@ class PSOM:
         -------
         self
         """
+        if np.iscomplexobj(prototypes):
+            raise PrototypeError("prototypes must be real numbers, got complex ones")
         try:
             W = np.asarray(prototypes, dtype=float)
         except (TypeError, ValueError) as exc:
@@ -224,6 +226,8 @@ class PSOM:
         """The manifold point ``w(s)``: shape (D,) for s (d,), (B, D) for s (B, d)."""
         W = self._prototypes()
         S, single = as_locations(s, self.d)
+        if S.shape[0] == 0:
+            return np.empty((0, W.shape[1]))
         H, _ = self.basis_.evaluate(S, gradient=False)
         w = H @ W
         return w[0] if single else w
@@ -232,6 +236,8 @@ class PSOM:
         """The analytic Jacobian ``dw/ds``: shape (D, d) for s (d,), (B, D, d) for s (B, d)."""
         W = self._prototypes()
         S, single = as_locations(s, self.d)
+        if S.shape[0] == 0:
+            return np.empty((0, W.shape[1], self.d))
         _, dH = self.basis_.evaluate(S)  # (d, B, N)
         J = (dH @ W).transpose(1, 2, 0)
         return J[0] if single else J
@@ -244,9 +250,10 @@ class PSOM:
         """
         W = self._prototypes()
         X, C, _ = prepare_queries(X, C, None, W.shape[1], self.d, self.dims_)
-        k = _positive_int(k, "k")
+        k = min(_positive_int(k, "k"), self._grid.shape[0])
+        if X.shape[0] == 0:
+            return np.empty((0, k), dtype=np.int64)
         active = (C > 0).any(axis=0)
-        k = min(k, self._grid.shape[0])
         return _nearest(np.ascontiguousarray(X[:, active]), np.ascontiguousarray(C[:, active]),
                         self._restricted(active), k)
 
@@ -282,6 +289,8 @@ class PSOM:
         Returns
         -------
         BatchCompletion
+            A query far outside the prototypes' range (e.g. 1e170 for values of order 1)
+            overflows: its residual is inf or NaN and ``converged`` is False.
         """
         W = self._prototypes()
         X, C, S0 = prepare_queries(X, C, S0, W.shape[1], self.d, self.dims_)
@@ -297,6 +306,8 @@ class PSOM:
         if n_threads is None:
             n_threads = len(os.sched_getaffinity(0)) if B >= PARALLEL_MIN_QUERIES else 1
         self._solve(X, C, S0, k, min(_positive_int(n_threads, "n_threads"), B), result)
+        finite = np.isfinite(result.residual) & np.isfinite(result.x).all(axis=1)
+        np.logical_and(result.converged, finite, out=result.converged)  # overflow: not converged
         return result
 
     def _solve(self, X: np.ndarray, C: np.ndarray, S0: np.ndarray | None, k: int,

@@ -45,7 +45,9 @@ def llm_regressor(stage: StageConfig, seed: int) -> LLMRegressor:
 
 
 def _as_landmarks(landmarks: np.ndarray, n: int) -> tuple[np.ndarray, bool]:
-    pts = np.asarray(landmarks, dtype=float)
+    """``landmarks`` as finite pixel positions (n, K, 2) and whether they were (n, 2)."""
+    pts = checks.as_real_array(landmarks, LandmarkShapeError,
+                               "landmarks must be real pixel positions")
     single = pts.ndim == 2
     if single:
         pts = pts[:, None, :]
@@ -55,6 +57,17 @@ def _as_landmarks(landmarks: np.ndarray, n: int) -> tuple[np.ndarray, bool]:
     if not np.all(np.isfinite(pts)):
         raise LandmarkShapeError("landmarks must be finite")
     return pts, single
+
+
+def _as_mask(mask) -> np.ndarray:
+    """``mask`` as a bool array; only booleans (or the integers 0 and 1) are masks."""
+    arr = np.asarray(mask)
+    if arr.dtype.kind == "b":
+        return arr
+    if arr.dtype.kind in "iu" and np.isin(arr, (0, 1)).all():
+        return arr.astype(bool)
+    raise LandmarkShapeError(f"mask must hold booleans (which landmarks to train on), got "
+                             f"dtype {arr.dtype}")
 
 
 class ZoomCascade:
@@ -125,11 +138,16 @@ class ZoomCascade:
             raise ImageBatchError("fit needs at least one training image")
         pts, single = _as_landmarks(landmarks, len(imgs))
         n, k_land = pts.shape[:2]
-        mask = np.ones((n, k_land), bool) if mask is None else np.asarray(mask, bool)
+        mask = np.ones((n, k_land), bool) if mask is None else _as_mask(mask)
         if mask.ndim == 1:
             mask = mask[:, None]
         if mask.shape != (n, k_land):
             raise LandmarkShapeError(f"mask must be (n, K) = {(n, k_land)}, got {mask.shape}")
+        if not isinstance(self.config, ZoomConfig):
+            raise ZoomConfigError(f"config must be a ZoomConfig, got {self.config!r}")
+        if not callable(self.regressor):
+            raise ZoomConfigError("regressor must be a factory (stage config, seed) -> "
+                                  f"regressor, got {self.regressor!r}")
         self.config.validate(imgs.shape[1:])
         self.image_shape_ = imgs.shape[1:]
         self.n_landmarks_ = k_land

@@ -20,7 +20,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from sensorimotor.checks import is_integer
+from sensorimotor.checks import is_integer, is_real
 from sensorimotor.zoom.errors import ZoomConfigError
 
 FEATURE_MODES = ("magnitude", "real")
@@ -57,9 +57,13 @@ class FeatureConfig:
 
     def __post_init__(self) -> None:
         # JSON round trips give lists; the feature caches need hashable tuples.
-        object.__setattr__(self, "lattice", tuple(int(v) for v in self.lattice))
-        object.__setattr__(self, "extra_wavelengths",
-                           tuple(float(v) for v in self.extra_wavelengths))
+        try:
+            object.__setattr__(self, "lattice", tuple(int(v) for v in self.lattice))
+            object.__setattr__(self, "extra_wavelengths",
+                               tuple(float(v) for v in self.extra_wavelengths))
+        except (TypeError, ValueError) as exc:
+            raise ZoomConfigError(f"features: lattice must be (rows, columns) of integers and "
+                                  f"extra_wavelengths a list of numbers ({exc})") from None
 
     @property
     def wavelengths(self) -> tuple[float, ...]:
@@ -150,7 +154,7 @@ class AugmentConfig:
             raise ZoomConfigError("augment: target_images must be an integer >= 0")
         for name, largest in (("shift", 1e4), ("log_scale", 1.0), ("rotation_deg", 180.0)):
             value = getattr(self, name)
-            if not (np.isfinite(value) and 0 <= value <= largest):
+            if not (_finite(value) and 0 <= value <= largest):
                 raise ZoomConfigError(f"augment: {name} must be in [0, {largest:g}], got {value}")
 
 
@@ -225,6 +229,7 @@ class ZoomConfig:
         """Raise :class:`ZoomConfigError` unless the configuration is usable."""
         if not self.stages:
             raise ZoomConfigError("the cascade needs at least one stage")
+        self._validate_kinds()
         for i, stage in enumerate(self.stages):
             if not (is_integer(stage.size) and stage.size >= 2):
                 raise ZoomConfigError(f"stage {i}: window size must be an integer >= 2, got "
@@ -232,16 +237,18 @@ class ZoomConfig:
             if image_shape is not None and stage.size > max(image_shape):
                 raise ZoomConfigError(f"stage {i}: the window ({stage.size} px) is larger than "
                                       f"the image {image_shape}")
-            if not (is_integer(stage.n_nodes) and stage.n_nodes >= 1 and stage.ridge >= 0
-                    and np.isfinite(stage.jitter) and stage.jitter >= 0):
+            if not (is_integer(stage.n_nodes) and stage.n_nodes >= 1 and is_real(stage.ridge)
+                    and stage.ridge >= 0 and _finite(stage.jitter) and stage.jitter >= 0):
                 raise ZoomConfigError(f"stage {i}: need an integer n_nodes >= 1, ridge >= 0 and "
                                       "a finite jitter >= 0")
-            if not np.isfinite(stage.interpolation):
+            if not _finite(stage.interpolation):
                 raise ZoomConfigError(f"stage {i}: interpolation must be finite")
         if self.stages[-1].interpolation != 1.0:
             raise ZoomConfigError("the last stage must predict the landmark (interpolation 1)")
-        if self.refine_iterations < 0 or not self.refine_tolerance >= 0:
-            raise ZoomConfigError("refine_iterations and refine_tolerance must be >= 0")
+        if not (is_integer(self.refine_iterations) and self.refine_iterations >= 0
+                and is_real(self.refine_tolerance) and self.refine_tolerance >= 0):
+            raise ZoomConfigError("refine_iterations must be an integer >= 0 and "
+                                  "refine_tolerance a number >= 0")
         if not (is_integer(self.jitter_copies) and self.jitter_copies >= 1):
             raise ZoomConfigError(f"jitter_copies must be an integer >= 1, got "
                                   f"{self.jitter_copies!r}")
@@ -252,6 +259,23 @@ class ZoomConfig:
             if stage.features is not None:
                 stage.features.validate()
 
+    def _validate_kinds(self) -> None:
+        """Raise :class:`ZoomConfigError` unless every part is of its configuration class."""
+        for i, stage in enumerate(self.stages):
+            if not isinstance(stage, StageConfig):
+                raise ZoomConfigError(f"stage {i} must be a StageConfig, got {stage!r}")
+            if not isinstance(stage.features, FeatureConfig | None):
+                raise ZoomConfigError(f"stage {i}: features must be a FeatureConfig or None")
+        if not isinstance(self.features, FeatureConfig):
+            raise ZoomConfigError(f"features must be a FeatureConfig, got {self.features!r}")
+        if not isinstance(self.augment, AugmentConfig | None):
+            raise ZoomConfigError(f"augment must be an AugmentConfig or None, got "
+                                  f"{self.augment!r}")
+
+
+def _finite(value) -> bool:
+    """Whether ``value`` is a finite real number (not a bool)."""
+    return is_real(value) and bool(np.isfinite(value))
 
 
 def paper_config() -> ZoomConfig:

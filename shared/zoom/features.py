@@ -17,7 +17,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from sensorimotor.checks import is_integer
+from sensorimotor.checks import as_real_array, is_integer
 from sensorimotor.vision import GaborBank, GaborBankConfig
 from sensorimotor.zoom.config import FeatureConfig
 from sensorimotor.zoom.errors import ImageBatchError, LandmarkShapeError, ZoomConfigError
@@ -37,7 +37,7 @@ def as_image_batch(images: np.ndarray) -> np.ndarray:
         raise ImageBatchError(f"images must be a grey batch (n, H, W), got shape {arr.shape}")
     if arr.dtype == np.uint8:
         return arr.astype(np.float32) / 255.0
-    arr = arr.astype(np.float32)
+    arr = as_real_array(arr, ImageBatchError, "images must hold real numbers", np.float32)
     if not np.all(np.isfinite(arr)):
         raise ImageBatchError("images must be finite")
     return arr

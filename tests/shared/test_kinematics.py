@@ -193,3 +193,13 @@ def test_sample_joints_refuses_bad_arguments(call):
     with pytest.raises(SamplingArgumentError) as info:
         call()
     assert isinstance(info.value, InvalidInputError)
+
+
+@pytest.mark.parametrize("func,n", JOINT_FUNCTIONS)
+def test_complex_and_numeric_string_joint_arrays_are_refused(func, n):
+    """numpy's float cast dropped the imaginary part (a warning) and parsed "0.5" as 0.5."""
+    with pytest.raises(JointArrayValueError, match="real numbers"):
+        func(np.zeros(n) + 1j)
+    with pytest.raises(JointArrayValueError, match="real numbers"):
+        func(["0.5"] * n)
+    assert np.allclose(func(np.zeros(n, dtype=np.float32)), func([0] * n))  # real: as before

@@ -449,3 +449,25 @@ def test_load_refuses_bad_classes(tmp_path, rand_data):
     _rewrite(tmp_path / "c.npz", tmp_path / "bad.npz", classes=np.array([0, 1, 2]))
     with pytest.raises(ModelFileError, match="classes"):
         load(tmp_path / "bad.npz")
+
+
+def test_classifier_refuses_a_list_of_mixed_labels(rand_data):
+    """numpy turns [1, "a"] into the strings "1", "a": the labels would silently change."""
+    X, _, lab = rand_data
+    with pytest.raises(InvalidLabelError, match="cannot be sorted"):
+        LLMClassifier(n_nodes=6).fit(X, [1, "a"] * (len(X) // 2))
+    clf = LLMClassifier(n_nodes=6).fit(X, lab.tolist())  # a plain list of ints stays ints
+    assert clf.classes_.dtype.kind == "i"
+
+
+@pytest.mark.parametrize("placement", ["random", "kmeans"])
+def test_a_node_no_sample_reaches_gives_finite_outputs(placement):
+    """Duplicate prototypes under winner-take-all training: the second copy never wins,
+    its local fit had no samples and its w_out was NaN, so a soft recall returned NaN."""
+    rng = np.random.default_rng(0)
+    X = np.tile(rng.random((10, 2)), (2, 1))  # 10 distinct points, 15 nodes
+    Y = smooth_map(X)
+    net = LLMRegressor(n_nodes=15, placement=placement, beta_train=math.inf).fit(X, Y)
+    assert np.isfinite(net.w_out_).all() and np.isfinite(net.A_).all()
+    assert np.isfinite(net.predict(X, beta=1.0)).all()
+    assert rmse(net.predict(X), Y) < 0.01  # the winners still reproduce the data

@@ -152,3 +152,19 @@ def test_bad_input_and_options_are_refused(estimators):
         PostureEstimator(n_starts=0)
     with pytest.raises(EstimatorConfigError, match="fit"):
         PostureEstimator().estimate(np.zeros((1, 8)))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"n_starts": "a"}, "n_starts"), ({"n_starts": 2.7}, "n_starts"),
+    ({"n_starts": True}, "n_starts"), ({"restart_residual": "a"}, "restart_residual"),
+    ({"remedy": "ensemble", "ensemble_insets": None}, "ensemble_insets"),
+])
+def test_options_of_the_wrong_kind_are_config_errors(kwargs, match):
+    """These raised ValueError/TypeError from int() or a comparison, or 2.7 became 2."""
+    with pytest.raises(EstimatorConfigError, match=match):
+        PostureEstimator(**kwargs)
+
+
+def test_fit_refuses_something_that_is_not_a_psom():
+    with pytest.raises(EstimatorConfigError, match="PSOM"):
+        PostureEstimator().fit("hand-posture")

@@ -446,3 +446,28 @@ def test_a_start_where_the_gradient_vanishes_but_a_residual_is_left_is_not_the_a
                                    (batch.x[0], batch.residual[0], batch.converged[0])):
         assert converged and residual < 1e-12
         assert x[0] == pytest.approx(np.sqrt(t), abs=1e-6)
+
+
+def test_empty_batches_of_locations_and_queries_give_empty_results(psom3):
+    """(0, d) locations raised numpy's reshape ValueError; an empty batch of best_nodes a
+    ZeroDivisionError from the compiled kernel."""
+    assert psom3.value(np.zeros((0, 2))).shape == (0, 3)
+    assert psom3.jacobian(np.zeros((0, 2))).shape == (0, 3, 2)
+    index = psom3.best_nodes(np.zeros((0, 3)), np.zeros((0, 3)), k=2)
+    assert index.shape == (0, 2) and index.dtype.kind == "i"
+    assert psom3.node_positions(index).shape == (0, 2, 2)
+
+
+def test_complex_prototypes_and_nodes_are_refused():
+    """numpy dropped the imaginary part with a warning (nodes then looked like duplicates)."""
+    with pytest.raises(PrototypeError, match="real numbers"):
+        PSOM([[0.0, 0.5, 1.0]]).fit(np.ones((3, 2)) + 1j)
+    with pytest.raises(GridError, match="real numbers"):
+        PSOM([np.array([0.0, 1j])])
+
+
+def test_an_overflowing_completion_is_not_called_converged(psom3):
+    """A value like 1e200 overflows the residual: it came back inf with converged=True."""
+    batch = psom3.complete_batch(np.array([[1e200, 0.5, np.nan], [0.3, 0.3, np.nan]]))
+    assert not np.isfinite(batch.residual[0]) and not batch.converged[0]
+    assert batch.converged[1] and np.isfinite(batch.residual[1])

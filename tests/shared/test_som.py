@@ -137,3 +137,25 @@ def test_fit_is_scale_equivariant_below_the_overflow_limit(exponent):
     s = 10.0**exponent
     ref = SOM((3, 3), random_state=0).fit(X).prototypes_
     assert np.allclose(SOM((3, 3), random_state=0).fit(X * s).prototypes_ / s, ref, atol=1e-9)
+
+
+@pytest.mark.parametrize("topology, n", [((1, 1), 1), ((1, 1, 1), 2), ((2, 1, 1), 2)])
+def test_fewer_samples_than_lattice_axes_still_fit(topology, n):
+    """The PCA start took q principal axes of n samples that have fewer: numpy's matmul
+    ValueError."""
+    X = np.random.default_rng(0).normal(size=(n, 3))
+    som = SOM(topology).fit(X)
+    assert som.prototypes_.shape == (int(np.prod(topology)), 3)
+    assert np.isfinite(som.prototypes_).all()
+
+
+def test_lattice_coordinates_that_overflow_are_refused():
+    """Coordinates of 1e200 raised Python's OverflowError from sigma ** 2."""
+    with pytest.raises(SOMError, match="overflow"):
+        SOM(np.array([[0.0], [1e200]])).fit(np.random.default_rng(0).normal(size=(5, 2)))
+
+
+@pytest.mark.parametrize("shape", [3, None, "ab"])
+def test_grid_lattice_refuses_a_non_sequence(shape):
+    with pytest.raises(SOMError, match="grid shape"):
+        grid_lattice(shape)

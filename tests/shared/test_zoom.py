@@ -347,3 +347,48 @@ def test_stage_features_survive_a_dict_round_trip():
     stage = StageConfig(40, features=FeatureConfig(extra_wavelengths=(32.0,)))
     assert StageConfig(**asdict(stage)) == stage
     assert StageConfig(**asdict(StageConfig(20))).features is None
+
+
+def test_images_and_landmarks_that_are_not_real_numbers_are_refused():
+    """Complex values lost their imaginary part (a warning), numeric strings were parsed,
+    and non-numeric landmarks raised numpy's ValueError."""
+    rng = np.random.default_rng(11)
+    train, pts = blob_images(12, rng)
+    for images in (train.astype(complex), train.astype(str),
+                   np.full(train.shape, "a", dtype=object)):
+        with pytest.raises(ImageBatchError, match="real numbers"):
+            as_image_batch(images)
+    for landmarks in (pts[:, 0].astype(complex), np.full((12, 2), "a"),
+                      np.full((12, 2), "a", dtype=object)):
+        with pytest.raises(LandmarkShapeError, match="real pixel positions"):
+            ZoomCascade(small_config()).fit(train, landmarks)
+
+
+@pytest.mark.parametrize("mask", [np.full(12, 0.5), np.array(["no"] * 12), np.full(12, 2)])
+def test_a_mask_must_hold_booleans(mask):
+    """np.asarray(mask, bool) read 0.5, "no" and 2 as True: every landmark trained."""
+    rng = np.random.default_rng(12)
+    train, pts = blob_images(12, rng)
+    with pytest.raises(LandmarkShapeError, match="booleans"):
+        ZoomCascade(small_config()).fit(train, pts[:, 0], mask=mask)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"config": "paper"}, "ZoomConfig"), ({"regressor": 3}, "factory"),
+    ({"config": ZoomConfig(stages=(80,))}, "StageConfig"),
+    ({"config": ZoomConfig(refine_iterations=1.5)}, "refine_iterations"),
+    ({"config": ZoomConfig(augment=AugmentConfig(shift="4"))}, "shift"),
+])
+def test_cascade_arguments_of_the_wrong_kind_raise_config_errors(kwargs, match):
+    """These raised AttributeError, TypeError or ValueError from deep inside fit."""
+    rng = np.random.default_rng(13)
+    train, pts = blob_images(12, rng)
+    with pytest.raises(ZoomConfigError, match=match):
+        ZoomCascade(**kwargs).fit(train, pts[:, 0])
+
+
+def test_a_feature_lattice_of_non_integers_is_a_config_error():
+    with pytest.raises(ZoomConfigError, match="lattice"):
+        FeatureConfig(lattice=["a", 3])
+    with pytest.raises(ZoomConfigError, match="extra_wavelengths"):
+        FeatureConfig(extra_wavelengths=None)
