@@ -23,7 +23,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from sensorimotor.checks import is_integer, is_real
+from sensorimotor.checks import as_real_array, is_integer, is_real
 from sensorimotor.vision.errors import GaborConfigError, PointsShapeError
 from sensorimotor.vision.preprocess import to_grey
 
@@ -144,7 +144,7 @@ def _kernel_groups(config: GaborBankConfig, scale: float):
 
 
 def _as_points(points) -> np.ndarray:
-    pts = np.asarray(points, dtype=np.float64)
+    pts = as_real_array(points, PointsShapeError, "points must be real (x, y) positions")
     if pts.ndim == 1 and pts.shape == (2,):
         pts = pts[None]
     if pts.ndim != 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):

@@ -56,6 +56,7 @@ def crop_windows(images: np.ndarray, centres: np.ndarray, size: int) -> np.ndarr
     -------
     windows : float32 array, shape (n, size, size), 0 outside the image.
     """
+    images = np.asarray(images)
     centres = _pixel_centres(images, centres, size)
     n, h, w = images.shape
     padded = np.pad(images, ((0, 0), (size, size), (size, size)))
@@ -73,7 +74,7 @@ def _pixel_centres(images: np.ndarray, centres, size: int) -> np.ndarray:
         raise ImageBatchError(f"images must be a batch (n, H, W), got shape {np.shape(images)}")
     if not is_integer(size) or size < 1:
         raise ZoomConfigError(f"window size must be an integer >= 1, got {size!r}")
-    c = np.asarray(centres, dtype=float)
+    c = as_real_array(centres, LandmarkShapeError, "centres must be real pixel positions")
     if c.shape != (len(images), 2) or not np.all(np.isfinite(c)):
         raise LandmarkShapeError(f"centres must be finite, one (x, y) per image: "
                                  f"({len(images)}, 2), got shape {c.shape}")

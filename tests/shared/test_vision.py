@@ -117,6 +117,9 @@ def test_gabor_errors():
         bank.jet(np.zeros((10, 10)), np.zeros((3, 3)))
     with pytest.raises(PointsShapeError):
         bank.jet(np.zeros((10, 10)), [[np.nan, 1.0]])
+    for points in ([[1 + 2j, 1.0]], [["1", "2"]]):  # were truncated / parsed
+        with pytest.raises(PointsShapeError, match="real"):
+            bank.jet(np.zeros((10, 10)), points)
     with pytest.raises(ImageFormatError):
         bank.jet(np.zeros((2, 3, 4, 5)), [[1, 1]])
     with pytest.raises(GaborConfigError):

@@ -392,3 +392,12 @@ def test_a_feature_lattice_of_non_integers_is_a_config_error():
         FeatureConfig(lattice=["a", 3])
     with pytest.raises(ZoomConfigError, match="extra_wavelengths"):
         FeatureConfig(extra_wavelengths=None)
+
+
+def test_crop_windows_takes_lists_and_refuses_centres_that_are_not_numbers():
+    """A list of images raised AttributeError (no .shape); complex centres were truncated."""
+    images = np.arange(2 * 8 * 8, dtype=np.float32).reshape(2, 8, 8)
+    windows = crop_windows(images.tolist(), [[4, 4], [3, 5]], 4)
+    assert np.array_equal(windows, crop_windows(images, np.array([[4, 4], [3, 5]]), 4))
+    with pytest.raises(LandmarkShapeError, match="real pixel positions"):
+        crop_windows(images, np.array([[4, 4], [3, 5]]) + 1j, 4)
