@@ -34,6 +34,11 @@ from sensorimotor.zoom.errors import (
 )
 from sensorimotor.zoom.features import as_image_batch, is_uint8, window_features
 
+FOREGROUND_LEVEL = 0.1
+"""A pixel is foreground above this fraction of the brightest training pixel."""
+FOREGROUND_MARGIN = 2.0
+"""Accepted foreground fractions reach this factor beyond the training images' extremes."""
+
 RegressorFactory = Callable[[StageConfig, int], Any]
 """Makes a stage's regressor (``fit(X, Y)``, ``predict(X)``) from its config and a seed."""
 
@@ -89,6 +94,12 @@ class ZoomCascade:
         images of the same kind.
     regressors_ : list over stages of lists over landmarks (a single shared regressor
         in stage 0 when ``config.share_first_stage``).
+    foreground_level_ : grey value above which a pixel counts as foreground:
+        ``FOREGROUND_LEVEL`` times the brightest training pixel.
+    foreground_range_ : (lo, hi), the foreground fractions :meth:`foreground` accepts:
+        half the smallest to twice the largest fraction of the training images (capped at
+        1). An image outside it (blank, all bright, noise) is not like the training images,
+        and the cascade's estimates on it mean nothing.
     """
 
     def __init__(self, config: ZoomConfig | None = None, regressor: RegressorFactory | None = None,
@@ -153,6 +164,7 @@ class ZoomCascade:
         self.n_landmarks_ = k_land
         self.uint8_input_ = is_uint8(images)
         self._single = single
+        self._learn_foreground(imgs)
         rng = _generator(self.random_state)
         imgs, pts, mask = augment(imgs, pts, self.config.augment, rng, mask)
         stages = self.config.stages
@@ -167,6 +179,30 @@ class ZoomCascade:
             lm = pts[rows] if shared else pts[rows, j:j + 1]
             self.regressors_[k].append(self._fit_stage(k, imgs[rows], lm, rng))
         return self
+
+    def _learn_foreground(self, imgs: np.ndarray) -> None:
+        """The foreground level and the accepted range of foreground fractions."""
+        self.foreground_level_ = FOREGROUND_LEVEL * float(imgs.max())
+        fractions = (imgs > self.foreground_level_).mean(axis=(1, 2))
+        self.foreground_range_ = (float(fractions.min()) / FOREGROUND_MARGIN,
+                                  min(1.0, float(fractions.max()) * FOREGROUND_MARGIN))
+
+    def foreground(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The foreground fraction of each image and whether it is in ``foreground_range_``.
+
+        Parameters
+        ----------
+        images : shape (n, H, W) or (H, W), like the training images.
+
+        Returns
+        -------
+        fractions : shape (n,), the fraction of pixels above ``foreground_level_``.
+        accepted : bool, shape (n,).
+        """
+        imgs = self._recall_images(images)
+        fractions = (imgs > self.foreground_level_).mean(axis=(1, 2))
+        lo, hi = self.foreground_range_
+        return fractions, (fractions >= lo) & (fractions <= hi)
 
     def _fit_stage(self, k: int, imgs: np.ndarray, landmarks: np.ndarray,
                    rng: np.random.Generator) -> Any:
@@ -195,19 +231,7 @@ class ZoomCascade:
         path : only with ``return_path``, shape (n, K, n_stages, 2), the window centre of
             each stage (stage 0: the image centre).
         """
-        if not hasattr(self, "regressors_"):
-            raise CascadeNotFittedError("the cascade is not fitted; call fit() first")
-        imgs = as_image_batch(images)
-        if imgs.shape[1:] != tuple(self.image_shape_):
-            raise ImageBatchError(
-                f"images are {imgs.shape[1:]}, the cascade was trained on {self.image_shape_}")
-        if is_uint8(images) != self.uint8_input_:
-            # uint8 is read as 0..255 (scaled to 0..1), floats as they are: a mix is off
-            # by a factor of 255 and lands the estimates far outside the image
-            trained, given = ("uint8 (0..255)", "floats") if self.uint8_input_ else (
-                "floats", "uint8 (0..255)")
-            raise ImageBatchError(f"the cascade was trained on {trained} images, these are "
-                                  f"{given}: pass images of the training kind")
+        imgs = self._recall_images(images)
         n, k_land = len(imgs), self.n_landmarks_
         stages = self.config.stages
         path = np.empty((n, k_land, len(stages), 2))
@@ -236,6 +260,23 @@ class ZoomCascade:
         if return_path:
             return result, path
         return result
+
+    def _recall_images(self, images: np.ndarray) -> np.ndarray:
+        """``images`` as a float batch, checked against the training images' shape and kind."""
+        if not hasattr(self, "regressors_"):
+            raise CascadeNotFittedError("the cascade is not fitted; call fit() first")
+        imgs = as_image_batch(images)
+        if imgs.shape[1:] != tuple(self.image_shape_):
+            raise ImageBatchError(
+                f"images are {imgs.shape[1:]}, the cascade was trained on {self.image_shape_}")
+        if is_uint8(images) != self.uint8_input_:
+            # uint8 is read as 0..255 (scaled to 0..1), floats as they are: a mix is off
+            # by a factor of 255 and lands the estimates far outside the image
+            trained, given = ("uint8 (0..255)", "floats") if self.uint8_input_ else (
+                "floats", "uint8 (0..255)")
+            raise ImageBatchError(f"the cascade was trained on {trained} images, these are "
+                                  f"{given}: pass images of the training kind")
+        return imgs
 
     def _stage_step(self, k: int, j: int, imgs: np.ndarray, centre: np.ndarray) -> np.ndarray:
         """Stage ``k``'s estimate for landmark ``j`` from windows at integer ``centre`` (n, 2)."""

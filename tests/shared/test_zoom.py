@@ -401,3 +401,20 @@ def test_crop_windows_takes_lists_and_refuses_centres_that_are_not_numbers():
     assert np.array_equal(windows, crop_windows(images, np.array([[4, 4], [3, 5]]), 4))
     with pytest.raises(LandmarkShapeError, match="real pixel positions"):
         crop_windows(images, np.array([[4, 4], [3, 5]]) + 1j, 4)
+
+
+def test_foreground_accepts_images_like_the_training_ones_and_refuses_blank_or_noise():
+    """A blank image was "located" like any other: the estimates meant nothing."""
+    rng = np.random.default_rng(14)
+    train, pts = blob_images(12, rng)
+    cascade = ZoomCascade(small_config()).fit(train, pts[:, 0])
+    test, _ = blob_images(4, rng)
+    blank = np.zeros_like(test[:1])
+    noise = rng.uniform(0, 1, test[:1].shape).astype(np.float32)
+    fractions, accepted = cascade.foreground(np.concatenate([test, blank, noise]))
+    lo, hi = cascade.foreground_range_
+    assert 0 < lo < hi <= 1 and fractions.shape == (6,)
+    assert accepted.tolist() == [True] * 4 + [False, False]
+    assert fractions[4] == 0 and fractions[5] > hi
+    with pytest.raises(ImageBatchError, match="trained on"):
+        cascade.foreground(np.zeros((40, 40), np.float32))
