@@ -12,8 +12,8 @@ COPY . /app
 # The PSOM search is compiled by numba; compile it into the image so no container does.
 RUN pip install /app && python -c "from sensorimotor.psom import compile_search; compile_search()" \
     && chmod -R a+rX /opt/numba-cache && useradd --create-home --uid 10001 sensorimotor \
-    && mkdir -p /data/models /data/recordings \
-    && chown sensorimotor /data/models /data/recordings
+    && mkdir -p /data/models /data/recordings /data/cache \
+    && chown sensorimotor /data/models /data/recordings /data/cache
 USER sensorimotor
 EXPOSE 7447 8000
 CMD ["sensorimotor", "--help"]

@@ -23,6 +23,12 @@ services:
     command: ["sensorimotor", "serve", "router", "--listen", "tcp/0.0.0.0:7447"]
     ports:
       - "127.0.0.1:7447:7447"
+    healthcheck:  # the slim image has no curl: Python checks that the router listens
+      test: ["CMD", "python", "-c",
+             "import socket; socket.create_connection(('127.0.0.1', 7447), timeout=2).close()"]
+      interval: 5s
+      timeout: 3s
+      retries: 5
 
   psom:
     <<: *sensorimotor
@@ -31,7 +37,8 @@ services:
     volumes:
       - models:/data/models
     depends_on:
-      - router
+      router:
+        condition: service_healthy
 
   gateway:
     <<: *sensorimotor
@@ -42,16 +49,26 @@ services:
       SENSORIMOTOR_API_TOKEN: ${SENSORIMOTOR_API_TOKEN:?set SENSORIMOTOR_API_TOKEN to a secret of 16+ characters}
     ports:
       - "127.0.0.1:8000:8000"
+    healthcheck:  # /healthz: 200 once the gateway and the PSOM server are alive, else 503
+      test: ["CMD", "python", "-c",
+             "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=2)"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 30s
     depends_on:
-      - router
-      - psom
+      router:
+        condition: service_healthy
+      psom:
+        condition: service_started
 
   arm-sim:
     <<: *sensorimotor
     command: ["sensorimotor", "serve", "arm-sim", "--connect", "tcp/router:7447", "--mode",
               "client"]
     depends_on:
-      - router
+      router:
+        condition: service_healthy
 
   vision:
     <<: *sensorimotor
@@ -63,7 +80,8 @@ services:
     volumes:
       - cache:/data/cache
     depends_on:
-      - router
+      router:
+        condition: service_healthy
 
   attention:
     <<: *sensorimotor
@@ -75,8 +93,10 @@ services:
     volumes:
       - cache:/data/cache
     depends_on:
-      - router
-      - psom
+      router:
+        condition: service_healthy
+      psom:
+        condition: service_started
 
   # Only with `docker compose --profile record up`: everything into an MCAP file.
   recorder:
@@ -87,7 +107,8 @@ services:
     volumes:
       - recordings:/data/recordings
     depends_on:
-      - router
+      router:
+        condition: service_healthy
 
 volumes:
   models:

@@ -13,13 +13,14 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from typing import Literal
 
 import zenoh
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from sensorimotor.service.config import DEFAULT_ROUTER_ENDPOINT, ZenohSettings
-from sensorimotor.service.keys import DEFAULT_NAMESPACE
+from sensorimotor.service.keys import DEFAULT_NAMESPACE, is_valid_name
 
 PARENT_ENV = "SENSORIMOTOR_PARENT_PID"
 _LOOPBACK_HOSTS = ("127.", "localhost", "[::1]")
@@ -33,7 +34,8 @@ class CommonSettings(BaseSettings):
 
     namespace: str = Field(DEFAULT_NAMESPACE, description="key expression prefix")
     zenoh_endpoint: str = Field(DEFAULT_ROUTER_ENDPOINT, description="the router's endpoint")
-    zenoh_mode: str | None = Field(None, description="peer or client (default: by endpoint)")
+    zenoh_mode: Literal["peer", "client"] | None = Field(
+        None, description="peer or client (default: by endpoint), as --mode")
     zenoh_config: str | None = Field(None, description="a Zenoh JSON5 configuration file "
                                      "(TLS, lease, access control) every session starts from")
 
@@ -92,6 +94,18 @@ def key_expression(text: str) -> str:
 
 
 key_expression.__name__ = "a key expression"
+
+
+def check_camera_names(text: str, *, every: bool = False) -> str:
+    """``text`` if each of its comma-separated cameras can be a key chunk (with ``every``,
+    ``*`` too), for a settings validator: a name like ``a/b`` or ``x*`` made the camera's
+    key a pattern or another key (a traceback, or warnings at every frame)."""
+    bad = [c.strip() for c in text.split(",")
+           if c.strip() and not (is_valid_name(c.strip()) or (every and c.strip() == "*"))]
+    if bad:
+        raise ValueError(f"{', '.join(map(repr, bad))} cannot be a camera name: use letters, "
+                         "digits, '_', '.', '-' (at most 64 characters), e.g. table")
+    return text
 
 
 def is_loopback_endpoint(endpoint: str) -> bool:

@@ -61,6 +61,7 @@ from sensorimotor.service.errors import (
     NotFoundError,
     OverloadedError,
     ServiceError,
+    ServiceUnavailableError,
 )
 from sensorimotor.sim import JointCommandError, SimWorld, UnknownSimArmError
 from sensorimotor.sim.arms import default_arms
@@ -78,6 +79,8 @@ COMMANDS_WAITING = 64
 """Most joint commands waiting to be applied (see :class:`commands.CommandQueue`)."""
 ARM_CHARS = 256
 """Longest arm chunk echoed in a refusal (schema arm-joint-rejection)."""
+STOP_POLL_S = 0.1
+"""How often a move waiting for its arm looks whether the simulator is stopping."""
 
 
 class UnknownArmError(NotFoundError):
@@ -206,13 +209,28 @@ class ArmSimulator(Service):
         started = time.monotonic()
         with _joint_errors():
             command = self.world.command(arm, body["joints"], body.get("speed"))
-        outcome = self.world.wait_settled(arm, command,
-                                          body.get("timeout_s", self.settings.move_timeout_s))
+        outcome = self._wait_settled(arm, command,
+                                     body.get("timeout_s", self.settings.move_timeout_s))
         state = self.world.state(arm)  # its target is a newer command's if preempted
         return {"arm": arm, "outcome": outcome, "command": command,
                 "joints": state.joints.tolist(), "target": [float(q) for q in body["joints"]],
                 "tool": pose(state.tool_position, state.tool_orientation),
                 "duration_ms": (time.monotonic() - started) * 1e3, "timestamp": now_stamp()}
+
+    def _wait_settled(self, arm: str, command: int, timeout: float) -> str:
+        """The world's ``wait_settled``, given up when the simulator stops: no tick moves the
+        arm then, so the move would only wait out its timeout (30 s by default) and hold up
+        the stop (seen: SIGTERM mid-move took 30 s; under ``up`` the arm-sim was killed)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            outcome = self.world.wait_settled(arm, command, max(min(left, STOP_POLL_S), 0.0))
+            if outcome != "timeout" or left <= STOP_POLL_S:
+                return outcome
+            if self._stop.is_set():
+                raise ServiceUnavailableError(
+                    f"the arm simulator stopped before arm {arm} reached its target; move it "
+                    "again once the simulator is back", where="arm")
 
     def objects(self, request: Request) -> dict[str, Any]:
         world = self.world

@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from sensorimotor.scenes.shapes import CLASS_NAMES
+from sensorimotor_services.common import check_camera_names
 
 
 class ArmSimSettings(BaseSettings):
     """Everything the arm simulator can be told (environment prefix ``SENSORIMOTOR_ARM_SIM_``)."""
 
-    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_ARM_SIM_", frozen=True)
+    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_ARM_SIM_", frozen=True,
+                                      allow_inf_nan=False)
 
     tick_hz: float = Field(100.0, gt=0, le=1000, description="simulation steps per second")
     state_rate_hz: float = Field(10.0, ge=0, le=200, description="arm states published per "
@@ -35,6 +37,13 @@ class ArmSimSettings(BaseSettings):
     n_objects: int = Field(4, ge=1, le=6, description="toys drawn when 'objects' is empty")
     max_speed: float = Field(2.0, gt=0, le=20, description="largest joint speed (rad/s)")
     move_timeout_s: float = Field(30.0, gt=0, le=600, description="default wait of a move")
+
+    @field_validator("camera", "hand_camera")
+    @classmethod
+    def _camera_name(cls, name: str) -> str:
+        if not name.strip():
+            raise ValueError("name the camera, e.g. table")
+        return check_camera_names(name)
 
 
 def load_settings(**overrides) -> ArmSimSettings:

@@ -5,6 +5,8 @@ from __future__ import annotations
 from pydantic import DirectoryPath, Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from sensorimotor_services.common import check_camera_names
+
 TRAINING_CODE = ("sensorimotor.zoom.cascade", "sensorimotor.zoom.features",
                  "sensorimotor.zoom.augment", "sensorimotor.zoom.config",
                  "sensorimotor.llm.estimators", "sensorimotor.hand.render",
@@ -16,7 +18,8 @@ TRAINING_CODE = ("sensorimotor.zoom.cascade", "sensorimotor.zoom.features",
 class AttentionSettings(BaseSettings):
     """Everything the attention service can be told (prefix ``SENSORIMOTOR_ATTENTION_``)."""
 
-    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_ATTENTION_", frozen=True)
+    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_ATTENTION_", frozen=True,
+                                      allow_inf_nan=False)
 
     cameras: str = Field("hand", description="comma-separated hand cameras to watch")
     posture_model: str = Field("hand-posture", description="PSOM model: fingertips -> posture")
@@ -33,7 +36,7 @@ class AttentionSettings(BaseSettings):
     def _some_camera(cls, cameras: str) -> str:
         if not any(c.strip() for c in cameras.split(",")):
             raise ValueError("name at least one hand camera to watch, e.g. hand")
-        return cameras
+        return check_camera_names(cameras, every=True)
 
     def recipe(self) -> dict:
         """What shapes the trained cascade (its cache key): these settings and the code."""

@@ -38,7 +38,7 @@ class GatewaySettings(BaseSettings):
     """Everything the gateway can be told."""
 
     model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_GATEWAY_", frozen=True,
-                                      populate_by_name=True)
+                                      populate_by_name=True, allow_inf_nan=False)
 
     host: str = Field("127.0.0.1", description="address to bind")
     port: int = Field(8000, ge=0, le=65535, description="port to bind (0: any free port)")

@@ -18,7 +18,8 @@ def default_models_dir() -> Path:
 class ModelLimits(BaseSettings):
     """What an uploaded model may be; larger or degenerate ones are refused with a reason."""
 
-    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_PSOM_", frozen=True)
+    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_PSOM_", frozen=True,
+                                      allow_inf_nan=False)
 
     max_axes: int = Field(8, ge=1, description="largest intrinsic dimension d")
     max_nodes: int = Field(100_000, ge=2, description="largest number of grid nodes N")
@@ -37,7 +38,8 @@ class ModelLimits(BaseSettings):
 class PsomServerSettings(BaseSettings):
     """Everything the PSOM server can be told (environment prefix ``SENSORIMOTOR_PSOM_``)."""
 
-    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_PSOM_", frozen=True)
+    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_PSOM_", frozen=True,
+                                      allow_inf_nan=False)
 
     models_dir: Path | None = Field(
         None, description="folder where uploaded models are kept; "

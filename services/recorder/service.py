@@ -27,6 +27,7 @@ import zenoh
 
 from sensorimotor import __version__
 from sensorimotor.recording import RecordingWriter, Rotation, WriterOptions
+from sensorimotor.recording.errors import RecordingError
 from sensorimotor.recording.writer import Compression
 from sensorimotor.service.base import Service, ServiceOptions
 from sensorimotor.service.client import AliveServices, query
@@ -110,17 +111,28 @@ class Recorder(Service):
         self._quit_models = threading.Event()
         self._last_sample = time.monotonic()
         self._stop_ns: int | None = None  # wall clock of the stop; later samples are left out
+        self._run_stop: threading.Event | None = None
         self.paths: list[Path] = []
 
     def describe(self) -> str:
         return f"recording {self.keys.everything()} to {self.settings.path}"
 
+    def run(self, stop: threading.Event | None = None) -> int:
+        """Serve as every service does, and stop by itself once writing fails (the error is
+        raised when the file is finished: ``sensorimotor`` exits 2 saying why)."""
+        self._run_stop = stop = stop or threading.Event()
+        return super().run(stop)
+
     def setup(self) -> None:
-        writer = RecordingWriter(self.settings.path, schemas=topic_schemas(self.keys),
-                                 metadata=self._metadata(),
-                                 options=self.settings.writer_options(),
-                                 publish_time_of=stated_publish_time)
-        self.sink = RecordingSink(writer)
+        try:
+            writer = RecordingWriter(self.settings.path, schemas=topic_schemas(self.keys),
+                                     metadata=self._metadata(),
+                                     options=self.settings.writer_options(),
+                                     publish_time_of=stated_publish_time)
+        except OSError as exc:  # e.g. a full disk: no file name in the error to show
+            raise RecordingError(f"cannot use {self.settings.path}: "
+                                 f"{exc.strerror or exc}") from exc
+        self.sink = RecordingSink(writer, on_failure=self._on_write_failure)
         self._subscriber = self.session.declare_subscriber(self.keys.everything(),
                                                            self._on_sample)
         if self.settings.models_wait > 0:
@@ -143,6 +155,12 @@ class Recorder(Service):
             self.paths = list(sink.writer.paths)
             self.log.info("recorder wrote %d messages to %s", sink.written,
                           ", ".join(map(str, self.paths)))
+
+    def _on_write_failure(self, error: BaseException) -> None:
+        """Nothing more can be recorded: stop rather than look alive while losing it all
+        (``up`` then sees the recorder exit and says so)."""
+        if self._run_stop is not None:
+            self._run_stop.set()
 
     def _drain(self) -> None:
         """Keep the subscriber until the samples already sent have arrived (quiet period)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from sensorimotor.recording import RecordingWriter
@@ -49,10 +50,15 @@ class RecordingSink:
     writer : RecordingWriter
     idle_poll : float
         Seconds the writer thread waits for a message before checking the flush timer.
+    on_failure : callable, optional
+        Called (on the writer thread) with the error once writing failed (disk full, file
+        too large): nothing more can be written, so the recorder should stop and say so.
     """
 
-    def __init__(self, writer: RecordingWriter, *, idle_poll: float = 0.1) -> None:
+    def __init__(self, writer: RecordingWriter, *, idle_poll: float = 0.1,
+                 on_failure: Callable[[BaseException], None] | None = None) -> None:
         self.writer = writer
+        self._on_failure = on_failure
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._idle_poll = min(idle_poll, writer.options.flush_interval / 4)
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
@@ -62,8 +68,10 @@ class RecordingSink:
         self._thread.start()
 
     def put(self, item: Received) -> None:
-        """Queue one message (never blocks; safe from any thread)."""
-        self._queue.put(item)
+        """Queue one message (never blocks; safe from any thread); after a write failure
+        nothing is queued (it could never be written: the queue would only grow)."""
+        if self.failure is None:
+            self._queue.put(item)
 
     def put_metadata(self, name: str, data: dict) -> None:
         """Queue a metadata record (written between messages, repeated in later parts)."""
@@ -104,6 +112,8 @@ class RecordingSink:
         except (OSError, RecordingError) as exc:  # disk full, closed file: report at close
             self.failure = exc
             log.error("recorder: writing %s failed: %s", self.writer.path, exc)
+            if self._on_failure is not None:
+                self._on_failure(exc)
         finally:
             try:
                 self.writer.close()

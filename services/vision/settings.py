@@ -5,8 +5,10 @@ The camera geometry it trains for defaults to the arm simulator's table camera.
 
 from __future__ import annotations
 
-from pydantic import DirectoryPath, Field
+from pydantic import DirectoryPath, Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from sensorimotor_services.common import check_camera_names
 
 TRAINING_CODE = ("sensorimotor.vision.tabletop", "sensorimotor.vision.pipeline",
                  "sensorimotor.vision.features", "sensorimotor.vision.gabor",
@@ -20,7 +22,8 @@ TRAINING_CODE = ("sensorimotor.vision.tabletop", "sensorimotor.vision.pipeline",
 class VisionSettings(BaseSettings):
     """Everything the vision service can be told (environment prefix ``SENSORIMOTOR_VISION_``)."""
 
-    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_VISION_", frozen=True)
+    model_config = SettingsConfigDict(env_prefix="SENSORIMOTOR_VISION_", frozen=True,
+                                      allow_inf_nan=False)
 
     cameras: str = Field("table", description="comma-separated cameras to watch, or * for all")
     table_height: float = Field(0.625, description="z of the table plane (m)")
@@ -33,6 +36,11 @@ class VisionSettings(BaseSettings):
     camera_height: int = Field(120, ge=16, le=1024)
     camera_fov_deg: float = Field(45.0, gt=1, lt=170)
     camera_distance: float = Field(0.45, gt=0.05, le=3.0)
+
+    @field_validator("cameras")
+    @classmethod
+    def _camera_names(cls, cameras: str) -> str:
+        return check_camera_names(cameras, every=True)
 
     def recipe(self) -> dict:
         """What shapes the trained model (its cache key): these settings and the code."""

@@ -122,6 +122,33 @@ def test_the_number_types_give_back_the_value():
     (["serve", "attention", "--cameras", " , "], {},
      "invalid setting cameras (from its option or SENSORIMOTOR_ATTENTION_CAMERAS): name at "
      "least one hand camera"),
+    # infinite numbers: an infinite gateway timeout answered every query 500 (negative timeout)
+    (["serve", "gateway"], {"SENSORIMOTOR_GATEWAY_TIMEOUT_S": "inf"},
+     "invalid setting timeout_s (from its option or SENSORIMOTOR_GATEWAY_TIMEOUT_S): Input "
+     "should be a finite number; got 'inf'"),
+    (["serve", "vision"], {"SENSORIMOTOR_VISION_TABLE_HEIGHT": "nan"},
+     "invalid setting table_height (from its option or SENSORIMOTOR_VISION_TABLE_HEIGHT): "
+     "Input should be a finite number"),
+    (["serve", "attention"], {"SENSORIMOTOR_ATTENTION_POSTURE_TIMEOUT_S": "inf"},
+     "invalid setting posture_timeout_s"),
+    (["serve", "psom"], {"SENSORIMOTOR_PSOM_MAX_WORK": "inf"}, "invalid setting max_work"),
+    # camera names that are no key chunk: a traceback (vision) or warnings at every frame
+    (["serve", "vision", "--cameras", "table,a//b"], {},
+     "invalid setting cameras (from its option or SENSORIMOTOR_VISION_CAMERAS): 'a//b' cannot "
+     "be a camera name"),
+    (["serve", "attention", "--cameras", "hand/left"], {},
+     "invalid setting cameras (from its option or SENSORIMOTOR_ATTENTION_CAMERAS): 'hand/left' "
+     "cannot be a camera name"),
+    (["serve", "arm-sim"], {"SENSORIMOTOR_ARM_SIM_CAMERA": "x*"},
+     "invalid setting camera (from its option or SENSORIMOTOR_ARM_SIM_CAMERA): 'x*' cannot be a "
+     "camera name"),
+    (["serve", "arm-sim"], {"SENSORIMOTOR_ARM_SIM_HAND_CAMERA": ""},
+     "invalid setting hand_camera (from its option or SENSORIMOTOR_ARM_SIM_HAND_CAMERA): name "
+     "the camera"),
+    # the mode a service may take (--mode's choices): a router-mode service fought the router
+    (["serve", "psom"], {"SENSORIMOTOR_ZENOH_MODE": "router"},
+     "invalid setting zenoh_mode (from its option or SENSORIMOTOR_ZENOH_MODE): Input should be "
+     "'peer' or 'client'; got 'router'"),
 ])
 def test_a_wrong_setting_is_one_line_naming_it(argv, env, expected, monkeypatch, capsys):
     for name, value in env.items():

@@ -60,3 +60,32 @@ def test_exposed_gateway_needs_a_token_and_the_image_builds_from_this_repo(compo
         assert service["build"] == "."
     dockerfile = (ROOT / "Dockerfile").read_text()
     assert "pip install /app" in dockerfile and "COPY . /app" in dockerfile
+
+
+def test_every_volume_is_a_folder_the_image_gives_its_user(compose):
+    # a named volume starts as a copy of the image's folder, owner included; a folder the
+    # image lacks is root's, and the services run as an unprivileged user (the cache of
+    # vision and attention at /data/cache was not writable)
+    dockerfile = (ROOT / "Dockerfile").read_text()
+    made = dockerfile.split("mkdir -p", 1)[1].split("&&", 1)[0].split()
+    owned = dockerfile.split("chown sensorimotor", 1)[1].split("\n", 1)[0].split()
+    assert "USER sensorimotor" in dockerfile
+    for name, service in compose["services"].items():
+        for volume in service.get("volumes", []):
+            target = volume.split(":")[1]
+            assert target in made and target in owned, (name, target)
+
+
+def test_healthchecks_check_what_the_services_serve(compose):
+    parser = build_parser()
+    services = compose["services"]
+    router_port = parser.parse_args(command_of(services["router"])[1:]).listen.rsplit(":")[1]
+    gateway_port = parser.parse_args(command_of(services["gateway"])[1:]).port
+    for name, wanted in (("router", f"('127.0.0.1', {router_port})"),
+                         ("gateway", f"http://127.0.0.1:{gateway_port}/healthz")):
+        kind, program, flag, code = services[name]["healthcheck"]["test"]
+        assert (kind, program, flag) == ("CMD", "python", "-c"), name
+        compile(code, name, "exec")
+        assert wanted in code, name
+    for name in registry.available():
+        assert services[name]["depends_on"][registry.ROUTER] == {"condition": "service_healthy"}

@@ -1,0 +1,104 @@
+"""What operations do to a running system: stop a service mid-work, fill its disk, give it
+wrong settings. Each test starts what it breaks (real processes on loopback)."""
+
+from __future__ import annotations
+
+import json
+import resource
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from sensorimotor.service.client import query
+from sensorimotor.service.errors import ServiceUnavailableError
+
+HOME = [0.0, 0.7, -2.0, 0.0, 0.7, 0.0]
+
+
+@pytest.fixture
+def router(new_system, tmp_path):
+    system = new_system(tmp_path)
+    system.start_router()
+    yield system
+    system.close()
+
+
+def _wait_until(predicate, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"{what} within {timeout} s"
+        time.sleep(0.05)
+
+
+def test_arm_sim_stopped_mid_move_answers_the_move_and_exits_at_once(router, tools):
+    process = tools.spawn("serve", "arm-sim", *router.common(), "--camera-rate", "0")
+    router.wait_alive("arm-sim", process)
+    key = router.keys.arm_op("puma", "move")
+    outcome: dict = {}
+
+    def slow_move() -> None:  # 0.05 rad/s over 2 rad: some 40 s, beyond the 30 s default
+        try:
+            outcome["reply"] = query(router.session, key,
+                                     {"joints": [2.0, *HOME[1:]], "speed": 0.05}, timeout=60.0)
+        except ServiceUnavailableError as exc:
+            outcome["error"] = exc
+        outcome["at"] = time.monotonic()
+
+    thread = threading.Thread(target=slow_move, daemon=True)
+    thread.start()
+    current = router.keys.arm_op("puma", "current")
+    _wait_until(lambda: query(router.session, current, timeout=5.0)["moving"], 20.0,
+                "the arm moves")
+    stopped = time.monotonic()
+    assert tools.stop(process, signal.SIGTERM, timeout=8.0) == 0
+    assert time.monotonic() - stopped < 5.0, "the stop waited for the move"
+    thread.join(10.0)
+    assert "error" in outcome, f"the move was answered {outcome.get('reply')}"
+    assert outcome["at"] - stopped < 5.0
+    assert "stopped before arm puma reached its target" in outcome["error"].message
+
+
+def _limit_file_size(limit: int):
+    def preexec() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return preexec
+
+
+def test_recorder_whose_file_cannot_grow_stops_and_says_why(router, tools, tmp_path):
+    # as with a full disk: the file may not grow past 2 MiB (ulimit -f)
+    path = tmp_path / "full.mcap"
+    process = tools.spawn("record", str(path), *router.common(), "--compression", "none",
+                          "--flush-interval", "0.1", stderr=subprocess.PIPE, text=True,
+                          preexec_fn=_limit_file_size(2 << 20))
+    try:
+        router.wait_alive("recorder", process)
+        publisher = router.session.declare_publisher(
+            f"{router.namespace}/test/data", congestion_control=zenoh.CongestionControl.BLOCK)
+        payload = json.dumps({"pad": "x" * 4000})
+        for _ in range(1000):  # 4 MB, twice what the file may hold
+            publisher.put(payload)
+        publisher.undeclare()
+        code = process.wait(20.0)  # it stops by itself: it can record nothing more
+    finally:
+        tools.stop(process)
+    err = process.stderr.read()
+    assert code == 2
+    assert f"sensorimotor: error: recording to {path} failed: [Errno 27] File too large" in err
+    assert "Traceback" not in err
+    router.wait_alive("recorder", process, alive=False)
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_recorder_on_a_full_disk_from_the_start_is_one_line(router, tools):
+    process = tools.spawn("record", "/dev/full", *router.common(), stderr=subprocess.PIPE,
+                          text=True)
+    code = process.wait(30.0)
+    err = process.stderr.read()
+    assert code == 2
+    assert "sensorimotor: error: cannot use /dev/full: No space left on device" in err
+    assert "Traceback" not in err
