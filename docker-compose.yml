@@ -98,11 +98,12 @@ services:
       psom:
         condition: service_started
 
-  # Only with `docker compose --profile record up`: everything into an MCAP file.
+  # Only with `docker compose --profile record up`: everything into an MCAP file, a new one
+  # (named by its start time) at every start, so a restart never overwrites a recording.
   recorder:
     <<: *sensorimotor
     profiles: ["record"]
-    command: ["sensorimotor", "serve", "recorder", "/data/recordings/sensorimotor.mcap",
+    command: ["sensorimotor", "serve", "recorder", "/data/recordings/sensorimotor-{time}.mcap",
               "--connect", "tcp/router:7447", "--mode", "client"]
     volumes:
       - recordings:/data/recordings

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from pydantic import ValidationError
@@ -57,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # `... | head` closed our output: not an error of ours
+        return _output_closed()
     except (SensorimotorError, ModuleNotFoundError, ValidationError, OSError) as exc:
         message = user_error(exc, args)
         if message is None:
@@ -65,6 +68,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+
+
+def _output_closed() -> int:
+    """Point stdout at /dev/null so the interpreter's final flush does not fail again
+    (the recipe of Python's signal documentation); exit 1 as on any EPIPE."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    return 1
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ import argparse
 import json
 import os
 import threading
+import time
 from pathlib import Path
 
 from sensorimotor.service.config import ZenohSettings
@@ -15,6 +16,16 @@ from sensorimotor_services.common import megabytes, non_negative_int, positive_f
 from sensorimotor_services.recorder.service import Recorder, RecorderSettings
 
 DESCRIPTION = "the recorder: every message and exchange of the namespace into an MCAP file"
+TIME_FIELD = "{time}"
+"""Replaced in a recording's name by the recorder's start time (UTC), e.g. 20261220T111500Z."""
+
+
+def expand_time(path: Path, now: float | None = None) -> Path:
+    """``path`` with every ``{time}`` replaced by the UTC time ``now`` (default: now), so a
+    name like ``run-{time}.mcap`` is new at every start (a restarted recorder then never
+    meets its earlier file)."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(time.time() if now is None else now))
+    return Path(str(path).replace(TIME_FIELD, stamp))
 
 
 def add_recorder_options(parser) -> None:
@@ -29,6 +40,9 @@ def add_recorder_options(parser) -> None:
                         help="start a new part after this many seconds")
     parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                         help="chunk compression (default zstd)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace FILE if it exists (default: refuse to start, so that "
+                        "nothing recorded is lost; or put {time} in the name)")
     parser.add_argument("--nice", type=non_negative_int, default=10, metavar="N",
                         help="lower the recorder's CPU priority by N (default 10), so that on "
                         "a busy machine it yields to the exchanges it records (it queues "
@@ -47,7 +61,9 @@ def json_object(text: str) -> dict:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", metavar="FILE", type=Path, help="the MCAP file to write")
+    parser.add_argument("file", metavar="FILE", type=Path,
+                        help="the MCAP file to write; {time} in the name becomes the start "
+                        "time (UTC), e.g. run-{time}.mcap -> run-20261220T111500Z.mcap")
     parser.add_argument("--duration", type=positive_float, metavar="S",
                         help="stop after S seconds")
     parser.add_argument("--system-config", metavar="JSON", type=json_object, default="{}",
@@ -60,6 +76,8 @@ def add_up_arguments(parser) -> None:
     parser.add_argument("--record", metavar="FILE", type=Path,
                         help="also start the recorder (added to --services too), writing "
                         "everything to FILE (MCAP)")
+    parser.add_argument("--record-overwrite", action="store_true", dest="overwrite",
+                        help="with --record: replace FILE if it exists (default: refuse)")
     parser.add_argument("--record-rotate-size", type=megabytes, metavar="MB",
                         dest="rotate_size",
                         help="with --record: start a new part FILE_NNNN.mcap at this size")
@@ -84,16 +102,19 @@ def up_argv(args: argparse.Namespace) -> list[str]:
         argv += ["--rotate-size", str(args.rotate_size)]
     if args.rotate_duration:
         argv += ["--rotate-duration", str(args.rotate_duration)]
+    if getattr(args, "overwrite", False):
+        argv.append("--overwrite")
     return argv
 
 
 def settings_from(args: argparse.Namespace) -> RecorderSettings:
     """Recorder settings from the options of :func:`add_arguments`."""
     return RecorderSettings(
-        path=Path(args.file), flush_interval=args.flush_interval,
+        path=expand_time(Path(args.file)), flush_interval=args.flush_interval,
         rotate_bytes=int(args.rotate_size * 1e6) if args.rotate_size else None,
         rotate_seconds=args.rotate_duration, compression=args.compression,
-        system=getattr(args, "system_config", None) or {})
+        system=getattr(args, "system_config", None) or {},
+        overwrite=getattr(args, "overwrite", False))
 
 
 def run(args: argparse.Namespace, zenoh_settings: ZenohSettings) -> int:

@@ -63,6 +63,8 @@ class RecorderSettings:
         that never pause would otherwise keep the recording going to ``drain_limit``).
     system : dict
         Configuration of the whole system, stored in the ``configuration`` record.
+    overwrite : bool
+        Replace an existing file of the name (default: refuse to start).
     """
 
     path: Path
@@ -74,12 +76,14 @@ class RecorderSettings:
     drain_quiet: float = 0.5
     drain_limit: float = 5.0
     system: dict[str, Any] = field(default_factory=dict)
+    overwrite: bool = False
 
     def writer_options(self) -> WriterOptions:
         rotation = (Rotation(self.rotate_bytes, self.rotate_seconds)
                     if self.rotate_bytes or self.rotate_seconds else None)
         return WriterOptions(flush_interval=self.flush_interval, rotation=rotation,
-                             compression=Compression[self.compression.upper()])
+                             compression=Compression[self.compression.upper()],
+                             overwrite=self.overwrite)
 
 
 def stated_publish_time(_topic: str, message: dict) -> int | None:

@@ -82,6 +82,9 @@ class WriterOptions:
     rotation : Rotation or None
     fsync : bool
         Also ``os.fsync`` at every flush (survives power loss, not only SIGKILL).
+    overwrite : bool
+        Replace an existing file of the recording's name (without rotation). By default an
+        existing file is refused: a restarted recorder must not wipe what it recorded.
     """
 
     flush_interval: float = 1.0
@@ -89,6 +92,7 @@ class WriterOptions:
     compression: Compression = Compression.ZSTD
     rotation: Rotation | None = None
     fsync: bool = False
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
         if not 0 < self.flush_interval <= 60:
@@ -194,6 +198,11 @@ class RecordingWriter:
         self._closed = False
         if self.options.rotation is not None:
             _refuse_earlier_parts(self.path)
+        elif self.path.exists() and not self.options.overwrite:
+            raise InvalidRecordingOptionError(
+                f"{self.path} exists: a new recording would overwrite it; move it, choose "
+                "another name or allow overwriting (WriterOptions.overwrite; the recorder's "
+                "--overwrite)")
         self._open_next()
         for name, data in (metadata or {}).items():
             self.add_metadata(name, data)

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import subprocess
 import types
+from pathlib import Path
 
 import pytest
 
 from sensorimotor import experiments
 from sensorimotor_services.cli import main as cli
+from tests.services.conftest import spawn
 
 
 def _experiment_missing(module_name: str) -> types.ModuleType:
@@ -274,3 +277,14 @@ def test_recover_takes_a_rotated_recordings_base_name(tmp_path, capsys):
     assert cli.main(["recordings", "recover", str(tmp_path / "rot.mcap"), "-o",
                      str(tmp_path / "x.mcap")]) == 2
     assert "drop -o" in capsys.readouterr().err
+
+
+def test_output_closed_early_is_no_traceback():
+    """`sensorimotor recordings info FILE | head` ended in a BrokenPipeError traceback."""
+    golden = Path(__file__).parents[2] / "recordings" / "psom-http.mcap"
+    process = spawn("recordings", "info", str(golden), stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE, text=True)
+    process.stdout.close()  # the reader is gone before the first line
+    err = process.stderr.read()
+    assert process.wait(60) == 1
+    assert "Traceback" not in err and "BrokenPipe" not in err, err

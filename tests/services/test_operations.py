@@ -4,6 +4,7 @@ wrong settings. Each test starts what it breaks (real processes on loopback)."""
 from __future__ import annotations
 
 import json
+import re
 import resource
 import signal
 import subprocess
@@ -95,10 +96,29 @@ def test_recorder_whose_file_cannot_grow_stops_and_says_why(router, tools, tmp_p
 
 @pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
 def test_recorder_on_a_full_disk_from_the_start_is_one_line(router, tools):
-    process = tools.spawn("record", "/dev/full", *router.common(), stderr=subprocess.PIPE,
-                          text=True)
+    process = tools.spawn("record", "/dev/full", "--overwrite", *router.common(),
+                          stderr=subprocess.PIPE, text=True)
     code = process.wait(30.0)
     err = process.stderr.read()
     assert code == 2
     assert "sensorimotor: error: cannot use /dev/full: No space left on device" in err
     assert "Traceback" not in err
+
+
+def test_recorder_refuses_to_overwrite_a_recording_and_names_by_start_time(router, tools,
+                                                                          tmp_path):
+    """A restarted recorder (compose restarts it) opened its file for writing from scratch:
+    the earlier recording was gone."""
+    earlier = tmp_path / "run.mcap"
+    earlier.write_bytes(b"recorded before")
+    process = tools.spawn("record", str(earlier), *router.common(), stderr=subprocess.PIPE,
+                          text=True)
+    assert process.wait(30.0) == 2
+    assert "run.mcap exists: a new recording would overwrite it" in process.stderr.read()
+    assert earlier.read_bytes() == b"recorded before"
+    process = tools.spawn("record", str(tmp_path / "run-{time}.mcap"), "--duration", "1",
+                          *router.common(), stdout=subprocess.PIPE, text=True)
+    assert process.wait(30.0) == 0
+    made = [p.name for p in tmp_path.glob("run-*.mcap")]
+    assert len(made) == 1 and re.fullmatch(r"run-\d{8}T\d{6}Z\.mcap", made[0]), made
+    assert made[0] in process.stdout.read()

@@ -333,3 +333,16 @@ def test_a_rotated_recording_does_not_start_beside_an_earlier_ones_parts(tmp_pat
         RecordingWriter(tmp_path / "rot.mcap", schemas=SCHEMAS, options=options)
     assert sorted(p.name for p in tmp_path.iterdir()) == parts  # nothing touched
     RecordingWriter(tmp_path / "other.mcap", schemas=SCHEMAS, options=options).close()
+
+
+def test_an_existing_file_is_refused_unless_overwriting_is_asked(tmp_path):
+    """The writer opened its file "wb": a second recording under a name wiped the first."""
+    path = tmp_path / "run.mcap"
+    with RecordingWriter(path, schemas=SCHEMAS) as writer:
+        writer.write_json("ns/a", {"v": 1}, log_time=1)
+    before = path.read_bytes()
+    with pytest.raises(InvalidRecordingOptionError, match="exists"):
+        RecordingWriter(path, schemas=SCHEMAS)
+    assert path.read_bytes() == before
+    RecordingWriter(path, schemas=SCHEMAS, options=WriterOptions(overwrite=True)).close()
+    assert path.read_bytes() != before
