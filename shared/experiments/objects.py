@@ -78,7 +78,13 @@ def _llm(n_classes: int, nodes_per_class: int, beta_train: float, ridge: float,
                          ridge=ridge, fit_method=fit_method, schedule=sched, random_state=seed)
 
 
-def _peer_grids(seed: int) -> dict[str, list[tuple[dict, object]]]:
+SVM_GAMMA_FACTORS = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
+"""The SVM's RBF width, as multiples of scikit-learn's ``gamma="scale"`` (1 / n_features on
+standardised features), searched beside C: the width is the SVM's counterpart of the LLM's
+``beta_train``, which is searched too; a fixed width would leave the peer at a default."""
+
+
+def _peer_grids(seed: int, n_features: int) -> dict[str, list[tuple[dict, object]]]:
     def scaled(model):
         return make_pipeline(StandardScaler(), model)
 
@@ -86,8 +92,9 @@ def _peer_grids(seed: int) -> dict[str, list[tuple[dict, object]]]:
         "kNN": [({"k": k}, scaled(KNeighborsClassifier(k))) for k in (1, 3, 5, 7)],
         "logistic regression": [({"C": c}, scaled(LogisticRegression(C=c, max_iter=5000)))
                                 for c in (0.01, 0.03, 0.1, 0.3, 1.0, 10.0, 100.0)],
-        "SVM (RBF)": [({"C": c}, scaled(SVC(C=c, gamma="scale", random_state=seed)))
-                      for c in (0.3, 1.0, 3.0, 10.0, 30.0, 100.0)],
+        "SVM (RBF)": [({"C": c, "gamma_x_scale": g},
+                       scaled(SVC(C=c, gamma=g / n_features, random_state=seed)))
+                      for c in (0.3, 1.0, 3.0, 10.0, 30.0, 100.0) for g in SVM_GAMMA_FACTORS],
     }
 
 
@@ -205,13 +212,21 @@ def _frames_per_s(pipe: RecognitionPipeline, images) -> dict:
     Returns wall-clock frames/s, frames per CPU second of this process (independent of
     other load on the machine) and the 1-minute load average during the measurement.
     """
-    with threadpool_limits(limits=1):
-        for img in images[:10]:
-            pipe.detect(img)
-        t0, c0 = time.perf_counter(), time.process_time()
-        for img in images:
-            pipe.detect(img)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    # threadpoolctl does not reach OpenCV's own thread pool (segmentation, filtering): left
+    # at its default the "one core" pipeline used 1.35 cores of a quiet 2-core machine
+    # (frames per CPU second below frames per second).
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with threadpool_limits(limits=1):
+            for img in images[:10]:
+                pipe.detect(img)
+            t0, c0 = time.perf_counter(), time.process_time()
+            for img in images:
+                pipe.detect(img)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    finally:
+        cv2.setNumThreads(cv_threads)
     return {"wall": len(images) / wall, "cpu": len(images) / max(cpu, 1e-9),
             "load_average": os.getloadavg()[0]}
 
@@ -257,17 +272,23 @@ def _run(seed: int, progress: bool, cfg: ObjectsConfig) -> dict:
                                 "cv": method_cv[method]}
             if method == chosen:
                 best_model, best_preds = model, preds
-        raw_model = _llm(n_classes, *params.values(), seed=seed).fit(raw, y)
+        # The LLM on raw pixels gets its own cross-validation on the raw features, like
+        # every peer there (the Gabor choice does not carry over to another input).
+        raw_cv, raw_params, raw_make = _select(
+            _bar(cands, progress, f"LLM CV raw ({kind})", len(cands)), raw, y, cfg.cv_folds,
+            seed)
+        raw_model = raw_make().fit(raw, y)
         out[kind] = {"cv": cv, "params": {**params, "fit_method": chosen},
                      "variants": variants, "preds": best_preds,
                      "accuracy": variants[chosen]["accuracy"], "X_shape": list(X.shape),
                      "llm_raw": _accuracy(_object_predictions(raw_model, per_raw, matches),
-                                          test)}
+                                          test),
+                     "llm_raw_params": raw_params, "llm_raw_cv": raw_cv}
         pipe.fit_features(X, y)
         pipe.classifier = best_model
         pipes[kind] = pipe
         for feat_name, Xtr, tests in (("gabor", X, per_frame), ("raw", raw, per_raw)):
-            for name, cands_p in _peer_grids(seed).items():
+            for name, cands_p in _peer_grids(seed, Xtr.shape[1]).items():
                 facts = [(p, (lambda m=m: _clone(m))) for p, m in cands_p]
                 pcv, pparams, make = _select(facts, Xtr, y, cfg.cv_folds, seed)
                 model = make().fit(Xtr, y)
@@ -400,7 +421,8 @@ def _document(seed, cfg, train, test, out, peers, pipes) -> dict:
         "per_class": _per_class(out["colour"]["preds"], test),
         "frames_per_s": fps["wall"],
     }
-    llm = {kind: {k: out[kind][k] for k in ("cv", "params", "variants", "llm_raw", "X_shape")}
+    llm = {kind: {k: out[kind][k] for k in ("cv", "params", "variants", "llm_raw",
+                                             "llm_raw_params", "llm_raw_cv", "X_shape")}
            for kind in ("colour", "grey")}
     return {
         "experiment": "objects",

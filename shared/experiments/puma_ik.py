@@ -24,6 +24,7 @@ from sensorimotor.experiments.robot_common import (
     pybullet_variants,
     run_peers,
     search_rows,
+    selected_row,
 )
 from sensorimotor.kinematics import puma
 from sensorimotor.kinematics.bullet import BulletArm
@@ -116,17 +117,17 @@ def pybullet_rows(q_true: np.ndarray, targets: np.ndarray) -> list[dict]:
 
 
 def _goals(results: list[dict], peers: list[dict]) -> list[dict]:
-    best = min(results, key=lambda r: r["position_nrms"])
+    chosen = selected_row(results)
     goals = [{"goal": "position NRMS <= 0.03 with 729 samples",
-              "measured": best["position_nrms"], "spacing": best["spacing"],
-              "met": best["nodes"] <= 729 and best["position_nrms"] <= 0.03}]
+              "measured": chosen["position_nrms"], "spacing": chosen["spacing"],
+              "met": chosen["nodes"] <= 729 and chosen["position_nrms"] <= 0.03}]
     learned = [p for p in peers if p["train_samples"] > 0]
     if learned:
         peer = min(learned, key=lambda p: p["position_nrms"])
         goals.append({"goal": "PSOM position NRMS below half of the best learned peer's",
-                      "measured": best["position_nrms"], "peer": peer["method"],
+                      "measured": chosen["position_nrms"], "peer": peer["method"],
                       "peer_position_nrms": peer["position_nrms"],
-                      "met": best["position_nrms"] < 0.5 * peer["position_nrms"]})
+                      "met": chosen["position_nrms"] < 0.5 * peer["position_nrms"]})
     return goals
 
 
@@ -153,8 +154,8 @@ def run(*, seed: int = 0, progress: bool = True, n_targets: int = N_TARGETS, n: 
                                    {"spacing": spacing}, progress)
     if pybullet:
         peer_rows += pybullet_rows(q_true, targets)
-    best = min(results, key=lambda r: r["position_nrms"])["spacing"]
-    achieved = puma.fk(completed[best]).position
+    chosen = selected_row(results)["spacing"]  # chosen on validation poses, not on these
+    achieved = puma.fk(completed[chosen]).position
     return {
         "experiment": "puma-ik",
         "setup": {"seed": seed, "targets": n_targets, "nodes_per_axis": n,
@@ -166,7 +167,7 @@ def run(*, seed: int = 0, progress: bool = True, n_targets: int = N_TARGETS, n: 
                            "pose; NRMS = RMS error / RMS distance of targets from their mean"},
         "results": results, "peers": peer_rows, "paper": PAPER,
         "goals": _goals(results, peer_rows),
-        "figure": {"spacing": best, "targets": targets[:, 6:9].tolist(),
+        "figure": {"spacing": chosen, "targets": targets[:, 6:9].tolist(),
                    "achieved": achieved.tolist()},
     }
 
@@ -223,11 +224,11 @@ def plot(result: dict, path: str, magnify: float = 5.0) -> None:
         ax.set_aspect("equal")
         ax.set_title(name)
         ax.grid(alpha=0.3)
-    best = min(result["results"], key=lambda r: r["position_nrms"])
+    shown = selected_row(result["results"], fig_data["spacing"])
     axes[0].legend(loc="best", fontsize=8)
-    fig.suptitle(f"PUMA 6-axis IK, {best['nodes']}-node PSOM ({best['spacing']} nodes): "
-                 f"position NRMS {best['position_nrms']:.3f}, mean "
-                 f"{best['position_mean_mm']:.1f} mm, {len(t)} poses")
+    fig.suptitle(f"PUMA 6-axis IK, {shown['nodes']}-node PSOM ({shown['spacing']} nodes): "
+                 f"position NRMS {shown['position_nrms']:.3f}, mean "
+                 f"{shown['position_mean_mm']:.1f} mm, {len(t)} poses")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -25,6 +25,7 @@ from sensorimotor.experiments.robot_common import (
     pybullet_variants,
     run_peers,
     search_rows,
+    selected_row,
 )
 from sensorimotor.kinematics import puma
 from sensorimotor.kinematics.bullet import BulletArm
@@ -95,18 +96,18 @@ def pybullet_rows(targets: np.ndarray) -> list[dict]:
 
 
 def _goals(results: list[dict], peers: list[dict]) -> list[dict]:
-    best = {n: min((r for r in results if r["nodes"] == n), key=lambda r: r["mean_mm"])
-            for n in sorted({r["nodes"] for r in results})}
+    chosen = {n: selected_row([r for r in results if r["nodes"] == n])
+              for n in sorted({r["nodes"] for r in results})}
     goals = []
-    if 27 in best:
-        goals.append({"goal": "3^3 mean_mm <= 11", "measured": best[27]["mean_mm"],
-                      "spacing": best[27]["spacing"], "met": best[27]["mean_mm"] <= 11.0})
-    if 125 in best:
-        b = best[125]
+    if 27 in chosen:
+        goals.append({"goal": "3^3 mean_mm <= 11", "measured": chosen[27]["mean_mm"],
+                      "spacing": chosen[27]["spacing"], "met": chosen[27]["mean_mm"] <= 11.0})
+    if 125 in chosen:
+        b = chosen[125]
         goals.append({"goal": "5^3 mean_mm <= 0.1 and max_mm <= 1", "measured": b["mean_mm"],
                       "max_mm": b["max_mm"], "spacing": b["spacing"],
                       "met": b["mean_mm"] <= 0.1 and b["max_mm"] <= 1.0})
-    for n, b in best.items():
+    for n, b in chosen.items():
         learned = [p for p in peers if p["train_samples"] == n]
         if learned:
             peer = min(learned, key=lambda p: p["mean_mm"])

@@ -5,8 +5,9 @@ distal_from_vertical) is queried with the target position (weight 1) and one cos
 to 0 with a small weight, a soft constraint that resolves the redundancy and yields where it
 cannot be met.
 
-1. A 3x4x5 cartesian grid of targets (:data:`GRID_AXES`, all reachable with joint variance 0),
-   soft constraint ``joint_variance = 0`` at weight 0.01 as in the paper: max error (Fig. 8a).
+1. A 3x4x5 cartesian grid of targets (:data:`GRID_AXES`, all reachable with joint variance 0,
+   checked like the circle's), soft constraint ``joint_variance = 0`` at weight 0.01 as in the
+   paper: max error (Fig. 8a) and where the constraint is met.
 2. A circle in the ground plane z = 0 (:data:`CIRCLE`) traversed three times, once per
    constraint (joint variance 0; middle link horizontal; distal link vertical), at weight
    :data:`CIRCLE_WEIGHT` and at the paper's 0.01: max error and the fraction of path points
@@ -179,8 +180,10 @@ def run(*, seed: int = 0, progress: bool = True, n_starts: int = N_STARTS,
     q_naive, _ = _query(naive, grid, "joint_variance", GRID_WEIGHT, 1)
     naive_err = np.linalg.norm(ra.fk(q_naive) - grid, axis=1)
     outside = np.any((q_naive < ra.RANGES[:, 0] - 1e-9) | (q_naive > ra.RANGES[:, 1] + 1e-9), 1)
+    grid_feasible = feasible(grid, "joint_variance", seed)  # measured, not assumed
     results.append({"run": "grid", "constraint": "joint_variance", "weight": GRID_WEIGHT,
-                    "targets": len(grid), **_score(q, grid, "joint_variance"),
+                    "targets": len(grid),
+                    **_score(q, grid, "joint_variance", grid_feasible),
                     "gross_failures_before": int(np.sum(naive_err > GROSS_ERROR)),
                     "max_error_before": float(naive_err.max()),
                     "outside_joint_box_before": int(outside.sum()),
@@ -204,7 +207,7 @@ def run(*, seed: int = 0, progress: bool = True, n_starts: int = N_STARTS,
             if weight == circle_weights[0]:
                 figure["circle_q"][constraint] = q.tolist()
 
-    peer_runs = [("grid", "joint_variance", grid, None)] + [
+    peer_runs = [("grid", "joint_variance", grid, grid_feasible)] + [
         ("circle", c, circle, feasible_by[c]) for c in CONSTRAINTS]
     peer_rows = _peer_rows(psom, peer_runs, peers, seed, progress)
     return {
@@ -224,11 +227,16 @@ def run(*, seed: int = 0, progress: bool = True, n_starts: int = N_STARTS,
 def _goals(results: list[dict], peers: list[dict], circle_weight: float) -> list[dict]:
     main = [r for r in results if r["run"] == "grid" or r["weight"] == circle_weight]
     worst = max(r["max_error"] for r in main)
-    holds = all(r.get("met_where_feasible", 1.0) == 1.0 for r in main)
+    # Every run counts, the grid too; a row without a feasibility check counts every target
+    # (a missing figure must not pass as 1.0), and a run with no feasible target has nothing
+    # to meet.
+    met = [r.get("met_where_feasible", r["met_fraction"]) for r in main]
+    met = [m for m in met if m is not None]
+    measured = min(met) if met else 1.0
     goals = [{"goal": f"max error < {GOAL_ERROR} on grid and circles", "measured": worst,
               "met": worst < GOAL_ERROR},
              {"goal": "each constraint met to 1 deg wherever it can be met",
-              "measured": min(r.get("met_where_feasible", 1.0) for r in main), "met": holds},
+              "measured": measured, "met": measured == 1.0},
              {"goal": "grid max error < 0.008 (paper)", "measured": main[0]["max_error"],
               "met": main[0]["max_error"] < 0.008}]
     learned = [p for p in peers if p["train_samples"] > 0]

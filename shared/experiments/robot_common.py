@@ -35,6 +35,19 @@ def position_stats(errors: np.ndarray, targets: np.ndarray, scale: float = 1e3,
     }
 
 
+SELECTED_SPACING = "inset"
+"""The node spacing the PUMA goals are judged on: chosen on validation targets (seed 123, see
+:mod:`sensorimotor.models.builtin`), not on the test targets. Taking the best of the three
+spacings on the test targets would pick the luckiest one and judge it on the data it was
+picked on."""
+
+
+def selected_row(rows: Sequence[dict], spacing: str = SELECTED_SPACING) -> dict:
+    """The row of ``spacing`` (chosen on validation targets), else the first row (the
+    caller's own choice when it ran without that spacing); never the best on the test set."""
+    return next((r for r in rows if r["spacing"] == spacing), rows[0])
+
+
 def gross_failures(errors: np.ndarray, residuals: np.ndarray, attainable: np.ndarray,
                    attainable_residuals: np.ndarray, floor: float) -> int:
     """Count completions where the search failed far from what this PSOM can do.

@@ -134,3 +134,48 @@ def test_raw_roi_features_are_isolated_and_sized():
     assert raw.shape == (1, 64)
     assert raw.max() == pytest.approx(200 / 255)  # the neighbour (100) is masked out
     assert np.all((raw == 0) | (raw > 0.5))
+
+
+def test_svm_peer_searches_its_rbf_width_beside_c():
+    """The LLM's grid searches its width (beta_train); the SVM peer must search its RBF
+    width too, not sit at scikit-learn's default gamma with only C tuned."""
+    grid = objects._peer_grids(0, 144)["SVM (RBF)"]
+    gammas = {model.steps[-1][1].gamma for _, model in grid}
+    assert len(gammas) == len(objects.SVM_GAMMA_FACTORS) >= 3
+    assert any(g == pytest.approx(1.0 / 144) for g in gammas)  # "scale", standardised inputs
+    assert min(gammas) < 1.0 / 144 < max(gammas)
+    assert {p["C"] for p, _ in grid} == {0.3, 1.0, 3.0, 10.0, 30.0, 100.0}
+
+
+def test_llm_on_raw_pixels_gets_its_own_cross_validation(result):
+    """Like every raw-pixel peer: hyperparameters chosen by CV on the raw features, from
+    the LLM's grid, not carried over from the Gabor features."""
+    cfg_grid = {"nodes_per_class": (1,), "beta_train": (1.0, 2.0), "ridge": (1.0,)}
+    for kind in ("colour", "grey"):
+        llm = result["details"]["llm"][kind]
+        params = llm["llm_raw_params"]
+        assert set(params) == set(cfg_grid)
+        assert all(params[k] in v for k, v in cfg_grid.items())
+        assert 0.0 <= llm["llm_raw_cv"] <= 1.0
+
+
+def test_frames_per_s_runs_the_pipeline_on_one_opencv_thread_too():
+    """"One core" must hold for OpenCV's own thread pool, which threadpoolctl does not limit;
+    the caller's setting comes back afterwards."""
+    import cv2
+
+    seen = []
+
+    class Pipe:
+        def detect(self, image):
+            seen.append(cv2.getNumThreads())
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(2)
+    try:
+        rates = objects._frames_per_s(Pipe(), [np.zeros((4, 4), np.uint8)] * 12)
+        assert seen and set(seen) == {1}
+        assert cv2.getNumThreads() == 2
+        assert rates["wall"] > 0 and rates["cpu"] > 0
+    finally:
+        cv2.setNumThreads(before)
