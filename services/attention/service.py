@@ -20,7 +20,10 @@ with the fingertips it embeds (found from the model's dimension names,
 absent) the fingertips are still published and the posture message says why it has none.
 Frames are taken newest first (:class:`~sensorimotor_services.frames.FrameStream`); a
 frame's camera is the one its key names, and a frame whose ``camera`` field names another
-is refused (counted as failed). ``latest`` ignores any payload.
+is refused (counted as failed). An image whose foreground (pixels above the background) covers
+far less or far more of it than the training hands' did, a blank frame or noise, is refused
+with ``no_hand`` (422; on the stream: counted as failed) instead of given guessed fingertips.
+``latest`` ignores any payload.
 """
 
 from __future__ import annotations
@@ -52,6 +55,14 @@ from sensorimotor_services.frames import (
 from sensorimotor_services.sensor_messages import decode_image, stamp_ns
 from sensorimotor_services.trained import Trained
 
+
+class NoHandError(InvalidMessageError):
+    """The image is not like the hand images the cascade learnt from (blank, all bright,
+    noise): its fingertips would be guesses."""
+
+    code = "no_hand"
+
+
 _TIP_DIM = re.compile(rf"^({'|'.join(FINGERS)})_(u|v)$")
 MODEL_RETRY_S = 5.0
 
@@ -73,6 +84,16 @@ def posture_query(dims: list[str], tips: np.ndarray) -> dict[str, Any]:
         raise InvalidMessageError(f"the posture model has no fingertip dimensions "
                                   f"(<finger>_u/_v) among {dims}")
     return {"given": given}
+
+
+def _refuse_without_hand(cascade: ZoomCascade, pixels: np.ndarray) -> None:
+    """Raise :class:`NoHandError` unless the image's foreground is like the training hands'."""
+    fractions, accepted = cascade.foreground(pixels[None])
+    if not accepted[0]:
+        lo, hi = cascade.foreground_range_
+        raise NoHandError(f"no hand in the image: {fractions[0]:.1%} of its pixels are "
+                          f"foreground, a hand before a black background covers {lo:.1%} to "
+                          f"{hi:.1%}", where="data")
 
 
 class AttentionService(FrameStreamService):
@@ -141,6 +162,7 @@ class AttentionService(FrameStreamService):
             raise InvalidMessageError(f"hand images must be {cascade.image_shape_[1]} x "
                                       f"{cascade.image_shape_[0]} px, got {image.pixels.shape[1]}"
                                       f" x {image.pixels.shape[0]}", where="width")
+        _refuse_without_hand(cascade, image.pixels)
         tips = np.asarray(cascade.predict(image.pixels[None]))[0]
         head = {"timestamp": message["timestamp"], "camera": message["camera"],
                 "sequence": message["sequence"]}

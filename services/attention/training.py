@@ -39,7 +39,8 @@ def save(cascade: ZoomCascade, folder: Path) -> None:
         "config": asdict(cascade.config), "random_state": cascade.random_state,
         "image_shape": list(cascade.image_shape_), "n_landmarks": cascade.n_landmarks_,
         "single": bool(cascade._single), "uint8_input": bool(cascade.uint8_input_),
-        "regressors": shape}, indent=1))
+        "foreground_level": cascade.foreground_level_,
+        "foreground_range": list(cascade.foreground_range_), "regressors": shape}, indent=1))
 
 
 def load(folder: Path) -> ZoomCascade:
@@ -56,6 +57,8 @@ def load(folder: Path) -> ZoomCascade:
     cascade.n_landmarks_ = int(state["n_landmarks"])
     cascade._single = bool(state["single"])
     cascade.uint8_input_ = bool(state.get("uint8_input", True))  # rendered hands are uint8
+    cascade.foreground_level_ = float(state["foreground_level"])
+    cascade.foreground_range_ = tuple(float(v) for v in state["foreground_range"])
     cascade.regressors_ = [[load_model(folder / f"stage{k}_{j}.npz") for j in range(n)]
                            for k, n in enumerate(state["regressors"])]
     return cascade

@@ -109,6 +109,21 @@ def test_locate_and_latest(att):
         query(att.session, att.keys.attention_locate(), rgb, timeout=30)
 
 
+def test_an_image_without_a_hand_is_refused_not_given_guessed_fingertips(att):
+    """A blank frame got five "fingertips" and a posture (only the residual, ~100 against 2-3
+    for a hand, gave it away)."""
+    noise = np.random.default_rng(3).integers(0, 256, (80, 80), dtype=np.uint8)
+    for pixels in (np.zeros((80, 80), np.uint8), np.full((80, 80), 200, np.uint8), noise):
+        image = image_message(pixels, "hand", 0, time.time_ns())
+        with pytest.raises(InvalidMessageError, match="no hand in the image") as refused:
+            query(att.session, att.keys.attention_locate(), image, timeout=30)
+        assert refused.value.code == "no_hand"
+    with httpx.Client(base_url=att.url, timeout=30.0) as http:
+        r = http.post("/v1/attention/locate",
+                      json=image_message(np.zeros((80, 80), np.uint8), "hand", 0, 1))
+        assert r.status_code == 422 and r.json()["error"]["code"] == "no_hand"
+
+
 def test_http_routes(att):
     with httpx.Client(base_url=att.url, timeout=30.0) as http:
         r = http.get("/v1/attention/hand/latest")  # passed through: the response model holds
