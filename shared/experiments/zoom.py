@@ -71,7 +71,9 @@ class ZoomExperimentConfig:
     sheet_images : test images drawn on the Fig. 6-style sheet.
     template_half : template matching: patch half size (px).
     template_max : at most this many training patches are matched.
-    knn_neighbors : k of the kNN peer.
+    knn_neighbors : k of the kNN peer, chosen on validation images of other seeds (training
+        sets 9101-9103, 500 images of seed 9200, within 3 px): k 1 0.689, 3 0.714, 5 0.707,
+        9 0.701, 15 0.695, 25 0.673; 3 and 5 are within the spread between training sets.
     kernel_ridge_alpha, kernel_ridge_gamma : the kernel-ridge peer's ridge and RBF width
         (``gamma / n_features`` on standardised features), chosen on validation images
         of other seeds (training sets 9101-9102, 500 images of seed 9200: alpha 0.01 /
