@@ -103,6 +103,8 @@ def stated_publish_time(_topic: str, message: dict) -> int | None:
 class Recorder(Service):
     """Service ``recorder``; see the module documentation."""
 
+    one_per_namespace = False  # two recorders of one namespace are two files: legitimate
+
     name = "recorder"
 
     def __init__(self, zenoh_settings: ZenohSettings, settings: RecorderSettings,

@@ -56,6 +56,11 @@ from sensorimotor.service.errors import (
 from sensorimotor.service.keys import Keys
 
 JSON = zenoh.Encoding.APPLICATION_JSON
+LOOK_AROUND_S = 3.0
+"""Seconds after start at which a service warns if it reached no one (a peer keeps trying
+silently; an operator would not see it)."""
+ALONE_CHECK_S = 0.5
+"""Longest wait, at start, for the answer whether another instance serves the namespace."""
 FAST, SLOW = "fast", "slow"
 
 
@@ -194,6 +199,9 @@ class Service:
     """Base of every service; see the module documentation."""
 
     name: ClassVar[str] = ""
+    one_per_namespace: ClassVar[bool] = True
+    """Whether a second instance on the namespace is a mistake worth a warning (two PSOM
+    servers both answer queries, and an upload may reach only one); not so for a recorder."""
 
     def __init__(self, zenoh_settings: ZenohSettings, options: ServiceOptions | None = None):
         if not self.name:
@@ -211,6 +219,7 @@ class Service:
         self._token: Any = None
         self._stopping = threading.Event()
         self._started_at = 0.0
+        self._look_around: threading.Timer | None = None
         self._count_lock = threading.Lock()
         self.answered = 0
         self.failed = 0
@@ -316,6 +325,7 @@ class Service:
         self._session = open_session(self.zenoh_settings)
         try:
             self.setup()
+            self._warn_if_not_alone()
             self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
         except BaseException:
             self._close()
@@ -325,12 +335,50 @@ class Service:
                       "%d queryables%s", self.name, os.getpid(), s.namespace, s.mode,
                       ",".join(s.connect) or "-", ",".join(s.listen_endpoints()) or "-",
                       len(self._operations), f", {self.describe()}" if self.describe() else "")
+        self._look_around = threading.Timer(LOOK_AROUND_S, self._warn_if_unconnected)
+        self._look_around.daemon = True
+        self._look_around.start()
+
+    def _warn_if_not_alone(self) -> None:
+        """Before its own token: warn when another instance of this service already serves
+        the namespace (tokens of one key are answered as one, so it must ask first)."""
+        if not self.one_per_namespace:
+            return
+        try:
+            others = list(self.session.liveliness().get(self.keys.alive(self.name),
+                                                        timeout=ALONE_CHECK_S))
+        except (zenoh.ZError, RuntimeError) as exc:
+            self.log.debug("could not look for other instances: %s", exc)
+            return
+        if others:
+            self.log.warning("another %s service already serves namespace %s: queries go to "
+                             "either, and state (uploads, arm targets) may reach only one; "
+                             "stop one or give it another --namespace", self.name,
+                             self.zenoh_settings.namespace)
+
+    def _warn_if_unconnected(self) -> None:
+        """A few seconds after start: warn when nothing answers at the endpoints (a peer
+        keeps trying silently)."""
+        session, s = self._session, self.zenoh_settings
+        if session is None or self.stopping or not s.connect:
+            return
+        try:
+            reached = list(session.info.routers_zid()) or list(session.info.peers_zid())
+        except (zenoh.ZError, RuntimeError) as exc:  # the session closed meanwhile
+            self.log.debug("could not look at the connections: %s", exc)
+            return
+        if not reached:
+            self.log.warning("nothing answers at %s yet (still trying): is a router running "
+                             "there? start one with 'sensorimotor serve router'",
+                             ",".join(s.connect))
 
     def stop(self) -> None:
         """Withdraw liveliness, finish or refuse what is queued, close the session."""
         if self._session is None:
             return
         self._stopping.set()
+        if self._look_around is not None:
+            self._look_around.cancel()
         if self._token is not None:
             self._token.undeclare()
             self._token = None

@@ -17,6 +17,7 @@ import zenoh
 
 from sensorimotor.service.client import query
 from sensorimotor.service.errors import ServiceUnavailableError
+from tests.services.conftest import free_port
 
 HOME = [0.0, 0.7, -2.0, 0.0, 0.7, 0.0]
 
@@ -122,3 +123,48 @@ def test_recorder_refuses_to_overwrite_a_recording_and_names_by_start_time(route
     made = [p.name for p in tmp_path.glob("run-*.mcap")]
     assert len(made) == 1 and re.fullmatch(r"run-\d{8}T\d{6}Z\.mcap", made[0]), made
     assert made[0] in process.stdout.read()
+
+
+def _stderr_line(process: subprocess.Popen, text: str, timeout: float) -> str | None:
+    """The first stderr line of ``process`` holding ``text``, read on a thread (None after
+    ``timeout`` s)."""
+    found: dict = {}
+    done = threading.Event()
+
+    def read() -> None:
+        for line in process.stderr:
+            if text in line:
+                found["line"] = line
+                break
+        done.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    done.wait(timeout)
+    return found.get("line")
+
+
+def test_a_second_psom_server_on_the_namespace_warns(router, tools, tmp_path):
+    """Two PSOM servers on one namespace started silently: both answered queries, and an
+    upload reached one or both."""
+    first = router.start_psom()
+    second = tools.spawn("serve", "psom", "--models-dir", str(tmp_path / "second"),
+                         *router.common(), stderr=subprocess.PIPE, text=True)
+    try:
+        line = _stderr_line(second, "another psom service already serves namespace", 30.0)
+        assert line is not None and f"namespace {router.namespace}" in line
+    finally:
+        tools.stop(second)
+    assert first.poll() is None
+
+
+def test_a_peer_that_reaches_nobody_says_so(tools, tmp_path):
+    """`serve psom --connect tcp/127.0.0.1:1` in peer mode ran on without a word."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    process = tools.spawn("serve", "psom", "--models-dir", str(tmp_path / "m"), "--connect",
+                          endpoint, "--mode", "peer", "--namespace", f"nobody{free_port()}",
+                          stderr=subprocess.PIPE, text=True)
+    try:
+        line = _stderr_line(process, "nothing answers at", 30.0)
+        assert line is not None and endpoint in line
+    finally:
+        tools.stop(process)
