@@ -288,3 +288,10 @@ def test_output_closed_early_is_no_traceback():
     err = process.stderr.read()
     assert process.wait(60) == 1
     assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
+@pytest.mark.parametrize("option", [["--connect", "tcp/127.0.0.1:1"], ["--mode", "client"]])
+def test_the_router_refuses_the_services_options(option, capsys):
+    """`serve router --connect ...` started a router and ignored the option."""
+    assert cli.main(["serve", "router", *option]) == 2
+    assert f"the router takes no {option[0]}" in capsys.readouterr().err
