@@ -27,6 +27,7 @@ from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 from threadpoolctl import threadpool_limits
 
+from sensorimotor.experiments.goals import goal_lines
 from sensorimotor.llm import AdaptiveSchedule, LLMClassifier
 from sensorimotor.scenes import CLASS_NAMES, ToySceneGenerator
 from sensorimotor.vision.features import JetFeatureConfig, blob_features
@@ -43,6 +44,10 @@ PAPER = {
     "note": "the paper gives no accuracy figure; about 10 frames/s with preprocessing "
             "on special image hardware",
 }
+
+GOALS = {"accuracy": 0.95, "frames_per_s": 100.0}
+"""Accuracy on colour and grey frames, frames/s of the whole pipeline on one core; and the
+LLM at least as accurate as the best peer."""
 
 
 @dataclass(frozen=True)
@@ -447,7 +452,25 @@ def _document(seed, cfg, train, test, out, peers, pipes) -> dict:
             "scene_seeds": {"train": seed * 1000 + 1, "test": seed * 1000 + 2},
         },
         "sheet": _sheet(out["colour"]["preds"], test, cfg.sheet_scenes),
+        "goals": goal_checks(results, list(peers.values())),
     }
+
+
+def goal_checks(results: dict, peers: list[dict]) -> list[dict]:
+    """The goals as ``{goal, measured, met}`` (see :mod:`sensorimotor.experiments.goals`)."""
+    goals = []
+    for key, kind in (("accuracy", "colour"), ("accuracy_grey", "grey")):
+        goals.append({"goal": f"accuracy >= {GOALS['accuracy']} ({kind})",
+                      "measured": results[key], "met": bool(results[key] >= GOALS["accuracy"])})
+        if peers:
+            best = max(peers, key=lambda p: p[key])
+            goals.append({"goal": f"LLM at least as accurate as the best peer ({kind}: "
+                                  f"{best['name']} on {best['features']}, {best[key]:.3f})",
+                          "measured": results[key], "met": bool(results[key] >= best[key])})
+    goals.append({"goal": f">= {GOALS['frames_per_s']:.0f} frames/s on one core (colour)",
+                  "measured": results["frames_per_s"],
+                  "met": bool(results["frames_per_s"] >= GOALS["frames_per_s"])})
+    return goals
 
 
 # ----------------------------------------------------------------------------- report
@@ -487,6 +510,7 @@ def format_table(result: dict) -> str:
         lines.append(f"Fisher-optimised Gabor masks ({name}, grey): accuracy "
                      f"{s['default']['accuracy_grey']:.3f} -> {s['optimised']['accuracy_grey']:.3f}"
                      f", criterion {s['default']['fisher']:.2f} -> {s['optimised']['fisher']:.2f}")
+    lines += goal_lines(result.get("goals", []))
     return "\n".join(lines)
 
 

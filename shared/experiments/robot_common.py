@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from tqdm import tqdm
 
+from sensorimotor.experiments.goals import goal_lines
 from sensorimotor.experiments.regression_peers import METHOD_LABELS, PeerPrediction, fit_predict
 from sensorimotor.psom import PSOM
 
@@ -193,6 +194,5 @@ def format_report(result: dict, title: str, paper: Callable[[dict], str],
     rows = [{**r, "paper": paper(r)} for r in result["results"]]
     lines = [title, format_rows(rows, columns), "", format_rows(result["peers"], peer_columns),
              ""]
-    lines += [f"goal {'MET ' if g['met'] else 'MISSED'}: {g['goal']} (ours {g['measured']:.4g})"
-              for g in result["goals"]]
+    lines += goal_lines(result["goals"])
     return "\n".join(lines)

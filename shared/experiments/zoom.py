@@ -35,6 +35,7 @@ from sklearn.preprocessing import StandardScaler
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
+from sensorimotor.experiments.goals import goal_lines
 from sensorimotor.hand import FINGERS, HandRenderer, RenderedBatch, render_dataset
 from sensorimotor.zoom import StageConfig, ZoomCascade, ZoomConfig, paper_config
 
@@ -377,10 +378,11 @@ def _run(seed: int, progress: bool, cfg: ZoomExperimentConfig) -> dict:
         "results": results,
         "peers": peers,
         "learning_curve": learning_curve(results, GOALS["within_3px"]),
+        "goals": goal_checks(results, render_rate),
         "fingertips": _fingertips(data, cfg, seed, progress),
         "sheet": _sheet(data, cfg, seed),
         "paper": PAPER,
-        "goals": GOALS,
+        "goal_thresholds": GOALS,
         "config": _config_dict(cfg),
         "data": {"train_seed": seed * 1000 + 701, "test_seed": seed * 1000 + 702,
                  "large_test_seed": seed * 1000 + 703,
@@ -388,6 +390,30 @@ def _run(seed: int, progress: bool, cfg: ZoomExperimentConfig) -> dict:
                  # all images of the experiment, renderer start and visibility filter included
                  "render_images_per_s": render_rate},
     }
+
+
+def goal_checks(results: list[dict], render_rate: float) -> list[dict]:
+    """Each goal (:data:`GOALS`) on each test set, as ``{goal, measured, met}`` like the other
+    experiments' goals: at the goals' training size, else the smallest one measured."""
+    def check(goal: str, measured: float, met: bool) -> dict:
+        return {"goal": goal, "measured": measured, "met": bool(met)}
+
+    g = GOALS
+    sizes = sorted({r["train_images"] for r in results})
+    n = g["train_images"] if g["train_images"] in sizes else sizes[0]
+    goals = []
+    for row in (r for r in results if r["train_images"] == n):
+        where = f"({n} train, {row['test_images']} test images)"
+        median, within, rate = row["median_px"], row["within_3px"], row["images_per_s"]
+        goals += [check(f"median <= {g['median_px']} px {where}", median,
+                        median <= g["median_px"]),
+                  check(f">= {g['within_3px']:.0%} within 3 px {where}", within,
+                        within >= g["within_3px"]),
+                  check(f">= {g['images_per_s']:.0f} images/s {where}", rate,
+                        rate >= g["images_per_s"])]
+    goals.append(check(f"rendering >= {g['render_images_per_s']:.0f} images/s", render_rate,
+                       render_rate >= g["render_images_per_s"]))
+    return goals
 
 
 def learning_curve(results: list[dict], goal: float) -> dict:
@@ -474,13 +500,14 @@ def format_table(result: dict) -> str:
         lines.append(f"  {r['mode']:<27}{r['train_images']:>6} {r['finger']:<7}"
                      f"{r['test_images']:>5}  median {r['median_px']:.2f}  <=3px "
                      f"{r['within_3px']:.2f}  p90 {r['p90_px']:.2f}")
-    g, p = result["goals"], result["paper"]
+    g, p = result["goal_thresholds"], result["paper"]
     lines.append(f"rendering the hands: {result['data']['render_images_per_s']:.0f} images/s "
                  f"(goal {g['render_images_per_s']:.0f})")
     lines.append(f"paper: {p['train_images']} train / {p['test_images']} test images, "
                  f"\"{p['result']}\"; goals at {g['train_images']} train images: median <= "
                  f"{g['median_px']} px, >= {g['within_3px']:.0%} within 3 px, "
                  f">= {g['images_per_s']:.0f} images/s")
+    lines += goal_lines(result["goals"])
     return "\n".join(lines)
 
 
@@ -550,7 +577,7 @@ def _plot_sizes(ax, result: dict, key: str) -> None:
         rs = [r for r in rows if r["method"] == method]
         ax.plot([r["train_images"] for r in rs], [r[key] for r in rs], "o-",
                 label=method, ms=3)
-    ax.axhline(result["goals"][key], color="gray", ls=":", lw=0.8)
+    ax.axhline(result["goal_thresholds"][key], color="gray", ls=":", lw=0.8)
     ax.set_xscale("log")
     if key == "median_px":
         ax.set_yscale("log")

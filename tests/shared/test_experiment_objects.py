@@ -179,3 +179,17 @@ def test_frames_per_s_runs_the_pipeline_on_one_opencv_thread_too():
         assert rates["wall"] > 0 and rates["cpu"] > 0
     finally:
         cv2.setNumThreads(before)
+
+
+def test_goals_are_judged_on_the_measured_figures(result):
+    """The JSON had no goals: the README's met/missed could not be checked from it."""
+    goals = {g["goal"]: g for g in result["goals"]}
+    r = result["results"]
+    assert goals["accuracy >= 0.95 (colour)"]["met"] == (r["accuracy"] >= 0.95)
+    best_grey = max(p["accuracy_grey"] for p in result["peers"])
+    peer_grey = next(g for name, g in goals.items() if name.startswith("LLM at least")
+                     and "(grey" in name)
+    assert peer_grey["met"] == (r["accuracy_grey"] >= best_grey)
+    assert all(type(g["met"]) is bool for g in goals.values())
+    assert "goal MET" in objects.format_table(result) or "goal MISSED" in \
+        objects.format_table(result)

@@ -133,3 +133,18 @@ def test_single_llm_peer_is_the_first_stage_alone():
     assert len(cfg.stages) == 1 and cfg.stages[0].size == 80
     assert cfg.stages[0].interpolation == 1.0
     assert replace(cfg, share_first_stage=False).stages == cfg.stages
+
+
+def test_goals_are_judged_on_the_measured_figures(result):
+    """The JSON had only the thresholds: whether a goal was met could not be read from it."""
+    n = min(r["train_images"] for r in result["results"])
+    rows = [r for r in result["results"] if r["train_images"] == n]
+    goals = result["goals"]
+    assert len(goals) == 3 * len(rows) + 1 and all(type(g["met"]) is bool for g in goals)
+    for goal, row in zip(goals[0::3], rows, strict=False):
+        assert goal["measured"] == row["median_px"]
+        assert goal["met"] == (row["median_px"] <= zoom.GOALS["median_px"])
+    for goal, row in zip(goals[1::3], rows, strict=False):
+        assert goal["met"] == (row["within_3px"] >= zoom.GOALS["within_3px"])
+    assert goals[-1]["measured"] == result["data"]["render_images_per_s"]
+    assert "goal MET" in zoom.format_table(result) or "goal MISSED" in zoom.format_table(result)
