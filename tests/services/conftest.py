@@ -46,10 +46,32 @@ def wait_for_port(port: int, process: subprocess.Popen, timeout: float = START_T
     raise TimeoutError(f"nothing listens on port {port} after {timeout} s")
 
 
+def wait_until(predicate, timeout: float, what: str, interval: float = 0.05) -> None:
+    """Poll ``predicate`` until it holds; fail the test after ``timeout`` s. Only for what
+    gives the test no event (a gateway's view of liveliness, a process's /proc entry)."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"{what} within {timeout} s"
+        time.sleep(interval)
+
+
+def wait_health(http: httpx.Client, status: int, timeout: float = 30.0) -> None:
+    """Until the gateway's ``/healthz`` answers ``status``: the gateway learns of a
+    service's liveliness asynchronously, and only its answers tell the test."""
+    wait_until(lambda: http.get("/healthz").status_code == status, timeout,
+               f"/healthz answered {status}", interval=0.02)
+
+
 def spawn(*argv: str, env: dict[str, str] | None = None, **kwargs) -> subprocess.Popen:
     """``sensorimotor ARGV...`` as a child process (same interpreter)."""
     return subprocess.Popen([sys.executable, "-m", "sensorimotor_services.cli.main", *argv],
                             env={**os.environ, **(env or {})}, **kwargs)
+
+
+def run_cli(*argv: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
+    """``sensorimotor ARGV...`` run to its end (same interpreter), its output captured."""
+    return subprocess.run([sys.executable, "-m", "sensorimotor_services.cli.main", *argv],
+                          capture_output=True, text=True, timeout=timeout)
 
 
 def stop(process: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 15.0) -> int:

@@ -41,6 +41,18 @@ def available() -> bool:
     return True
 
 
+def stop(process: subprocess.Popen, timeout: float = 20.0) -> int:
+    """SIGTERM, then SIGKILL after ``timeout`` s; the exit code (for the teardown of
+    processes run in a host, which must end whatever state the test left them in)."""
+    if process.poll() is None:
+        process.terminate()
+    try:
+        return process.wait(timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        return process.wait()
+
+
 def _enter(namespace: str) -> None:
     fd = os.open(f"/var/run/netns/{namespace}", os.O_RDONLY)
     try:

@@ -78,8 +78,8 @@ def test_after_a_burst_the_arm_heads_for_the_last_command(sim):
     payloads = [json.dumps({"joints": [round(float(q), 6), *park[1:].tolist()], "id": f"b{i}"})
                 for i, q in enumerate(first)]
     last = json.loads(payloads[-1])["joints"]
-    rejected = sim.keys.arm_joint_rejected("redundant")
-    mark = sim.streams.mark(rejected)
+    rejected, state = sim.keys.arm_joint_rejected("redundant"), sim.keys.arm_state("redundant")
+    mark, state_mark = sim.streams.mark(rejected), sim.streams.mark(state)
     publisher = sim.session.declare_publisher(sim.keys.arm_joint_command("redundant"),
                                               congestion_control=zenoh.CongestionControl.BLOCK)
     try:
@@ -87,10 +87,9 @@ def test_after_a_burst_the_arm_heads_for_the_last_command(sim):
             publisher.put(payload)
     finally:
         publisher.undeclare()
-    deadline = time.monotonic() + 20.0
-    while not np.allclose(ask(sim, sim.keys.arm_op("redundant", "current"))["target"], last):
-        assert time.monotonic() < deadline, "the arm never took the last command's target"
-        time.sleep(0.05)
+    # the state stream (20/s) carries the target: the arm heads for the last command's
+    sim.streams.wait(state, lambda s: np.allclose(s["target"], last), since=state_mark)
+    assert np.allclose(ask(sim, sim.keys.arm_op("redundant", "current"))["target"], last)
     assert only_refusal_since(sim, "redundant", mark) == "marker"  # none for the burst
 
 
@@ -158,10 +157,13 @@ def test_queries_of_current_leave_no_gaps_in_the_state_stream(sim):
     sim.streams.wait(key, lambda s: True)
     mark = sim.streams.mark(key)
     replies = []
-    deadline = time.monotonic() + 1.5  # the state stream runs at 20/s
-    while time.monotonic() < deadline:
+    # by count, not for a fixed time: 50 queries spread over at least 10 states (the stream
+    # runs at 20/s), however slow the machine
+    deadline = time.monotonic() + 60
+    while len(replies) < 50 or sim.streams.mark(key) - mark < 10:
+        assert time.monotonic() < deadline, (len(replies), sim.streams.mark(key) - mark)
         replies.append(ask(sim, sim.keys.arm_op("puma", "current"))["sequence"])
-        time.sleep(0.005)
+        time.sleep(0.005)  # pacing the queries, not waiting for anything
     sim.streams.wait(key, lambda s: True)
     sequences = [s["sequence"] for s in sim.streams.samples[key][mark:]]
     assert len(sequences) >= 10 and len(replies) >= 50
@@ -185,14 +187,14 @@ def test_the_read_only_queryables_ignore_the_payload(sim, payload):
 def test_a_preempted_move_reports_its_own_target(sim):
     home = test_arm_sim.HOME
     far = [home[0] + 1.0, *home[1:]]
-    move = sim.keys.arm_op("puma", "move")
+    move, state = sim.keys.arm_op("puma", "move"), sim.keys.arm_state("puma")
     ask(sim, move, {"joints": home, "speed": 2.0})
+    mark = sim.streams.mark(state)
     with ThreadPoolExecutor(1) as pool:
         slow = pool.submit(ask, sim, move, {"joints": far, "speed": 0.3})
-        deadline = time.monotonic() + 10
-        while not ask(sim, sim.keys.arm_op("puma", "current"))["moving"]:
-            assert time.monotonic() < deadline, "the slow move never started"
-            time.sleep(0.02)
+        # the slow move started: the state stream shows the arm moving towards ``far``
+        sim.streams.wait(state, lambda s: s["moving"] and np.allclose(s["target"], far),
+                         since=mark)
         newer = ask(sim, move, {"joints": home, "speed": 2.0})
         reply = slow.result(timeout=30)
     assert (reply["outcome"], newer["outcome"]) == ("preempted", "settled")

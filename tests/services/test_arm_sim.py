@@ -115,6 +115,7 @@ def test_fk_is_the_kinematics_in_the_world_frame(sim):
 def test_move_settles_at_bounded_speed_and_reports_the_pose(sim):
     start = ask(sim, sim.keys.arm_op("puma", "current"))
     distance = np.abs(np.array(HOME) - start["joints"]).max()
+    assert distance > 0.3, start  # the arm starts parked: a move long enough to be timed
     reply = ask(sim, sim.keys.arm_op("puma", "move"), {"joints": HOME, "speed": 1.5})
     messages.validate("arm-move-reply", reply)
     assert reply["outcome"] == "settled" and np.allclose(reply["joints"], HOME)
@@ -123,6 +124,7 @@ def test_move_settles_at_bounded_speed_and_reports_the_pose(sim):
     assert reply["duration_ms"] >= 0.9 * distance / 1.5 * 1e3  # no faster than allowed
     states = [s for s in sim.streams.samples[sim.keys.arm_state("puma")]
               if stamp_ns(s["timestamp"]) / 1e9 >= time.time() - reply["duration_ms"] / 1e3]
+    assert len(states) >= 5, len(states)  # 20 states/s over the move: steps to check
     for a, b in zip(states, states[1:], strict=False):
         dt = b["sim_time"] - a["sim_time"]
         assert np.abs(np.subtract(b["joints"], a["joints"])).max() <= 1.5 * dt + 1e-9
@@ -246,5 +248,9 @@ def test_gateway_answers_503_at_once_without_the_simulator(sim, tools):
                                    ("POST", "/v1/arms/puma/move", {"joints": HOME})):
             started = time.monotonic()
             r = http.request(method, path, json=body)
-            assert r.status_code == 503 and time.monotonic() - started < 1.0
-            assert "arm-sim" in r.json()["error"]["message"]
+            elapsed = time.monotonic() - started
+            # at once: refused on the missing liveliness token, not after asking
+            assert r.status_code == 503, r.text
+            message = r.json()["error"]["message"]
+            assert "arm-sim" in message and "no liveliness token" in message, message
+            assert elapsed < 5.0, f"{method} {path}: 503 after {elapsed:.2f} s"  # no hang

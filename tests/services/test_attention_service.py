@@ -4,14 +4,13 @@ reason), locate and latest, its HTTP routes."""
 
 from __future__ import annotations
 
-import json
-import threading
 import time
 
 import httpx
 import numpy as np
 import pytest
-from trained_models import small_models_env  # tests/services/
+from samples import Samples  # tests/services/
+from trained_models import small_models_env
 
 from sensorimotor.hand import HandRenderer
 from sensorimotor.service import messages
@@ -22,23 +21,6 @@ from sensorimotor_services.gateway.sensor_models import LocateReply
 from sensorimotor_services.sensor_messages import image_message
 
 
-class Collect:
-    def __init__(self, session, key: str) -> None:
-        self.items: list[dict] = []
-        self.cond = threading.Condition()
-        self.sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, sample) -> None:
-        with self.cond:
-            self.items.append(json.loads(sample.payload.to_bytes()))
-            self.cond.notify_all()
-
-    def wait(self, n: int, timeout: float = 120.0) -> list[dict]:
-        with self.cond:
-            assert self.cond.wait_for(lambda: len(self.items) >= n, timeout), len(self.items)
-            return list(self.items)
-
-
 @pytest.fixture(scope="module")
 def att(new_system, tools, tmp_path_factory):
     system = new_system(tmp_path_factory.mktemp("attention"))
@@ -47,9 +29,9 @@ def att(new_system, tools, tmp_path_factory):
     try:
         system.start_router()
         system.start_psom()
-        system.truth = Collect(system.session, system.keys.scene_hand())
-        system.tips = Collect(system.session, system.keys.attention_fingertips("hand"))
-        system.postures = Collect(system.session, system.keys.attention_posture("hand"))
+        system.truth = Samples(system.session, system.keys.scene_hand())
+        system.tips = Samples(system.session, system.keys.attention_fingertips("hand"))
+        system.postures = Samples(system.session, system.keys.attention_posture("hand"))
         procs.append(tools.spawn("serve", "arm-sim", *system.common(), "--camera-rate", "0",
                                  "--hand-rate", "8", "--state-rate", "0"))
         procs.append(tools.spawn("serve", "attention", *system.common(), env=env))
@@ -65,8 +47,8 @@ def att(new_system, tools, tmp_path_factory):
 
 
 def test_fingertips_follow_the_hand_and_the_posture_comes_from_the_psom(att):
-    tips = att.tips.wait(12)
-    truth = {t["sequence"]: t for t in att.truth.wait(12)}
+    tips = att.tips.wait_count(12)
+    truth = {t["sequence"]: t for t in att.truth.wait_count(12)}
     errors = []
     for message in tips:
         messages.validate("fingertips", message)
@@ -78,7 +60,7 @@ def test_fingertips_follow_the_hand_and_the_posture_comes_from_the_psom(att):
             if true["visible"]:
                 errors.append(np.hypot(found["u"] - true["u"], found["v"] - true["v"]))
     assert len(errors) >= 20 and np.median(errors) < 3.0, np.round(errors, 1)
-    postures = att.postures.wait(12)
+    postures = att.postures.wait_count(12)
     for p in postures:
         messages.validate("hand-posture", p)
     good = [p for p in postures if p["posture"] is not None]
@@ -148,15 +130,15 @@ def test_without_the_posture_model_fingertips_still_come_with_the_reason(att, to
         keys = Keys(namespace)
         with AliveServices(att.session, keys) as alive:
             assert alive.wait_for(["attention"], 60)
-        tips = Collect(att.session, keys.attention_fingertips("hand"))
-        postures = Collect(att.session, keys.attention_posture("hand"))
+        tips = Samples(att.session, keys.attention_fingertips("hand"))
+        postures = Samples(att.session, keys.attention_posture("hand"))
         image = hand_image()
         for sequence in range(3):  # the first frame starts the (cached) cascade's loading
             att.session.put(keys.camera_image("hand"), messages.dumps(
                 {**image, "sequence": sequence}))
-        streamed = postures.wait(1, timeout=60)[0]
+        streamed = postures.wait_count(1, timeout=60)[0]
         assert streamed["posture"] is None and "fingertips only" in streamed["reason"]
-        assert len(tips.wait(1)[0]["fingertips"]) == 5
+        assert len(tips.wait_count(1)[0]["fingertips"]) == 5
         reply = query(att.session, keys.attention_locate(), image, timeout=30)
         LocateReply.model_validate(reply)  # what the gateway would pass through, posture null
         assert len(reply["fingertips"]["fingertips"]) == 5

@@ -8,7 +8,6 @@ batch work 1e9) so that the refusals need only small bodies.
 from __future__ import annotations
 
 import json
-import time
 from concurrent.futures import ThreadPoolExecutor
 
 import httpx
@@ -18,6 +17,7 @@ from hypothesis import strategies as st
 
 from sensorimotor.service import client, messages
 from sensorimotor.service.errors import ServiceError
+from tests.services.conftest import wait_health
 
 GOOD = "good"
 AXIS = [0.0, 0.5, 1.0]
@@ -226,8 +226,5 @@ def test_after_a_restart_the_good_model_is_still_the_one_served(store):
     system, http, before = store
     assert system.stop("psom") == 0
     system.start_psom()
-    deadline = time.monotonic() + 30
-    while http.get("/healthz").status_code != 200:  # the gateway sees the token come back
-        assert time.monotonic() < deadline, "the gateway never saw the PSOM server return"
-        time.sleep(0.02)
+    wait_health(http, 200)  # the gateway sees the token come back
     assert_good_intact(system, http, before)

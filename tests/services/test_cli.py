@@ -30,7 +30,7 @@ def test_a_missing_peer_package_says_how_to_install_it(monkeypatch, capsys):
 
 def test_any_other_missing_module_is_a_bug_and_is_not_hidden(monkeypatch):
     monkeypatch.setattr(experiments, "load", lambda name: _experiment_missing("numpy_typo"))
-    with pytest.raises(ModuleNotFoundError):
+    with pytest.raises(ModuleNotFoundError, match="numpy_typo"):
         cli.main(["reproduce", "hand-posture", "--no-progress"])
 
 
@@ -172,7 +172,7 @@ def test_a_validation_error_that_is_not_about_settings_is_a_bug_and_is_not_hidde
         return Reply(x="not a number").model_dump()
 
     monkeypatch.setattr(experiments, "load", lambda name: types.SimpleNamespace(run=run))
-    with pytest.raises(ValidationError):
+    with pytest.raises(ValidationError, match="validation error for Reply"):
         cli.main(["reproduce", "hand-posture", "--no-progress"])
 
 
@@ -206,7 +206,7 @@ def test_an_os_error_on_a_path_nobody_gave_is_a_bug_and_is_not_hidden(monkeypatc
         raise FileNotFoundError(2, "No such file or directory", "/elsewhere/data.npz")
 
     monkeypatch.setattr(experiments, "load", lambda name: types.SimpleNamespace(run=run))
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(FileNotFoundError, match="/elsewhere/data.npz"):
         cli.main(["reproduce", "hand-posture", "--no-progress"])
 
 
@@ -248,13 +248,15 @@ def test_up_refuses_the_recorder_without_a_file_before_starting_anything(monkeyp
 
 
 def test_up_help_says_what_starts(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exit_:
         cli.main(["up", "--help"])
+    assert exit_.value.code == 0
     text = " ".join(capsys.readouterr().out.split())
     assert "(default: psom,gateway,arm-sim,vision,attention); --record adds the recorder" in text
     assert "the recorder too with --record" in text
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exit_:
         cli.main(["--help"])
+    assert exit_.value.code == 0
     help_line = " ".join(capsys.readouterr().out.split())
     assert "up start the whole system here (a Zenoh router and every service" in help_line
 

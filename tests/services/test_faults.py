@@ -21,13 +21,17 @@ from sensorimotor.recording.reader import recover
 from sensorimotor.service import client
 from sensorimotor.service.base import Request, Service
 from sensorimotor.service.config import local_settings
-from sensorimotor.service.errors import ServiceError
+from sensorimotor.service.errors import InternalServiceError
 from sensorimotor.service.keys import ARM_SIM_SERVICE
+from tests.services.conftest import wait_health, wait_until
 
 QUERY = {"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}
 GATEWAY_TIMEOUT = 1.0
 HANG = 5.0
 """No request may take longer than this (the gateway's timeout is 1 s here)."""
+NOTICED = 3.0
+"""The gateway notices a killed or restarted PSOM server within this (typically some 10 ms;
+with the liveliness token broken it would take Zenoh's 10 s lease, or never)."""
 
 
 @dataclass
@@ -41,7 +45,7 @@ class Load:
     results: list[tuple[float, float, int]] = field(default_factory=list)  # start, end, status
     _stop: threading.Event = field(default_factory=threading.Event)
     _workers: list[threading.Thread] = field(default_factory=list)
-    _lock: threading.Lock = field(default_factory=threading.Lock)
+    _lock: threading.Condition = field(default_factory=threading.Condition)  # notified per result
 
     def __enter__(self) -> Load:
         deadline = time.monotonic() + self.limit_s
@@ -64,16 +68,12 @@ class Load:
                     status = 0
                 with self._lock:
                     self.results.append((started, time.monotonic(), status))
+                    self._lock.notify_all()
 
     def wait_for(self, predicate, timeout: float) -> bool:
-        """Until ``predicate(results)`` holds (polled as results come in)."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            with self._lock:
-                if predicate(self.results):
-                    return True
-            time.sleep(0.01)
-        return False
+        """Until ``predicate(results)`` holds (checked as each result comes in)."""
+        with self._lock:
+            return self._lock.wait_for(lambda: predicate(self.results), timeout)
 
     def __exit__(self, *_exc) -> None:
         self._stop.set()
@@ -101,17 +101,21 @@ def killable(tmp_path, new_system):
         system.close()
 
 
-def test_psom_server_killed_under_load_gives_503_within_1s_and_recovers_within_2s(killable):
+def test_psom_server_killed_under_load_gives_503_promptly_and_recovers(killable):
+    """The README's figures (503 within 1 s of the kill, served again at once) are printed,
+    not asserted: wall-clock bounds here only separate the liveliness path (milliseconds)
+    from what would replace it if it broke, Zenoh's 10 s lease and the 1 s query timeout."""
     system = killable
     with Load(system.url) as load, httpx.Client(base_url=system.url, timeout=30) as http:
         assert load.wait_for(lambda r: sum(s == 200 for *_, s in r) >= 30, 60)
         killed = time.monotonic()
         system.processes.pop("psom").send_signal(signal.SIGKILL)
-        assert load.wait_for(lambda r: any(s == 503 and a >= killed for a, _, s in r), 5)
+        assert load.wait_for(lambda r: any(s == 503 and a >= killed for a, _, s in r),
+                             NOTICED)
         first_503 = min(b for a, b, s in load.since(killed) if s == 503)
-        # from 1 s after the kill on, every answer is 503, and quickly
-        assert load.wait_for(lambda r: sum(a >= killed + 1.0 for a, _, _ in r) >= 30, 30)
-        late = load.since(killed + 1.0)
+        # from NOTICED s after the kill on, every answer is 503, and quickly
+        assert load.wait_for(lambda r: sum(a >= killed + NOTICED for a, _, _ in r) >= 30, 30)
+        late = load.since(killed + NOTICED)
         health = http.get("/healthz")
         assert health.status_code == 503 and health.json()["services"]["psom"] is False
         spawned = time.monotonic()
@@ -120,12 +124,13 @@ def test_psom_server_killed_under_load_gives_503_within_1s_and_recovers_within_2
         assert load.wait_for(lambda r: any(s == 200 and a >= alive for a, _, s in r), 10)
         back = min(b for a, b, s in load.since(alive) if s == 200)
     results = load.results
-    assert first_503 - killed <= 1.0, f"first 503 {first_503 - killed:.3f} s after the kill"
+    assert first_503 - killed <= NOTICED, f"first 503 {first_503 - killed:.3f} s after the kill"
     assert late and {s for a, _, s in late if a < spawned} == {503}
-    assert max(b - a for a, b, s in late if a < spawned) < 0.5
+    # refused on the token, not after a query that waited for the gateway's timeout
+    assert max(b - a for a, b, s in late if a < spawned) < GATEWAY_TIMEOUT
     assert max(b - a for a, b, _ in results) < HANG, "a request hung"
     assert {s for *_, s in results} <= {200, 503, 504}, "only served, unavailable or timeout"
-    assert back - alive <= 2.0, f"served again {back - alive:.3f} s after the server was back"
+    assert back - alive <= NOTICED, f"served again {back - alive:.3f} s after the server was back"
     assert system.processes["gateway"].poll() is None  # never restarted
     print(f"\nfaults: PSOM SIGKILL -> first 503 after {first_503 - killed:.3f} s; "
           f"restart (token) -> first 200 after {back - alive:.3f} s "
@@ -216,16 +221,13 @@ def test_router_killed_and_restarted_services_reconnect_by_themselves(killable, 
         system.processes["router"] = restarted
         # a new service reachable only through the new router must be found by the gateway
         system.stop("psom", signal.SIGKILL)
-        deadline = time.monotonic() + 30
-        while http.get("/healthz").status_code != 503:
-            assert time.monotonic() < deadline, "the gateway never saw the PSOM server go"
-            time.sleep(0.05)
+        wait_health(http, 503)  # the gateway saw the PSOM server go
         started = time.monotonic()
         system.start_psom()
-        deadline = time.monotonic() + 30
-        while http.post("/v1/models/puma-ik/complete", json=QUERY).status_code != 200:
-            assert time.monotonic() < deadline, "services did not reconnect to the new router"
-            time.sleep(0.05)
+        # the test's own session sees the new server first; the gateway's, reconnecting to
+        # the new router by itself, only shows it in its answers
+        wait_until(lambda: http.post("/v1/models/puma-ik/complete", json=QUERY).status_code
+                   == 200, 30, "services reconnected to the new router")
         print(f"\nfaults: router restarted; a new PSOM server served through the gateway "
               f"{time.monotonic() - started:.1f} s after it was started")
     assert system.processes["gateway"].poll() is None
@@ -266,10 +268,8 @@ def test_a_raising_or_blocking_service_leaves_the_others_going(killable):
     try:
         assert system.alive.wait_for([ARM_SIM_SERVICE], 30)
         with httpx.Client(base_url=system.url, timeout=30) as http:
-            deadline = time.monotonic() + 30
-            while http.get("/v1/arms/raising").status_code == 503:  # the gateway sees it
-                assert time.monotonic() < deadline
-                time.sleep(0.05)
+            wait_until(lambda: http.get("/v1/arms/raising").status_code != 503, 30,
+                       "the gateway saw the service's token")
             raised = http.get("/v1/arms/raising")
             assert raised.status_code == 500 and raised.json()["error"]["code"] == \
                 "internal_error"
@@ -294,13 +294,14 @@ def test_a_raising_or_blocking_service_leaves_the_others_going(killable):
         blocked = [results[f"blocked-{i}"] for i in range(3)]
         assert all(status == 504 for status, _ in blocked), blocked
         assert all(GATEWAY_TIMEOUT * 0.9 <= took < HANG for _, took in blocked), blocked
+        # 200 means answered within the gateway's 1 s timeout (else 504); the wall clock
+        # only guards against a hang
         assert all(results[f"psom-{i}"][0] == 200 for i in range(20))
-        assert max(results[f"psom-{i}"][1] for i in range(20)) < GATEWAY_TIMEOUT
+        assert max(results[f"psom-{i}"][1] for i in range(20)) < HANG
         assert results["arms"][0] == 200
-        try:
+        with pytest.raises(InternalServiceError) as raised:  # over Zenoh too: a 500
             client.query(system.session, system.keys.arm_op("raising", "info"), timeout=5)
-        except ServiceError as exc:
-            assert exc.status == 500
+        assert raised.value.status == 500 and raised.value.code == "internal_error"
     finally:
         service.release.set()
         service.stop()

@@ -15,14 +15,14 @@ import json
 import logging
 import signal
 import threading
-import time
 
 import pytest
 import zenoh
 from hypothesis import HealthCheck, find, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
-from trained_models import small_models_env, wait_models_ready  # tests/services/
+from samples import Samples  # tests/services/
+from trained_models import small_models_env, wait_models_ready
 
 from sensorimotor.service import messages
 from sensorimotor.service.base import Service
@@ -381,17 +381,14 @@ def test_every_sensor_queryable_answers_garbage_with_an_error(sensors, garbage, 
     assert len(payload) <= MAX_ERROR_BYTES
 
 
-def _joint_command_applies(system, target: list[float], timeout: float = 10.0) -> None:
-    """Command the PUMA to ``target``; until its state shows that target."""
-    system.session.put(system.keys.arm_joint_command("puma"), json_bytes({"joints": target}))
-    deadline = time.monotonic() + timeout
-    while True:
-        kind, payload = ask(system.session, system.keys.arm_op("puma", "current"), None)
-        state = json.loads(payload)
-        if kind == "ok" and state.get("target") == pytest.approx(target, abs=1e-6):
-            return
-        assert time.monotonic() < deadline, f"the joint command was never applied: {state}"
-        time.sleep(0.05)
+def _joint_command_applies(system, target: list[float], timeout: float = 30.0) -> None:
+    """Command the PUMA to ``target``; until its state stream (2/s) shows that target."""
+    with Samples(system.session, system.keys.arm_state("puma")) as states:
+        system.session.put(system.keys.arm_joint_command("puma"),
+                           json_bytes({"joints": target}))
+        states.wait(lambda s: s["target"] == pytest.approx(target, abs=1e-6), timeout)
+    kind, payload = ask(system.session, system.keys.arm_op("puma", "current"), None)
+    assert kind == "ok" and json.loads(payload)["target"] == pytest.approx(target, abs=1e-6)
 
 
 def test_the_sensor_services_take_garbage_samples_and_still_serve(sensors):

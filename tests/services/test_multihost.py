@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import time
@@ -34,16 +33,6 @@ ZENOH_CONFIG = {
 
 pytestmark = pytest.mark.skipif(not hostlib.available(),
                                 reason="network namespaces need root and 'ip netns'")
-
-
-def _stop(process: subprocess.Popen) -> int:
-    if process.poll() is None:
-        process.send_signal(signal.SIGTERM)
-    try:
-        return process.wait(20)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        return process.wait()
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +67,7 @@ def spread(tmp_path_factory):
         finally:
             for name in ("gateway", "psom", "router"):
                 if name in processes:
-                    _stop(processes[name])
+                    hostlib.stop(processes[name])
             if "http" in locals():
                 http.close()
 

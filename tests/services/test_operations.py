@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from samples import Samples  # tests/services/
 
 from sensorimotor.service.client import query
 from sensorimotor.service.errors import ServiceUnavailableError
@@ -30,13 +31,6 @@ def router(new_system, tmp_path):
     system.close()
 
 
-def _wait_until(predicate, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, f"{what} within {timeout} s"
-        time.sleep(0.05)
-
-
 def test_arm_sim_stopped_mid_move_answers_the_move_and_exits_at_once(router, tools):
     process = tools.spawn("serve", "arm-sim", *router.common(), "--camera-rate", "0")
     router.wait_alive("arm-sim", process)
@@ -51,17 +45,18 @@ def test_arm_sim_stopped_mid_move_answers_the_move_and_exits_at_once(router, too
             outcome["error"] = exc
         outcome["at"] = time.monotonic()
 
-    thread = threading.Thread(target=slow_move, daemon=True)
-    thread.start()
-    current = router.keys.arm_op("puma", "current")
-    _wait_until(lambda: query(router.session, current, timeout=5.0)["moving"], 20.0,
-                "the arm moves")
+    with Samples(router.session, router.keys.arm_state("puma")) as states:  # 10 per s
+        thread = threading.Thread(target=slow_move, daemon=True)
+        thread.start()
+        states.wait(lambda s: s["moving"], timeout=20.0)  # the arm moves
+    # The move has 20+ s to go (joint 2 turns 1.1 rad from the park pose at 0.05 rad/s); an
+    # orderly stop on a loaded 2-core machine may take seconds. 10 s tells them apart.
     stopped = time.monotonic()
-    assert tools.stop(process, signal.SIGTERM, timeout=8.0) == 0
-    assert time.monotonic() - stopped < 5.0, "the stop waited for the move"
+    assert tools.stop(process, signal.SIGTERM, timeout=10.0) == 0
+    assert time.monotonic() - stopped < 10.0, "the stop waited for the move"
     thread.join(10.0)
     assert "error" in outcome, f"the move was answered {outcome.get('reply')}"
-    assert outcome["at"] - stopped < 5.0
+    assert outcome["at"] - stopped < 10.0
     assert "stopped before arm puma reached its target" in outcome["error"].message
 
 

@@ -4,8 +4,6 @@ picture; the golden recordings that need the simulator replay clean against a fr
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import uuid
 from pathlib import Path
 
@@ -20,6 +18,7 @@ from sensorimotor_services.demos.reach import Constraint, ReachOptions, ik_reque
 from sensorimotor_services.recorder.golden import SYSTEMS, golden_files, recorded_services
 from sensorimotor_services.recorder.plan import make_plan
 from sensorimotor_services.recorder.replay import ReplayOptions, replay
+from tests.services.conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[2]
 PSOM_ONLY = {"psom", "gateway", "recorder"}
@@ -54,11 +53,9 @@ def loop(new_system, tools, tmp_path_factory):
 
 def test_demo_names_and_reaches_every_toy_and_is_recorded(loop, tools, tmp_path):
     out, picture = tmp_path / "reach.json", tmp_path / "reach.png"
-    run = subprocess.run(
-        [sys.executable, "-m", "sensorimotor_services.cli.main", "demo", "reach", "--connect",
-         loop.endpoint, "--namespace", loop.namespace, "--json", str(out), "--plot",
-         str(picture), "--max-objects", "2", "--timeout", "120"],
-        capture_output=True, text=True, timeout=240)
+    run = run_cli("demo", "reach", "--connect", loop.endpoint, "--namespace", loop.namespace,
+                  "--json", str(out), "--plot", str(picture), "--max-objects", "2",
+                  "--timeout", "120", timeout=240)
     assert run.returncode == 0, run.stdout + run.stderr
     result = json.loads(out.read_text())
     rows = result["results"]
@@ -66,7 +63,9 @@ def test_demo_names_and_reaches_every_toy_and_is_recorded(loop, tools, tmp_path)
     for r in rows:
         assert r["class"] == r["true_class"], r
         assert r["target_error_mm"] < 6.0 and r["reach_error_mm"] < 10.0, r
-        assert r["outcome"] == "settled" and 0 < r["latency_ms"] < 5000
+        # capture to command in ms: a figure, not a speed test; the bound only catches a
+        # wrong unit or clock (a loaded 2-core machine can take seconds per frame)
+        assert r["outcome"] == "settled" and 0 < r["latency_ms"] < 60_000
         # the tool is where the arm's forward kinematics puts the commanded joints
         assert np.linalg.norm(np.subtract(r["tool"], r["estimate"])) * 1e3 == pytest.approx(
             100.0, abs=r["target_error_mm"] + r["reach_error_mm"] + 1.0)

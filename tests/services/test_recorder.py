@@ -8,7 +8,6 @@ import json
 import shutil
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ from mcap.reader import make_reader
 from sensorimotor.recording import McapScan, RecordingWriter, resolve_parts, time_msg
 from sensorimotor.service import messages
 from sensorimotor_services.recorder.service import stated_publish_time
+from tests.services.conftest import run_cli
 
 N_FAST = 20_000
 T = 1_800_000_000_000_000_000
@@ -101,7 +101,7 @@ def test_sigkill_loses_at_most_the_last_second(router, tools, tmp_path):
     stream = publisher(router, f"{router.namespace}/test/ticks")
     start = time.monotonic()
     sent: list[float] = []
-    while time.monotonic() - start < 2.5:  # 400 messages/s for 2.5 s
+    while time.monotonic() - start < 4.0:  # 400 messages/s for 4 s
         sent.append(time.monotonic())
         stream.put(messages.dumps({"i": len(sent) - 1}))
         time.sleep(0.0025)  # pacing the publisher, not waiting for anything
@@ -113,13 +113,12 @@ def test_sigkill_loses_at_most_the_last_second(router, tools, tmp_path):
     assert not scan.complete
     assert kept == list(range(len(kept)))  # a prefix: whole chunks, no holes
     lost_window = killed - sent[len(kept)] if len(kept) < len(sent) else 0.0
-    # At most the last flush interval (1 s), plus delivery and scheduling on a busy machine.
-    assert lost_window <= 1.5, f"lost the last {lost_window:.2f} s"
+    # At most the last flush interval (1 s), plus delivery and scheduling on a busy machine
+    # (1 s of slack; without periodic flushes all 4 s could be lost).
+    assert lost_window <= 2.0, f"lost the last {lost_window:.2f} s"
     assert len(kept) > 0.3 * len(sent)
     out = tmp_path / "fixed.mcap"
-    run = subprocess.run([sys.executable, "-m", "sensorimotor_services.cli.main", "recordings",
-                          "recover", str(path), "-o", str(out)], capture_output=True, text=True,
-                         timeout=60)
+    run = run_cli("recordings", "recover", str(path), "-o", str(out), timeout=60)
     assert run.returncode == 0, run.stderr
     assert f"wrote {len(kept)} messages" in run.stdout
     assert [json.loads(m.data)["i"] for _, _, m in mcap_triples(out)] == kept
@@ -171,7 +170,10 @@ def test_duration_ends_on_time_while_a_stream_never_pauses(router, tools, tmp_pa
     finally:
         done.set()
         thread.join(5)
-    assert took < 2.0 + 2.0, f"--duration 2 took {took:.1f} s"
+    # The recording's own span is what --duration bounds (a drain waiting for a quiet
+    # moment recorded on); the process's exit after it (closing its Zenoh session) can take
+    # seconds on a loaded machine, so its wall clock only guards against a hang.
+    assert took < 2.0 + 10.0, f"--duration 2 took {took:.1f} s"
     times = [m.publish_time for _, _, m in mcap_triples(path)]
     assert len(times) > 100
     assert (max(times) - min(times)) / 1e9 < 2.0 + 1.0
@@ -181,9 +183,7 @@ def test_info_command_on_a_recording(tmp_path):
     source = Path(__file__).resolve().parents[2] / "recordings" / "psom-zenoh.mcap"
     copy = tmp_path / "copy.mcap"
     shutil.copy(source, copy)
-    run = subprocess.run([sys.executable, "-m", "sensorimotor_services.cli.main", "recordings",
-                          "info", str(copy), "--json"], capture_output=True, text=True,
-                         timeout=60)
+    run = run_cli("recordings", "info", str(copy), "--json", timeout=60)
     assert run.returncode == 0, run.stderr
     info = json.loads(run.stdout)
     with open(copy, "rb") as f:

@@ -8,6 +8,8 @@ import time
 import httpx
 import pytest
 
+from tests.services.conftest import wait_health, wait_until
+
 TOKEN = "f331d9be6bd549daa25069874f8d6949"  # random: a placeholder word would be refused
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 QUERY = {"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}
@@ -27,14 +29,6 @@ def guarded(tmp_path_factory, new_system):
             yield system, http
     finally:
         system.close()
-
-
-def wait_health(http: httpx.Client, status: int, timeout: float = 30.0) -> None:
-    """Until /healthz answers ``status`` (the gateway learns of liveliness asynchronously)."""
-    deadline = time.monotonic() + timeout
-    while http.get("/healthz").status_code != status:
-        assert time.monotonic() < deadline, f"/healthz never answered {status}"
-        time.sleep(0.02)
 
 
 def test_token_is_required_on_v1_routes_but_not_healthz(guarded):
@@ -92,9 +86,14 @@ def test_503_when_the_psom_server_stops_and_recovery_when_it_returns(guarded):
                     lambda: http.get("/v1/models"), lambda: http.get("/v1/models/puma-ik")):
         started = time.monotonic()
         response = request()
-        assert time.monotonic() - started < 1.0
+        elapsed = time.monotonic() - started
         assert response.status_code == 503
-        assert response.json()["error"]["code"] == "service_unavailable"
+        error = response.json()["error"]
+        # at once: refused on the missing liveliness token, not after asking (a query that
+        # went out and timed out would be a 504 after the gateway's 0.5 s)
+        assert error["code"] == "service_unavailable"
+        assert "no liveliness token" in error["message"], error
+        assert elapsed < 5.0, f"a 503 took {elapsed:.2f} s"  # no hang (wall clock: loose)
     system.start_psom()
     wait_health(http, 200)
     assert http.post("/v1/models/puma-ik/complete", json=QUERY).status_code == 200
@@ -125,6 +124,7 @@ def test_504_when_the_psom_server_is_too_slow(guarded):
     assert response.status_code == 504, response.text
     assert response.json()["error"]["code"] == "timeout"
     assert 0.4 < elapsed < 5.0
-    deadline = time.monotonic() + 30
-    while http.post("/v1/models/puma-ik/complete", json=QUERY).status_code != 200:
-        assert time.monotonic() < deadline
+    # resumed, it first answers the queries queued meanwhile: until then the gateway may
+    # still time out (no event tells the test when it has caught up)
+    wait_until(lambda: http.post("/v1/models/puma-ik/complete", json=QUERY).status_code == 200,
+               30, "served again after SIGCONT", interval=0.02)

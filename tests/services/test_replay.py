@@ -5,8 +5,6 @@ compared; ``up --record`` writes what replay needs."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import httpx
@@ -28,6 +26,7 @@ from sensorimotor_services.recorder.golden import (
 from sensorimotor_services.recorder.plan import make_plan
 from sensorimotor_services.recorder.replay import ReplayOptions, replay
 from sensorimotor_services.recorder.system import LocalSystem
+from tests.services.conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[2]
 GOLDEN = sorted(golden_files(ROOT / "recordings"))
@@ -55,9 +54,7 @@ def run_replay(system, path: Path, **options):
                   options=ReplayOptions(gateway_url=system.url, **options), source=str(path))
 
 
-def cli(*argv: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sensorimotor_services.cli.main", *argv],
-                          capture_output=True, text=True, timeout=300)
+cli = run_cli
 
 
 def test_there_are_golden_recordings_with_their_records():

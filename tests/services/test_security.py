@@ -9,7 +9,6 @@ import datetime
 import ipaddress
 import json
 import os
-import signal
 import socket
 import subprocess
 import threading
@@ -226,16 +225,17 @@ def test_the_system_runs_over_tls(tls_system):
         assert zenoh_sockets == [], f"{name} listens on {zenoh_sockets}"
 
 
-def _try_session(settings: ZenohSettings) -> bool:
-    """Whether a session opens and sees the PSOM server (a client that cannot connect fails
-    to open, or opens on nothing)."""
+def _try_session(settings: ZenohSettings, timeout: float = 2.0) -> bool:
+    """Whether a session opens and sees the PSOM server within ``timeout`` s (a client that
+    cannot connect fails to open, or opens on nothing). A refusal takes the whole timeout,
+    so it is short; the one session that must get in is given longer (a loaded machine)."""
     try:
         session = open_session(settings)
     except ConfigError:  # the router refused the session
         return False
     try:
         with AliveServices(session, settings.keys) as alive:
-            return alive.wait_for(["psom"], 2.0)
+            return alive.wait_for(["psom"], timeout)
     finally:
         session.close()
 
@@ -260,7 +260,7 @@ def test_plain_tcp_and_clients_without_a_certificate_are_refused(tls_system, tmp
     good = tmp_path / "good.json5"
     good.write_text(json.dumps(tls_config(certs, "service")))
     assert _try_session(ZenohSettings(connect=(system.endpoint,), config_file=str(good),
-                                      **base))
+                                      **base), timeout=30.0)
 
 
 def test_access_control_shuts_out_a_certificate_it_does_not_name(tls_system, tmp_path):
@@ -323,12 +323,7 @@ def test_gateway_bound_off_loopback_wants_the_token(tmp_path):
                               {"Authorization": f"Bearer {TOKEN}"}) == 200
         finally:
             for process in reversed(processes):
-                process.send_signal(signal.SIGTERM)
-                try:
-                    process.wait(20)
-                except subprocess.TimeoutExpired:
-                    process.kill()
-                    process.wait()
+                hostlib.stop(process)
 
 
 TRIVIAL_TOKENS = [

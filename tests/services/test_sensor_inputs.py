@@ -9,8 +9,9 @@ import json
 
 import numpy as np
 import pytest
-from test_attention_service import hand_image  # tests/services/
-from test_vision_service import Latest, table_frame
+from samples import Samples  # tests/services/
+from test_attention_service import hand_image
+from test_vision_service import table_frame
 from trained_models import small_models_env, wait_models_ready
 
 from sensorimotor.service import messages
@@ -40,8 +41,8 @@ def inputs(new_system, tools, tmp_path_factory):
         for name, process in procs.items():
             system.wait_alive(name, process)
         wait_models_ready(system)
-        system.table = Latest(system.session, system.keys.vision_objects("table"))
-        system.hand = Latest(system.session, system.keys.attention_fingertips("hand"))
+        system.table = Samples(system.session, system.keys.vision_objects("table"))
+        system.hand = Samples(system.session, system.keys.attention_fingertips("hand"))
         yield system
     finally:
         for process in reversed(procs.values()):
@@ -51,12 +52,12 @@ def inputs(new_system, tools, tmp_path_factory):
         system.close()
 
 
-def failed_so_far(stream: Latest) -> int:
+def failed_so_far(stream: Samples) -> int:
     """The failed-frames counter of the newest message of ``stream``."""
     return stream.wait(lambda m: True)["frames"]["failed"]
 
 
-def put_and_see_it_fail(system, stream: Latest, camera_key: str, image: dict) -> None:
+def put_and_see_it_fail(system, stream: Samples, camera_key: str, image: dict) -> None:
     """Publish ``image`` on the camera key; wait until the service counted it as failed."""
     before = failed_so_far(stream)
     system.session.put(camera_key, messages.dumps(image))
@@ -78,7 +79,7 @@ def test_a_frame_naming_another_camera_than_its_key_is_refused(inputs, service, 
     else:
         results, latest, stream = keys.attention_fingertips, keys.attention_latest, inputs.hand
         image = hand_image()
-    faked, spared = Latest(inputs.session, results(fake)), Latest(inputs.session, results(spare))
+    faked, spared = Samples(inputs.session, results(fake)), Samples(inputs.session, results(spare))
     put_and_see_it_fail(inputs, stream, keys.camera_image(spare), {**image, "camera": fake})
     assert faked.messages == [] and spared.messages == []
     with pytest.raises(NotFoundError):
@@ -89,7 +90,7 @@ def test_a_frame_naming_another_camera_than_its_key_is_refused(inputs, service, 
     assert spared.wait(lambda m: True, timeout=60)["camera"] == spare
     assert faked.messages == []
     for latest_stream in (faked, spared):
-        latest_stream.sub.undeclare()
+        latest_stream.close()
 
 
 def test_the_queries_taking_an_image_keep_the_payloads_camera(inputs):
@@ -129,7 +130,7 @@ def test_detect_refuses_a_wrong_k_naming_it(inputs):
 
 
 def test_a_streamed_frame_with_a_wrong_k_is_a_failed_frame(inputs):
-    spare = Latest(inputs.session, inputs.keys.vision_objects("vspare"))
+    spare = Samples(inputs.session, inputs.keys.vision_objects("vspare"))
     image = {**table_frame(inputs), "camera": "vspare"}
     put_and_see_it_fail(inputs, inputs.table, inputs.keys.camera_image("vspare"),
                         with_k(image, k8=5.0))
@@ -142,7 +143,7 @@ def test_a_streamed_frame_with_a_wrong_k_is_a_failed_frame(inputs):
     assert spare.messages == []
     assert log_lines(inputs, "vision", "does not meet the plane")
     assert "Traceback" not in inputs.logs["vision"].read_text()
-    spare.sub.undeclare()
+    spare.close()
 
 
 def mono_image(**intrinsics) -> dict:
@@ -206,7 +207,6 @@ def test_latest_ignores_any_payload(inputs, service):
         with pytest.raises(ServiceError) as info:
             query(inputs.session, missing, payload=payload, timeout=30)
         assert info.value.status == 404, (payload, json.dumps(info.value.to_body()))
-
 
 
 def test_latest_of_a_camera_not_watched_says_which_are(inputs):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import select
 import shlex
 import signal
 import subprocess
@@ -71,7 +72,22 @@ def start_up(tools, tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, str,
 def assert_all_gone(pids: set[int], timeout: float = 30.0) -> None:
     # Generous: a service's orderly stop (undeclare, close its Zenoh session, end its batch
     # processes) took 15 s once on a loaded 2-core CI machine.
+    # The processes are not this test's children: a pidfd (Linux >= 5.3) is the event of
+    # each one's end; without pidfds, /proc is polled.
     deadline = time.monotonic() + timeout
+    for pid in pids:
+        try:
+            fd = os.pidfd_open(pid)
+        except ProcessLookupError:
+            continue  # gone already
+        except OSError:  # no pidfds here
+            break
+        try:
+            ready = select.poll()
+            ready.register(fd, select.POLLIN)
+            ready.poll(max(deadline - time.monotonic(), 0.0) * 1000)
+        finally:
+            os.close(fd)
     while any(running(p) for p in pids):
         assert time.monotonic() < deadline, f"left running: {[p for p in pids if running(p)]}"
         time.sleep(0.05)

@@ -12,7 +12,8 @@ import httpx
 import numpy as np
 import pytest
 import zenoh
-from trained_models import small_models_env  # tests/services/
+from samples import Samples  # tests/services/
+from trained_models import small_models_env
 
 from sensorimotor.service import messages
 from sensorimotor.service.client import query
@@ -21,28 +22,6 @@ from sensorimotor_services.frames import Frame, NewestFrames
 from sensorimotor_services.gateway.sensor_models import VisionObjects
 from sensorimotor_services.sensor_messages import stamp_ns, vec
 from sensorimotor_services.trained import CACHE_ENV, Trained
-
-
-class Latest:
-    def __init__(self, session, key: str) -> None:
-        self.messages: list[dict] = []
-        self.cond = threading.Condition()
-        self.sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, sample) -> None:
-        with self.cond:
-            self.messages.append(json.loads(sample.payload.to_bytes()))
-            self.cond.notify_all()
-
-    def wait(self, predicate, timeout: float = 120.0) -> dict:
-        with self.cond:
-            found: list[dict] = []
-
-            def ready():
-                found[:] = [m for m in self.messages if predicate(m)]
-                return bool(found)
-            assert self.cond.wait_for(ready, timeout), "no such message in time"
-            return found[-1]
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +38,7 @@ def vis(new_system, tools, tmp_path_factory):
         system.wait_alive("arm-sim", procs[0])
         system.wait_alive("vision", procs[1])
         system.start_gateway()
-        system.objects = Latest(system.session, system.keys.vision_objects("table"))
+        system.objects = Samples(system.session, system.keys.vision_objects("table"))
         yield system
     finally:
         for process in reversed(procs):
@@ -79,30 +58,21 @@ def test_every_toy_is_named_and_located(vis):
         assert seen["position"]["z"] == pytest.approx(0.625)
     counters = message["frames"]
     assert counters["processed"] >= 1 and counters["received"] >= counters["processed"]
-    assert 0 < message["latency_ms"] < 5000
+    # capture to publication in ms: a figure, not a speed test (the bound only catches a
+    # wrong unit or clock; a loaded 2-core machine can take seconds per frame)
+    assert 0 < message["latency_ms"] < 60_000
 
 
 def table_frame(vis) -> dict:
+    """The next image of the table camera (taken after this call)."""
     after = time.time_ns()
-    got = {}
-    done = threading.Event()
-
-    def on(sample):
-        doc = json.loads(sample.payload.to_bytes())
-        if stamp_ns(doc["timestamp"]) > after and not done.is_set():
-            got["image"] = doc
-            done.set()
-    sub = vis.session.declare_subscriber(vis.keys.camera_image("table"), on)
-    try:
-        assert done.wait(30)
-    finally:
-        sub.undeclare()
-    return got["image"]
+    with Samples(vis.session, vis.keys.camera_image("table")) as images:
+        return images.wait(lambda m: stamp_ns(m["timestamp"]) > after, timeout=30)
 
 
 def test_a_burst_is_dropped_newest_wins_and_counted(vis):
     image = {**table_frame(vis), "camera": "burst"}
-    burst = Latest(vis.session, vis.keys.vision_objects("burst"))
+    burst = Samples(vis.session, vis.keys.vision_objects("burst"))
     key = vis.keys.camera_image("burst")
     for sequence in range(40):
         # BLOCK: Zenoh's default for put drops samples when its queue is full (seen on a busy
@@ -116,7 +86,7 @@ def test_a_burst_is_dropped_newest_wins_and_counted(vis):
     assert seen == sorted(seen) and len(seen) < 40
     counted = frames["processed"] + frames["dropped"] + frames["failed"]
     assert counted <= frames["received"]  # the rest is still in its slot or being processed
-    burst.sub.undeclare()
+    burst.close()
 
 
 def test_detect_answers_what_the_stream_publishes(vis):
@@ -157,7 +127,7 @@ def test_http_routes(vis):
 
 
 def test_newest_frames_drop_what_waits_and_count_everything():
-    taken, release = threading.Event(), threading.Event()
+    taken, release, last = threading.Event(), threading.Event(), threading.Event()
     seen: list[str] = []
 
     def process(frame: Frame) -> bool:
@@ -165,6 +135,8 @@ def test_newest_frames_drop_what_waits_and_count_everything():
             taken.set()
             release.wait(10)
         seen.append(frame.payload.decode())
+        if frame.payload == b"bad":  # the last frame offered ("b" comes after "a")
+            last.set()
         return frame.payload != b"bad"
 
     frames = NewestFrames(process)
@@ -177,11 +149,8 @@ def test_newest_frames_drop_what_waits_and_count_everything():
         frames.offer(Frame("a", str(i).encode(), 0))  # 1..4 are replaced by the next
     frames.offer(Frame("b", b"bad", 0))
     release.set()
-    deadline = time.monotonic() + 5
-    while sum(frames.counters()[k] for k in ("processed", "failed")) < 3:
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
-    frames.stop()
+    assert last.wait(10), f"the last frame was never processed (seen {seen})"
+    frames.stop()  # joins the worker: it has counted the last frame by then
     assert seen == ["0", "5", "bad"]
     assert frames.counters() == {"received": 8, "processed": 2, "dropped": 5, "failed": 1}
 

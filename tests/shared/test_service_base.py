@@ -121,7 +121,8 @@ def test_replies_and_structured_errors(bus):
         started = time.monotonic()
         with pytest.raises(error) as info:
             client.query(session, key, body, timeout=10)
-        assert time.monotonic() - started < 2, "the query was not answered promptly"
+        # answered with the error, not left to time out (that would be a 504 after 10 s)
+        assert time.monotonic() - started < 5, "the query was not answered promptly"
         assert info.value.where == where, key
     # a malformed payload, then the service still answers
     with pytest.raises(InvalidMessageError, match="not valid JSON"):

@@ -50,9 +50,9 @@ def test_bad_endpoints_are_refused(bad):
 
 
 def test_bad_settings_are_refused():
-    with pytest.raises(ConfigError):
+    with pytest.raises(ConfigError, match="'router2' is not one of peer, client, router"):
         ZenohSettings(mode="router2")
-    with pytest.raises(ConfigError):
+    with pytest.raises(ConfigError, match="client mode needs a router endpoint"):
         ZenohSettings(mode="client", connect=())
     with pytest.raises(ConfigError, match="namespace"):
         ZenohSettings(namespace="a/*/b")

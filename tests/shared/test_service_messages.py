@@ -110,7 +110,7 @@ def test_dumps_then_loads_is_the_identity(value):
 
 
 def test_dumps_refuses_nan():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="not JSON compliant"):
         messages.dumps({"x": math.nan})
 
 
