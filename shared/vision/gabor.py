@@ -22,6 +22,7 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from sensorimotor.checks import as_real_array, is_integer, is_real
 from sensorimotor.vision.errors import GaborConfigError, PointsShapeError
@@ -221,10 +222,7 @@ class GaborBank:
             lp = pts / 2**level
             col = np.clip(np.rint(lp[:, 0]).astype(int), -pad, w - 1 + pad) + pad
             row = np.clip(np.rint(lp[:, 1]).astype(int), -pad, h - 1 + pad) + pad
-            off = np.arange(-half, half + 1)
-            rr = np.clip(row[:, None] + off[None, :], 0, pimg.shape[0] - 1)
-            cc = np.clip(col[:, None] + off[None, :], 0, pimg.shape[1] - 1)
-            patches = pimg[rr[:, :, None], cc[:, None, :]]  # (P, K, K)
+            patches = _patches(pimg, row, col, half)  # (P, K, K)
             resp = patches.reshape(len(pts), -1) @ stack.reshape(stack.shape[0], -1).T
             parts.append(resp.astype(np.float64))  # (P, 2 n_or)
         real = np.concatenate(parts, axis=1)  # even/odd interleaved
@@ -234,6 +232,26 @@ class GaborBank:
         if mode == "complex":
             return even + 1j * odd
         return np.concatenate([even, odd], axis=1)
+
+
+def _patches(pimg: np.ndarray, row: np.ndarray, col: np.ndarray, half: int) -> np.ndarray:
+    """The (2 half + 1)^2 patches of ``pimg`` centred on (``row``, ``col``), shape (P, K, K);
+    rows and columns beyond ``pimg`` repeat its edge.
+
+    Patches inside ``pimg`` (all of them for the recognition pipeline's mosaic) are block
+    copies from a sliding-window view. Profiled on a 160 x 120 table frame (5 blobs, 165
+    points, 4 wavelengths): the per-pixel fancy index took 1.8 ms of the frame's ~3.5 ms
+    of features (the largest item of a detect); the view takes 0.22 ms.
+    """
+    k = 2 * half + 1
+    top, left = row - half, col - half
+    if top.min() >= 0 and left.min() >= 0 and top.max() + k <= pimg.shape[0] \
+            and left.max() + k <= pimg.shape[1]:
+        return sliding_window_view(pimg, (k, k))[top, left]
+    off = np.arange(-half, half + 1)
+    rr = np.clip(row[:, None] + off[None, :], 0, pimg.shape[0] - 1)
+    cc = np.clip(col[:, None] + off[None, :], 0, pimg.shape[1] - 1)
+    return pimg[rr[:, :, None], cc[:, None, :]]
 
 
 def _check_scale(scale: float) -> float:

@@ -16,6 +16,7 @@ from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from sensorimotor.checks import as_real_array, is_integer
 from sensorimotor.vision import GaborBank, GaborBankConfig
@@ -58,26 +59,39 @@ def crop_windows(images: np.ndarray, centres: np.ndarray, size: int) -> np.ndarr
     """
     images = np.asarray(images)
     centres = _pixel_centres(images, centres, size)
-    n, h, w = images.shape
-    padded = np.pad(images, ((0, 0), (size, size), (size, size)))
-    top_left = centres - size // 2 + size  # in padded coordinates
-    top_left = np.clip(top_left, 0, [w + size, h + size])
-    offs = np.arange(size)
-    rows = top_left[:, 1, None] + offs[None, :]
-    cols = top_left[:, 0, None] + offs[None, :]
-    return padded[np.arange(n)[:, None, None], rows[:, :, None], cols[:, None, :]]
+    return _crop(images, np.arange(len(images)), centres, size, 0)
 
 
-def _pixel_centres(images: np.ndarray, centres, size: int) -> np.ndarray:
-    """``centres`` (n, 2) rounded to pixels, after checking them against ``images``."""
+def _crop(images: np.ndarray, index: np.ndarray, centres: np.ndarray, size: int,
+          margin: int) -> np.ndarray:
+    """Window ``i`` of ``size`` around ``centres[i]`` (n, 2) in image ``index[i]``, inside a
+    zero border of ``margin`` px: shape (n, size + 2 margin, size + 2 margin).
+
+    Each window copies only its overlap with its image (one slice per window): no padded
+    copy of the images (np.pad) and no per-pixel fancy index.
+    """
+    n, (h, w) = len(centres), images.shape[1:]
+    out = np.zeros((n, size + 2 * margin, size + 2 * margin), images.dtype)
+    for i, (x0, y0) in enumerate((centres - size // 2).tolist()):
+        sx0, sy0, sx1, sy1 = max(x0, 0), max(y0, 0), min(x0 + size, w), min(y0 + size, h)
+        if sx1 > sx0 and sy1 > sy0:
+            out[i, margin + sy0 - y0:margin + sy1 - y0, margin + sx0 - x0:margin + sx1 - x0] = \
+                images[index[i], sy0:sy1, sx0:sx1]
+    return out
+
+
+def _pixel_centres(images: np.ndarray, centres, size: int, n: int | None = None) -> np.ndarray:
+    """``centres`` (n, 2) rounded to pixels, after checking them against ``images``
+    (``n``: how many centres, default one per image)."""
     if np.ndim(images) != 3:
         raise ImageBatchError(f"images must be a batch (n, H, W), got shape {np.shape(images)}")
     if not is_integer(size) or size < 1:
         raise ZoomConfigError(f"window size must be an integer >= 1, got {size!r}")
+    n = len(images) if n is None else n
     c = as_real_array(centres, LandmarkShapeError, "centres must be real pixel positions")
-    if c.shape != (len(images), 2) or not np.all(np.isfinite(c)):
-        raise LandmarkShapeError(f"centres must be finite, one (x, y) per image: "
-                                 f"({len(images)}, 2), got shape {c.shape}")
+    if c.shape != (n, 2) or not np.all(np.isfinite(c)):
+        raise LandmarkShapeError(f"centres must be finite, one (x, y) per window: "
+                                 f"({n}, 2), got shape {c.shape}")
     return np.rint(c).astype(int)
 
 
@@ -112,46 +126,82 @@ def _kernel_stack(config: FeatureConfig, size: int) -> tuple[int, np.ndarray]:
     return stack.shape[-1] // 2, stack
 
 
+@lru_cache(maxsize=32)
+def _feature_plan(config: FeatureConfig, size: int):
+    """What :func:`window_features` needs for windows of ``size``, built once (cached):
+    the lattice points (P, 2), the zero margin around a window that holds every point's
+    patch, and per wavelength (half size, kernel matrix (K K, 2 F)).
+
+    Profiled (one 80 x 80 hand, 5 fingertips, 11 calls per predict): np.pad of images
+    and windows, per-pixel fancy indices and rebuilding the lattice and per-wavelength
+    configs on every call made the features ~3.5 ms of a 4.1 ms predict; with this plan,
+    :func:`_crop` and the view of :func:`_single_scale` the same 11 calls take ~1.1 ms.
+    """
+    pts = lattice_offsets(config, size)
+    scales = []
+    for wl in config.wavelengths:
+        half, stack = _kernel_stack(replace(config, wavelength=wl, extra_wavelengths=()), size)
+        scales.append((half, stack.reshape(stack.shape[0], -1).T))
+    # patches reaching beyond the window see 0 (the window is cut out of its image)
+    margin = max(h for h, _ in scales) + max(0, -int(pts.min()), int(pts.max()) - size + 1)
+    pts.setflags(write=False)
+    return pts, margin, tuple(scales)
+
+
 def window_features(images: np.ndarray, centres: np.ndarray, size: int,
-                    config: FeatureConfig) -> np.ndarray:
-    """Gabor-jet features of one window per image.
+                    config: FeatureConfig, index: np.ndarray | None = None) -> np.ndarray:
+    """Gabor-jet features of one window per image (or per ``index`` entry).
 
     Parameters
     ----------
     images : float array, shape (n, H, W) (see :func:`as_image_batch`).
-    centres : array, shape (n, 2), window centres (x, y), rounded to pixels.
+    centres : array, shape (n, 2), window centres (x, y), rounded to pixels; with
+        ``index``, shape (m, 2).
     size : window side (px).
     config : FeatureConfig.
+    index : optional int array, shape (m,): the image of each centre (several windows
+        of one image, e.g. one per landmark, without copying the image).
 
     Returns
     -------
-    features : array, shape (n, config.n_features), ordered point-major (point p, then
-        wavelength, then orientation; for ``mode="real"`` even parts, then odd parts,
-        per wavelength).
+    features : array, shape (n, config.n_features) (or (m, ...)), ordered point-major
+        (point p, then wavelength, then orientation; for ``mode="real"`` even parts, then
+        odd parts, per wavelength).
     """
-    windows = crop_windows(images, centres, size)
-    blocks = [_single_scale(windows, size, replace(config, wavelength=wl, extra_wavelengths=()))
-              for wl in config.wavelengths]
+    images = np.asarray(images)
+    if index is None:
+        index = np.arange(len(images))
+    else:
+        index = np.asarray(index)
+        if index.ndim != 1 or index.dtype.kind not in "iu" or (
+                index.size and (index.min() < 0 or index.max() >= len(images))):
+            raise LandmarkShapeError(f"index must be image numbers in 0..{len(images) - 1}, "
+                                     f"one per centre")
+    centres = _pixel_centres(images, centres, size, len(index))
+    pts, margin, scales = _feature_plan(config, size)
+    windows = _crop(images, index, centres, size, margin)
+    blocks = [_single_scale(windows, pts + margin, half, kernels, config.mode)
+              for half, kernels in scales]
     out = blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=2)
     return out.reshape(len(windows), -1).astype(np.float64)
 
 
-def _single_scale(windows: np.ndarray, size: int, config: FeatureConfig) -> np.ndarray:
-    """Jets of one wavelength at the lattice points of every window, shape (n, P, F')."""
-    half, stack = _kernel_stack(config, size)
-    padded = np.pad(windows, ((0, 0), (half, half), (half, half)))
-    pts = lattice_offsets(config, size) + half
-    k = np.arange(-half, half + 1)
-    rows = pts[:, 1, None] + k[None, :]  # (P, K)
-    cols = pts[:, 0, None] + k[None, :]
-    rows = np.clip(rows, 0, padded.shape[1] - 1)
-    cols = np.clip(cols, 0, padded.shape[2] - 1)
-    patches = padded[:, rows[:, :, None], cols[:, None, :]]  # (n, P, K, K)
+def _single_scale(windows: np.ndarray, pts: np.ndarray, half: int, kernels: np.ndarray,
+                  mode: str) -> np.ndarray:
+    """Jets of one wavelength at the points ``pts`` (P, 2) of every window (in a zero
+    margin of at least ``half``), shape (n, P, F').
+
+    The (K, K) patches come from a sliding-window view indexed by the points: a block
+    copy per patch instead of a fancy index per pixel (4-9x faster gathers, measured).
+    """
+    k = 2 * half + 1
+    view = sliding_window_view(windows, (k, k), axis=(1, 2))
+    patches = view[:, pts[:, 1] - half, pts[:, 0] - half]  # (n, P, K, K)
     n, p = patches.shape[:2]
-    resp = patches.reshape(n * p, -1) @ stack.reshape(stack.shape[0], -1).T  # (n P, 2 F)
-    f = stack.shape[0] // 2
+    resp = patches.reshape(n * p, -1) @ kernels  # (n P, 2 F)
+    f = kernels.shape[1] // 2
     even, odd = resp[:, :f], resp[:, f:]
-    if config.mode == "magnitude":
+    if mode == "magnitude":
         out = np.hypot(even, odd)
     else:
         out = np.concatenate([even, odd], axis=1)

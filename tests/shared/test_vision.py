@@ -17,7 +17,7 @@ from sensorimotor.vision.errors import (
     PointsShapeError,
 )
 from sensorimotor.vision.features import JetFeatureConfig, blob_features, feature_length
-from sensorimotor.vision.gabor import ring_invariant, ring_points
+from sensorimotor.vision.gabor import _patches, ring_invariant, ring_points
 from sensorimotor.vision.pipeline import PipelineConfig, RecognitionPipeline
 from sensorimotor.vision.preprocess import laplacian, log_intensity, preprocess
 from sensorimotor.vision.segmentation import SegmentationConfig, find_blobs, foreground_mask
@@ -56,6 +56,22 @@ def test_jet_is_vectorised_over_points_and_modes_agree():
     real = bank.jet(img, pts, mode="real")
     assert np.allclose(np.abs(cplx), batch, rtol=1e-5, atol=tol)
     assert np.allclose(real[:, : bank.n_filters], cplx.real, rtol=1e-5, atol=tol)
+
+
+def test_patches_from_the_window_view_equal_the_clipped_index():
+    """Patches inside the padded image come from a sliding-window view, the others
+    (beyond its edge) from clipped indices: both are the clipped per-pixel index."""
+    rng = np.random.default_rng(3)
+    pimg = rng.random((50, 70)).astype(np.float32)
+    for half in (1, 6, 17):
+        off = np.arange(-half, half + 1)
+        inside = np.c_[rng.integers(half, 50 - half, 40), rng.integers(half, 70 - half, 40)]
+        edge = np.c_[rng.integers(-5, 55, 40), rng.integers(-5, 75, 40)]
+        for row, col in (inside.T, edge.T):
+            rr = np.clip(row[:, None] + off, 0, 49)
+            cc = np.clip(col[:, None] + off, 0, 69)
+            np.testing.assert_array_equal(_patches(pimg, row, col, half),
+                                          pimg[rr[:, :, None], cc[:, None, :]])
 
 
 def test_flat_image_gives_zero_jets():

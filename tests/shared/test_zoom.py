@@ -418,3 +418,50 @@ def test_foreground_accepts_images_like_the_training_ones_and_refuses_blank_or_n
     assert fractions[4] == 0 and fractions[5] > hi
     with pytest.raises(ImageBatchError, match="trained on"):
         cascade.foreground(np.zeros((40, 40), np.float32))
+
+
+@pytest.mark.parametrize("fraction", [0.25, 0.6])
+def test_windows_picked_by_index_equal_windows_of_repeated_images(fraction):
+    rng = np.random.default_rng(11)
+    images = rng.random((4, 60, 70)).astype(np.float32)
+    index = rng.integers(0, 4, 30)
+    centres = rng.integers(-30, 100, (30, 2))  # some windows partly or wholly outside
+    cfg = FeatureConfig(n_orientations=8, extra_wavelengths=(32.0,), lattice_fraction=fraction)
+    for size in (80, 40, 20, 15):
+        batched = window_features(images, centres, size, cfg, index=index)
+        np.testing.assert_array_equal(batched, window_features(images[index], centres, size, cfg))
+        # lattice points beyond a window (fraction 0.6) see zeros, as in a jet of the window
+        windows = crop_windows(images[index], centres, size)
+        ref = np.array([_bank(replace(cfg, extra_wavelengths=())).jet(
+            w, lattice_offsets(cfg, size), scale=gabor_scale(cfg, size)) for w in windows[:5]])
+        n_first = ref.shape[1] * ref.shape[2]
+        first = batched[:5].reshape(5, ref.shape[1], -1)[:, :, :ref.shape[2]]
+        np.testing.assert_allclose(first.reshape(5, -1), ref.reshape(5, n_first),
+                                   rtol=1e-4, atol=1e-5)
+    with pytest.raises(LandmarkShapeError, match="index"):
+        window_features(images, centres, 20, cfg, index=index + 4)
+
+
+def test_predict_batching_landmarks_equals_one_landmark_at_a_time():
+    """predict evaluates every landmark's window of a stage in one feature call; the
+    estimates are those of one feature call per landmark and stage (float32 round-off)."""
+    rng = np.random.default_rng(12)
+    train, pts = blob_images(60, rng, k=3)
+    test, _ = blob_images(200, rng, k=3)
+    cascade = ZoomCascade(small_config(), random_state=0).fit(train, pts)
+    est, path = cascade.predict(test, return_path=True)
+    imgs = as_image_batch(test)
+    ref = np.empty_like(est)
+    ref_path = np.empty_like(path)
+    for i in range(len(test)):  # one image at a time, one landmark at a time
+        one = imgs[i:i + 1]
+        e = cascade.predict(test[i:i + 1], return_path=True)[1][0, :, 1]  # stage-0 output
+        for j in range(3):
+            centre = e[j][None]
+            for k in range(1, len(cascade.config.stages)):
+                ref_path[i, j, k] = centre[0]
+                centre_next = cascade._stage_step(k, j, one, centre)
+                centre = np.rint(centre_next)
+            ref[i, j] = centre_next[0]
+    np.testing.assert_array_equal(path[:, :, 1:], ref_path[:, :, 1:])
+    np.testing.assert_allclose(est, ref, rtol=0, atol=1e-4)
