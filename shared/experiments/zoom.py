@@ -145,7 +145,9 @@ def by_posture(errors: np.ndarray, params: np.ndarray) -> dict:
 
     Returns
     -------
-    ``{name: {"bounds": [lo, t1, t2, hi], "within_3px": [low, middle, high third]}}``.
+    ``{name: {"bounds": [lo, t1, t2, hi], "within_3px": [low, middle, high third]}}``;
+    a third without images (a parameter with few distinct values) is None, not NaN (which
+    JSON cannot hold).
     """
     out = {}
     for name, col, magnitude in POSTURE_BREAKDOWN:
@@ -153,7 +155,8 @@ def by_posture(errors: np.ndarray, params: np.ndarray) -> dict:
         bounds = np.quantile(v, [0.0, 1 / 3, 2 / 3, 1.0])
         third = np.digitize(v, bounds[1:3])
         out[name] = {"bounds": bounds.tolist(),
-                     "within_3px": [float(np.mean(errors[third == k] <= 3.0)) for k in range(3)]}
+                     "within_3px": [float(np.mean(errors[third == k] <= 3.0))
+                                    if np.any(third == k) else None for k in range(3)]}
     return out
 
 
@@ -514,7 +517,7 @@ def format_table(result: dict) -> str:
 def _posture_line(results: list[dict]) -> str:
     """The smallest training set's within 3 px per tercile of each posture parameter."""
     row = min((r for r in results if "by_posture" in r), key=lambda r: r["train_images"])
-    parts = [f"{name} " + "/".join(f"{w:.2f}" for w in v["within_3px"])
+    parts = [f"{name} " + "/".join("-" if w is None else f"{w:.2f}" for w in v["within_3px"])
              for name, v in row["by_posture"].items()]
     return (f"within 3 px by posture ({row['train_images']} train, {row['test_images']} test; "
             f"low/middle/high third of each parameter): " + ", ".join(parts))

@@ -84,6 +84,11 @@ def test_by_posture_splits_the_errors_into_thirds_of_each_parameter():
     assert out["|roll|"]["bounds"][0] == 0.0  # magnitudes, not signed angles
     # |roll| thirds {0, .1, .1}, {.2, .2}, {.3, .3, .4, .4}; the misses have |roll| .2, .3, .4
     assert out["|roll|"]["within_3px"] == [1.0, 0.5, 0.5]
+    # a constant parameter (open weight 0 throughout) leaves two thirds empty: None, not NaN
+    assert out["open"]["within_3px"] == [None, None, 2 / 3]
+    json.dumps(out, allow_nan=False)
+    line = zoom._posture_line([{"train_images": 9, "test_images": 9, "by_posture": out}])
+    assert "open -/-/0.67" in line and "fist 1.00/1.00/0.00" in line
 
 
 def test_large_test_rows_carry_the_posture_breakdown(result):
