@@ -461,6 +461,8 @@ def test_classifier_refuses_a_list_of_mixed_labels(rand_data):
 
 
 @pytest.mark.parametrize("placement", ["random", "kmeans"])
+# k-means rightly warns that 10 distinct points cannot make 15 clusters: that is the case
+@pytest.mark.filterwarnings("ignore:Number of distinct clusters")
 def test_a_node_no_sample_reaches_gives_finite_outputs(placement):
     """Duplicate prototypes under winner-take-all training: the second copy never wins,
     its local fit had no samples and its w_out was NaN, so a soft recall returned NaN."""
