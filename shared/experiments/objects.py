@@ -16,9 +16,11 @@ import os
 import time
 from dataclasses import dataclass, field
 from itertools import product
+from pathlib import Path
 
 import cv2
 import numpy as np
+from sklearn.base import clone
 from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import StratifiedKFold
 from sklearn.neighbors import KNeighborsClassifier
@@ -26,6 +28,7 @@ from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 from threadpoolctl import threadpool_limits
+from tqdm import tqdm
 
 from sensorimotor.experiments.goals import goal_lines
 from sensorimotor.llm import AdaptiveSchedule, LLMClassifier
@@ -194,8 +197,6 @@ def _accuracy(preds, test_frames) -> float:
 def _bar(iterable, progress: bool, desc: str, total=None):
     if not progress:
         return iterable
-    from tqdm import tqdm
-
     return tqdm(iterable, desc=desc, total=total, leave=False)
 
 
@@ -383,8 +384,6 @@ def _gabor_optimisation(train, test, seed: int, cfg: ObjectsConfig, progress: bo
 
 
 def _clone(model):
-    from sklearn.base import clone
-
     return clone(model)
 
 
@@ -554,8 +553,6 @@ def plot(result: dict, path: str) -> None:
 
 
 def _masks_path(path: str) -> str:
-    from pathlib import Path
-
     p = Path(path)
     return str(p.with_name(p.stem + "_masks" + (p.suffix or ".png")))
 

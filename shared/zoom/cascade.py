@@ -17,6 +17,7 @@ placements (see :mod:`sensorimotor.zoom.augment`).
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -317,6 +318,4 @@ def _generator(seed) -> np.random.Generator:
 
 
 def _with_nodes(stage: StageConfig, n_nodes: int) -> StageConfig:
-    from dataclasses import replace
-
     return replace(stage, n_nodes=max(1, n_nodes))
