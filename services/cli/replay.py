@@ -31,7 +31,7 @@ from sensorimotor_services.common import (
 )
 from sensorimotor_services.recorder.plan import make_plan
 from sensorimotor_services.recorder.replay import ReplayOptions, replay
-from sensorimotor_services.recorder.system import LocalSystem
+from sensorimotor_services.recorder.system import LocalSystem, recorded_up_options
 from sensorimotor_services.recorder.topics import INPUT_TOPICS
 
 TOKEN_ENV = "SENSORIMOTOR_API_TOKEN"
@@ -56,8 +56,11 @@ def register(subparsers) -> None:
     parser.add_argument("--json", metavar="REPORT", help="write the full report as JSON")
     parser.add_argument("--start", action="store_true",
                         help="start a system of its own (sensorimotor up on free ports, fresh "
-                        "models folder) instead of using the running one")
-    parser.add_argument("--services", metavar="LIST", help="with --start: services to start")
+                        "models folder) instead of using the running one; a recording made "
+                        "by 'up --record' gets the services, toys and camera rates it was "
+                        "made with")
+    parser.add_argument("--services", metavar="LIST",
+                        help="with --start: services to start (default: as recorded)")
     parser.add_argument("--models-dir", metavar="DIR",
                         help="with --start: the PSOM server's models folder (default: a new one)")
     parser.add_argument("--gateway", default="http://127.0.0.1:8000", metavar="URL",
@@ -74,7 +77,8 @@ def register(subparsers) -> None:
     parser.add_argument("--settle", type=non_negative_float, default=5.0, metavar="S",
                         help="wait this long after the last input for answers (default 5)")
     parser.add_argument("--timeout", type=positive_float, default=30.0, metavar="S",
-                        help="wait this long for each answer (default 30)")
+                        help="wait this long for each answer, and keep asking a service that "
+                        "answers 503 while it starts this long (default 30)")
     parser.add_argument("-v", "--verbose", action="store_true",
                         help="also list matching and left-out exchanges")
     add_zenoh_arguments(parser)
@@ -99,8 +103,13 @@ def run(args) -> int:
         with ExitStack() as stack:
             namespace = args.namespace or make_plan(recording).namespace
             if args.start:
+                up_options = _recorded_up_options(recording, args.services)
+                if up_options:
+                    print(f"starting the system as recorded: up {' '.join(up_options)}",
+                          file=sys.stderr)
                 system = stack.enter_context(LocalSystem(
-                    namespace, services=args.services, models_dir=args.models_dir))
+                    namespace, services=args.services, models_dir=args.models_dir,
+                    up_options=up_options))
                 args.connect, args.mode = system.endpoint, "client"
                 options = ReplayOptions(**{**options.__dict__,
                                            "gateway_url": system.gateway_url})
@@ -114,6 +123,15 @@ def run(args) -> int:
             raise
         print(f"warning: closing the Zenoh session failed ({exc})", file=sys.stderr)
     return max(report.exit_code(), 1 if recording.damaged else 0)
+
+
+def _recorded_up_options(recording, services: str | None) -> list[str]:
+    """The recording's ``up`` options, without its services when ``--services`` is given."""
+    options = recorded_up_options(recording.metadata)
+    if services and "--services" in options:
+        i = options.index("--services")
+        del options[i:i + 2]
+    return options
 
 
 def _emit(report, args) -> None:

@@ -25,6 +25,10 @@ Rules for what is left out, each reported:
    only HTTP exchanges.
 3. HTTP paths whose answer is not a computation (:data:`DEFAULT_SKIPPED_PATHS`:
    health, docs, the OpenAPI document).
+4. Reads of live state (:data:`LIVE_STATE_PATHS`, :data:`LIVE_STATE_OPERATIONS`: the
+   newest frame's detections or fingertips, an arm's current state): the answer is
+   whatever the streams held when it was asked (another frame, another simulation
+   time), so no replay could match it.
 
 Steps run in the order of their request times (input samples: their log times).
 """
@@ -44,6 +48,14 @@ Kind = Literal["zenoh", "http", "input"]
 Via = Literal["auto", "zenoh", "http"]
 
 DEFAULT_SKIPPED_PATHS: tuple[str, ...] = ("/healthz", "/docs*", "/redoc*", "/openapi.json")
+LIVE_STATE_PATHS: tuple[str, ...] = ("/v1/vision/*/objects", "/v1/attention/*/latest",
+                                     "/v1/arms/*/state")
+"""Gateway paths that read live state (rule 4 of the module documentation)."""
+LIVE_STATE_OPERATIONS: tuple[tuple[str, str], ...] = (
+    ("vision", "latest"), ("attention", "latest"), ("arm-sim", "current"))
+"""(service, operation) of the Zenoh queryables that read live state (rule 4)."""
+LIVE_STATE = "a read of live state (the newest frame's result, an arm's current state): " \
+             "its answer depends on when it is asked"
 RECORDER_ORIGIN = "origin=recorder"
 """The selector parameter of the recorder's own queries."""
 REPLAY_ORIGIN = "origin=replay"
@@ -148,13 +160,18 @@ def _skip_reason(step: Step, via: Via, inner: dict[int, Step],
                 return TOOL_PARAMETERS[parameter]
         if via == "http":
             return "Zenoh exchange (replaying HTTP only)"
+        if tuple(step.topic.rsplit("/", 2)[-2:]) in LIVE_STATE_OPERATIONS:
+            return LIVE_STATE
         if step.number in inner:
             return f"made by the gateway for {inner[step.number].label}, which is replayed"
     elif step.kind == "http":
         if via == "zenoh":
             return "HTTP exchange (replaying Zenoh only)"
-        if any(fnmatch.fnmatchcase(step.document["path"], p) for p in skip_paths):
+        path = step.document["path"]
+        if any(fnmatch.fnmatchcase(path, p) for p in skip_paths):
             return "not a computation (health, docs)"
+        if any(fnmatch.fnmatchcase(path, p) for p in LIVE_STATE_PATHS):
+            return LIVE_STATE
     return ""
 
 

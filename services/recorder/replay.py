@@ -5,7 +5,9 @@
 step (Zenoh query, HTTP request to the gateway, or input sample) in the recorded
 order, and compares what comes back with the recording using
 :func:`sensorimotor.recording.compare.compare` (numbers within rtol/atol,
-everything else exact, time stamps and latencies compared for presence only).
+everything else exact, time stamps and latencies compared for presence only). A
+service that answers 503 where the recording has another answer (a fresh system still
+loading or training a model) is asked again until the step's timeout.
 
 Keys are moved from the recorded namespace to the target one, so a recording made
 under ``sensorimotor`` replays against a test system under another namespace.
@@ -41,6 +43,10 @@ from sensorimotor_services.recorder.topics import INPUT_TOPICS
 JSON = zenoh.Encoding.APPLICATION_JSON
 ZENOH_TIMEOUT = {"error": "Timeout"}
 """What a query that ran into its timeout gets: Zenoh's own error reply (not a service's)."""
+UNAVAILABLE = 503
+"""The status of a service that cannot answer yet (still loading or training its model)."""
+RETRY_S = (0.25, 0.5, 1.0)
+"""Pauses before asking again while a service is unavailable (the last one repeats)."""
 
 
 @dataclass(frozen=True)
@@ -129,16 +135,30 @@ class _Runner:
         inputs = [s for s in self.plan.steps if s.kind == "input"]
         clock = _Pacer(inputs[0].start_ns if inputs else 0, self.options.speed)
         for step in self.plan.steps:
-            if step.kind == "http":
-                outcomes.append(self._http(step))
-            elif step.kind == "zenoh":
-                outcomes.append(self._zenoh(step))
+            if step.kind in ("http", "zenoh"):
+                outcomes.append(self._exchange(step))
             else:
                 clock.wait_until(step.start_ns)
                 self._publish(step)
         if self.plan.outputs:
             outcomes += self._compare_outputs()
         return outcomes
+
+    def _exchange(self, step: Step) -> Outcome:
+        """Send ``step`` again; while the answer is 503 where the recording's was not (a
+        service of a system just started still loads or trains its model), ask again
+        until ``timeout``: the recording did not wait for the model, a fresh system must."""
+        send = self._http if step.kind == "http" else self._zenoh
+        started = time.monotonic()
+        outcome, attempts = send(step), 0
+        while outcome.unavailable and time.monotonic() - started < self.options.timeout:
+            time.sleep(RETRY_S[min(attempts, len(RETRY_S) - 1)])
+            outcome, attempts = send(step), attempts + 1
+        if attempts:
+            outcome.detail = (outcome.detail + " " if outcome.detail else "") + (
+                f"(asked {attempts + 1} times over {time.monotonic() - started:.1f} s: the "
+                "service answered 503 while it was starting)")
+        return outcome
 
     def _zenoh(self, step: Step) -> Outcome:
         d = step.document
@@ -192,8 +212,9 @@ class _Runner:
 
     def _outcome(self, step: Step, recorded: Any, got: Any) -> Outcome:
         differences = compare(recorded, got, self.options.tolerance)
+        unavailable = _status(got) == UNAVAILABLE != _status(recorded)
         return Outcome(step.label, step.kind, "differ" if differences else "match",
-                       differences, log_time=step.message.log_time)
+                       differences, log_time=step.message.log_time, unavailable=unavailable)
 
     # -- streams ------------------------------------------------------------------------
     def _publish(self, step: Step) -> None:
@@ -289,3 +310,16 @@ def _loads(raw: bytes) -> Any:
         return json.loads(raw)
     except (UnicodeDecodeError, json.JSONDecodeError):
         return raw.decode("utf-8", "replace")
+
+
+def _status(answer: Any) -> int | None:
+    """The HTTP status of an answer: ``{"status": ...}`` (HTTP), or of the service error in
+    ``{"error": {"error": {"status": ...}}}`` (a Zenoh error reply); None for a success."""
+    if not isinstance(answer, dict):
+        return None
+    if "status" in answer:
+        return answer["status"]
+    error = answer.get("error")
+    while isinstance(error, dict) and "status" not in error:
+        error = error.get("error")
+    return error.get("status") if isinstance(error, dict) else None

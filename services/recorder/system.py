@@ -7,6 +7,7 @@ models folder (built-in models only, unless one is given), waits for its banner
 
 from __future__ import annotations
 
+import json
 import os
 import queue
 import signal
@@ -15,7 +16,9 @@ import subprocess
 import sys
 import tempfile
 import threading
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from sensorimotor.recording.errors import RecordingError
 
@@ -35,6 +38,38 @@ class SystemStartError(RecordingError):
     """``sensorimotor up`` did not come up; the message holds the end of its log."""
 
 
+RECORDED_UP_OPTIONS = (("services", "--services"), ("objects", "--objects"),
+                       ("scene_seed", "--scene-seed"), ("camera_rate", "--camera-rate"),
+                       ("hand_rate", "--hand-rate"))
+"""``up`` options (recorded name, flag) that shape what a system answers: its services,
+the toys on the table and the camera rates. Ports, folders and the recorder's own
+options are left out: a replay's system has its own."""
+
+
+def recorded_up_options(metadata: dict[str, Any]) -> list[str]:
+    """The ``up`` options a recording made by ``sensorimotor up --record`` was made with
+    (:data:`RECORDED_UP_OPTIONS`), as arguments; [] for a recording made another way.
+
+    The recorder is not among the services: a replay records nothing.
+    """
+    system = (metadata.get("configuration") or {}).get("system") or "{}"
+    try:
+        system = json.loads(system) if isinstance(system, str) else system
+    except json.JSONDecodeError:
+        return []
+    if not isinstance(system, dict) or system.get("command") != "up":
+        return []
+    argv: list[str] = []
+    for name, flag in RECORDED_UP_OPTIONS:
+        value = system.get(name)
+        if name == "services" and isinstance(value, str):
+            value = ",".join(v.strip() for v in value.split(",")
+                             if v.strip() and v.strip() != "recorder")
+        if value not in (None, ""):
+            argv += [flag, str(value)]
+    return argv
+
+
 class LocalSystem:
     """``sensorimotor up`` in a child process; a context manager.
 
@@ -48,7 +83,8 @@ class LocalSystem:
 
     def __init__(self, namespace: str, *, services: str | None = None,
                  models_dir: str | Path | None = None, record: str | Path | None = None,
-                 extra_env: dict[str, str] | None = None) -> None:
+                 extra_env: dict[str, str] | None = None,
+                 up_options: Sequence[str] = ()) -> None:
         self.namespace = namespace
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.port = free_port()
@@ -63,7 +99,7 @@ class LocalSystem:
             argv += ["--services", services]
         if record:
             argv += ["--record", str(record)]
-        self._argv = argv
+        self._argv = argv + list(up_options)
         self._env = {**os.environ, **(extra_env or {})}
         self.process: subprocess.Popen | None = None
 

@@ -253,6 +253,15 @@ def test_plan_leaves_out_the_recorders_gateways_and_health_exchanges(tmp_path):
         w.write_json("ns/gateway/http", http("GET", "/healthz", 50, 60), log_time=60)
         w.write_json("ns/exchange/psom/models", exchange("ns/psom/models", 70, 71, None,
                                                          "origin=replay"), log_time=71)
+        for i, live in enumerate(("/v1/vision/table/objects", "/v1/attention/hand/latest",
+                                  "/v1/arms/puma/state")):  # exchanges #7-9
+            w.write_json("ns/gateway/http", http("GET", live, 80 + i, 81 + i), log_time=81 + i)
+        for i, key in enumerate(("vision/table/latest", "attention/hand/latest",
+                                 "arm/puma/current")):  # exchanges #10-12
+            topic = {"vision": "vision/latest", "attention": "attention/latest",
+                     "arm": "arm-sim/current"}[key.split("/")[0]]
+            w.write_json(f"ns/exchange/{topic}", exchange(f"ns/{key}", 90 + i, 91 + i, None),
+                         log_time=91 + i)
     recording = open_recording(path)
     auto = make_plan(recording)
     assert [s.label for s in auto.steps] == [
@@ -264,6 +273,13 @@ def test_plan_leaves_out_the_recorders_gateways_and_health_exchanges(tmp_path):
     assert "not a computation" in reasons["exchange #5 HTTP GET /healthz"]
     assert reasons["exchange #6 Zenoh ns/psom/models?origin=replay"] == \
         "a query of an earlier replay"
+    live = [label for label, reason in auto.skipped if reason.startswith("a read of live state")]
+    assert live == ["exchange #7 HTTP GET /v1/vision/table/objects",
+                    "exchange #8 HTTP GET /v1/attention/hand/latest",
+                    "exchange #9 HTTP GET /v1/arms/puma/state",
+                    "exchange #10 Zenoh ns/vision/table/latest",
+                    "exchange #11 Zenoh ns/attention/hand/latest",
+                    "exchange #12 Zenoh ns/arm/puma/current"]
     assert [s.number for s in make_plan(recording, via="zenoh").steps] == [3, 4]
     assert [s.number for s in make_plan(recording, via="http").steps] == [2]
 
@@ -362,3 +378,89 @@ def test_without_a_psom_server_the_model_check_says_so_not_that_every_model_is_g
     finally:
         runner.close()
     assert "could not list the served models" in warning and "nobody-here" in warning
+
+
+def _exchange_recording(path: Path, recorded: dict) -> None:
+    """One Zenoh exchange of ``ns/psom/m/complete`` whose answer was ``recorded``."""
+    with RecordingWriter(path, metadata={"configuration": {"namespace": "ns"}}) as w:
+        w.write_json("ns/exchange/psom/complete", {
+            "service": "psom", "operation": "complete", "key": "ns/psom/m/complete",
+            "parameters": "", "model": "m", "request": {"x": [1, None]}, **recorded,
+            "request_time": time_msg(10), "reply_time": time_msg(20), "latency_ms": 0},
+            log_time=20)
+
+
+def _replay_against(path: Path, namespace: str, answers, timeout: float):
+    """Replay ``path`` against a queryable that gives ``answers(n)`` to its n-th query
+    (("ok" | "err", document)); returns the outcome and how many queries came."""
+    asked = []  # counts only: a query object kept alive would hold its query open
+
+    def answer(q):
+        asked.append(1)
+        kind, doc = answers(len(asked))
+        payload = json.dumps(doc).encode()
+        if kind == "ok":
+            q.reply(q.key_expr, payload)
+        else:
+            q.reply_err(payload)
+
+    alone = ZenohSettings(mode="peer", connect=(), namespace=namespace)
+    with open_session(alone) as session:
+        queryable = session.declare_queryable(f"{namespace}/psom/m/complete", answer)
+        report = replay(open_recording(path), session, namespace=namespace,
+                        options=ReplayOptions(timeout=timeout, via="zenoh"))
+        queryable.undeclare()
+    [outcome] = report.outcomes
+    return outcome, len(asked)
+
+
+STARTING = {"error": {"code": "service_unavailable", "status": 503, "where": None,
+                      "message": "the psom service is still loading its models"}}
+
+
+def test_a_service_still_starting_is_asked_again_until_it_answers(tmp_path):
+    path = tmp_path / "starting.mcap"
+    _exchange_recording(path, {"reply": {"x": [1, 2]}})
+    outcome, asked = _replay_against(
+        path, "starting", lambda n: ("err", STARTING) if n <= 2 else ("ok", {"x": [1, 2]}),
+        timeout=30)
+    assert outcome.status == "match" and asked == 3, outcome
+    assert "asked 3 times" in outcome.detail and "503 while it was starting" in outcome.detail
+
+
+def test_a_recorded_503_is_compared_not_waited_out(tmp_path):
+    path = tmp_path / "was-503.mcap"
+    _exchange_recording(path, {"error": STARTING})
+    outcome, asked = _replay_against(path, "was-503", lambda n: ("err", STARTING), timeout=30)
+    assert outcome.status == "match" and asked == 1 and outcome.detail == ""
+
+
+def test_a_service_that_stays_unavailable_is_given_up_after_the_timeout(tmp_path):
+    path = tmp_path / "never.mcap"
+    _exchange_recording(path, {"reply": {"x": [1, 2]}})
+    outcome, asked = _replay_against(path, "never", lambda n: ("err", STARTING), timeout=1.0)
+    assert outcome.status == "differ" and asked >= 2  # 0.25 + 0.5 s of pauses fit in 1 s
+    assert f"asked {asked} times" in outcome.detail
+
+
+def test_replay_start_takes_the_recorded_up_options():
+    from sensorimotor_services.cli.replay import _recorded_up_options
+    from sensorimotor_services.recorder.system import recorded_up_options
+
+    system = {"command": "up", "services": "psom,gateway,recorder,arm-sim,attention",
+              "hand_rate": 2.0, "camera_rate": None, "objects": "duck,mug", "scene_seed": 3,
+              "port": 8000, "record": "run.mcap"}
+    metadata = {"configuration": {"system": json.dumps(system)}}
+    assert recorded_up_options(metadata) == [
+        "--services", "psom,gateway,arm-sim,attention", "--objects", "duck,mug",
+        "--scene-seed", "3", "--hand-rate", "2.0"]
+    assert recorded_up_options({"configuration": {"system": "{}"}}) == []  # 'record' alone
+    assert recorded_up_options({"configuration": {"system": "not json"}}) == []
+    assert recorded_up_options({}) == []
+
+    class Recording:
+        pass
+
+    recording = Recording()
+    recording.metadata = metadata
+    assert _recorded_up_options(recording, "psom,gateway")[:2] == ["--objects", "duck,mug"]
