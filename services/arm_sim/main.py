@@ -16,15 +16,7 @@ DESCRIPTION = ("the arm simulator: PUMA 560 and redundant arm beside a toy table
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--objects", metavar="LIST",
-                        help="comma-separated toy classes on the table (default: 4 drawn)")
-    parser.add_argument("--scene-seed", type=non_negative_int, metavar="N",
-                        help="seed of the toy layout (default 0)")
-    parser.add_argument("--camera-rate", type=non_negative_float, metavar="HZ",
-                        help="table camera images per second (default 5; 0: none)")
-    parser.add_argument("--hand-rate", type=non_negative_float, metavar="HZ",
-                        help="hand camera images per second for the attention service "
-                        "(default 0: none)")
+    add_up_arguments(parser)
     parser.add_argument("--state-rate", type=non_negative_float, metavar="HZ",
                         help="arm states per second and arm (default 10; 0: none)")
     parser.add_argument("--max-speed", type=positive_float, metavar="RAD_S",
@@ -32,11 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_up_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--objects", metavar="LIST", help="toy classes on the table")
+    """The scene and camera options, which ``sensorimotor up`` passes on as well."""
+    parser.add_argument("--objects", metavar="LIST",
+                        help="comma-separated toy classes on the table (default: 4 drawn)")
     parser.add_argument("--scene-seed", type=non_negative_int, metavar="N",
-                        help="seed of the toy layout")
+                        help="seed of the toy layout (default 0)")
     parser.add_argument("--camera-rate", type=non_negative_float, metavar="HZ",
-                        help="table camera images per second (default 5)")
+                        help="table camera images per second (default 5; 0: none)")
     parser.add_argument("--hand-rate", type=non_negative_float, metavar="HZ",
                         help="hand camera images per second for the attention service "
                         "(default 0: none; e.g. 2)")
