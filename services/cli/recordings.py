@@ -79,6 +79,11 @@ def _recover(args) -> int:
         _recover_one(part, None)
     if not damaged:
         print(f"every one of the {len(parts)} parts of {args.file} is complete: nothing to do")
+    else:  # the recovered parts are not named as parts: say how to put them in place
+        moves = "; ".join(f"mv {p.with_name(f'{p.stem}.recovered{p.suffix}')} {p}"
+                          for p in damaged)
+        print(f"to read {args.file} whole with the recovered parts, put each in place of its "
+              f"original (which is kept until then): {moves}")
     return 0
 
 

@@ -11,6 +11,7 @@ No network I/O here; the recorder service lives in ``sensorimotor_services.recor
 """
 
 from sensorimotor.recording.errors import (
+    AmbiguousRecordingError,
     NotARecordingError,
     RecordingError,
     RecordingNotFoundError,
@@ -36,8 +37,9 @@ from sensorimotor.recording.writer import (
 )
 
 __all__ = [
-    "Compression", "McapScan", "MessageSchema", "NotARecordingError", "RecordedMessage",
-    "Recording", "RecordingError", "RecordingNotFoundError", "RecordingWriter", "Rotation",
-    "TopicSchemas", "TruncatedRecordingError", "WriterClosedError", "WriterOptions",
-    "iter_messages", "load_schema_dir", "open_recording", "recover", "resolve_parts", "time_msg",
+    "AmbiguousRecordingError", "Compression", "McapScan", "MessageSchema",
+    "NotARecordingError", "RecordedMessage", "Recording", "RecordingError",
+    "RecordingNotFoundError", "RecordingWriter", "Rotation", "TopicSchemas",
+    "TruncatedRecordingError", "WriterClosedError", "WriterOptions", "iter_messages",
+    "load_schema_dir", "open_recording", "recover", "resolve_parts", "time_msg",
 ]

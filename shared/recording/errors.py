@@ -30,6 +30,17 @@ class RecordingNotFoundError(RecordingError, FileNotFoundError):
         super().__init__(f"no recording at {self.path}; check the path")
 
 
+class AmbiguousRecordingError(RecordingError):
+    """A file of the name and the rotated parts of a recording of the same name both exist:
+    which one is meant cannot be told."""
+
+    def __init__(self, path: str | Path, parts: list[Path]) -> None:
+        self.path = Path(path)
+        super().__init__(
+            f"both {self.path} and the parts of a rotated recording of that name "
+            f"({parts[0].name} ...) exist: pass one part's name, or move one of them away")
+
+
 class TruncatedRecordingError(RecordingError):
     """The file ends without a footer; only its complete chunks can be read.
 

@@ -31,6 +31,7 @@ from mcap.writer import CompressionType, Writer
 from zstandard import ZstdError
 
 from sensorimotor.recording.errors import (
+    AmbiguousRecordingError,
     InvalidRecordingOptionError,
     NotARecordingError,
     RecordingNotFoundError,
@@ -39,6 +40,9 @@ from sensorimotor.recording.errors import (
 from sensorimotor.recording.writer import rotated_parts
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
+RECOVERED = "recovered"
+"""Metadata record :func:`recover` adds: the source file, its corrupt chunks skipped and
+the bytes lost after its last complete record (what the recovered file does not hold)."""
 _CORRUPT_CHUNK = (CRCValidationError, McapError, struct.error, ZstdError,
                   RuntimeError)  # lz4 reports a bad frame as RuntimeError
 _RECORD_HEADER = struct.Struct("<BQ")
@@ -195,9 +199,11 @@ class McapScan:
 def resolve_parts(path: str | Path) -> list[Path]:
     """The file itself, or the parts ``<stem>_NNNN<suffix>`` of a rotated recording."""
     path = Path(path)
-    if path.is_file():
-        return [path]
     parts = rotated_parts(path)
+    if path.is_file():
+        if parts:
+            raise AmbiguousRecordingError(path, parts)
+        return [path]
     if not parts:
         raise RecordingNotFoundError(path)
     return parts
@@ -283,6 +289,20 @@ class RecoveryReport:
                 "problem": self.problem, "corrupt_chunks": self.corrupt_chunks}
 
 
+def lost_in_recovery(metadata: dict[str, dict[str, str]]) -> str | None:
+    """What a recovered recording (its ``recovered`` metadata) lost, in words; None if
+    it was not recovered or lost nothing."""
+    info = metadata.get(RECOVERED)
+    if not info:
+        return None
+    corrupt, lost = int(info.get("corrupt_chunks", 0) or 0), int(info.get("lost_bytes", 0) or 0)
+    if not corrupt and not lost:
+        return None
+    parts = ([f"{corrupt} corrupt chunk(s) skipped"] if corrupt else []) + (
+        [f"{lost} bytes after the last complete record dropped"] if lost else [])
+    return f"recovered from {info.get('from', '?')}: {' and '.join(parts)}"
+
+
 def recover(source: str | Path, output: str | Path | None = None) -> RecoveryReport:
     """Copy every complete chunk of ``source`` into a finished MCAP file.
 
@@ -341,19 +361,23 @@ def _copy_readable(source: Path, path: Path, output: Path) -> RecoveryReport:
             writer.start(library=scan.header.library if scan.header else "")
             for name, data in scan.metadata.items():
                 writer.add_metadata(name, data)
+        lost = 0 if scan.complete else source.stat().st_size - scan.end_offset
+        writer.add_metadata(RECOVERED, {
+            "from": source.name, "corrupt_chunks": str(scan.corrupt_chunks),
+            "lost_bytes": str(lost), "problem": scan.problem or ""})
         writer.finish()
-    size = source.stat().st_size
-    return RecoveryReport(source, output, count, scan.chunks, scan.complete,
-                          0 if scan.complete else size - scan.end_offset, scan.problem,
-                          scan.corrupt_chunks)
+    return RecoveryReport(source, output, count, scan.chunks, scan.complete, lost,
+                          scan.problem, scan.corrupt_chunks)
 
 
 def _copy_channel(writer: Writer, scan: McapScan, channel_id: int,
                   schema_ids: dict[int, int]) -> int:
     channel = scan.channels[channel_id]
     if channel.schema_id and channel.schema_id not in schema_ids:
-        schema = scan.schemas[channel.schema_id]
-        schema_ids[channel.schema_id] = writer.register_schema(
+        schema = scan.schemas.get(channel.schema_id)
+        # its schema record may have been in a corrupt chunk: the channel goes on without
+        # one (its messages are JSON all the same)
+        schema_ids[channel.schema_id] = 0 if schema is None else writer.register_schema(
             schema.name, schema.encoding, schema.data)
     return writer.register_channel(channel.topic, channel.message_encoding,
                                    schema_ids.get(channel.schema_id, 0), dict(channel.metadata))

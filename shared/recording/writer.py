@@ -22,6 +22,7 @@ from __future__ import annotations
 import base64
 import json
 import os
+import re
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -114,13 +115,19 @@ def rotated_path(path: Path, index: int) -> Path:
 
 
 def rotated_parts(path: Path) -> list[Path]:
-    """The parts of a rotated recording ``path`` there are now, in order."""
-    return sorted(path.parent.glob(f"{path.stem}_[0-9][0-9][0-9][0-9]{path.suffix or '.mcap'}"))
+    """The parts of a rotated recording ``path`` there are now, in order (part 10000 and
+    later have five or more digits)."""
+    suffix = path.suffix or ".mcap"
+    pattern = re.compile(rf"{re.escape(path.stem)}_(\d{{4,}}){re.escape(suffix)}")
+    found = [(int(m.group(1)), p) for p in path.parent.glob(f"{path.stem}_*{suffix}")
+             if (m := pattern.fullmatch(p.name))]
+    return [p for _, p in sorted(found)]
 
 
 def _refuse_earlier_parts(path: Path) -> None:
     """Parts of an earlier rotated recording under the same name would be read as one
-    recording with the new one (its parts are found by name): refuse to start beside them."""
+    recording with the new one (its parts are found by name), and a plain file of the name
+    would hide the new parts from readers: refuse to start beside either."""
     earlier = rotated_parts(path)
     if earlier:
         names = ", ".join(p.name for p in earlier[:3]) + (" ..." if len(earlier) > 3 else "")
@@ -128,6 +135,22 @@ def _refuse_earlier_parts(path: Path) -> None:
             f"{path.parent} already holds parts of a recording named {path.name} ({names}); "
             "they would be read as one recording with this one: move them or choose another "
             "name")
+    if path.exists():
+        raise InvalidRecordingOptionError(
+            f"{path} exists: readers take it for the name before any rotated parts "
+            f"{path.stem}_NNNN{path.suffix or '.mcap'}, so this recording could not be found "
+            "by name; move it or choose another name")
+
+
+def _refuse_hidden_parts(path: Path) -> None:
+    """A plain recording beside the parts of a rotated one of the same name would hide
+    them from readers (they take the file): refuse."""
+    earlier = rotated_parts(path)
+    if earlier:
+        raise InvalidRecordingOptionError(
+            f"{path.parent} holds the parts of a rotated recording named {path.name} "
+            f"({earlier[0].name} ...); a file of that name would hide them from readers: "
+            "move them or choose another name")
 
 
 class _File:
@@ -198,11 +221,13 @@ class RecordingWriter:
         self._closed = False
         if self.options.rotation is not None:
             _refuse_earlier_parts(self.path)
-        elif self.path.exists() and not self.options.overwrite:
-            raise InvalidRecordingOptionError(
-                f"{self.path} exists: a new recording would overwrite it; move it, choose "
-                "another name or allow overwriting (WriterOptions.overwrite; the recorder's "
-                "--overwrite)")
+        else:
+            _refuse_hidden_parts(self.path)
+            if self.path.exists() and not self.options.overwrite:
+                raise InvalidRecordingOptionError(
+                    f"{self.path} exists: a new recording would overwrite it; move it, "
+                    "choose another name or allow overwriting ('sensorimotor record "
+                    "--overwrite', 'sensorimotor up --record-overwrite')")
         self._open_next()
         for name, data in (metadata or {}).items():
             self.add_metadata(name, data)

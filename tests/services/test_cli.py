@@ -276,6 +276,8 @@ def test_recover_takes_a_rotated_recordings_base_name(tmp_path, capsys):
     out = capsys.readouterr().out
     assert parts[1].name in out and "had no footer" in out and out.count("wrote") == 1
     assert (tmp_path / f"{parts[1].stem}.recovered.mcap").is_file()
+    # the recovered part is not named as a part: the command says how to put it in place
+    assert f"mv {tmp_path / parts[1].stem}.recovered.mcap {parts[1]}" in out
     assert cli.main(["recordings", "recover", str(tmp_path / "rot.mcap"), "-o",
                      str(tmp_path / "x.mcap")]) == 2
     assert "drop -o" in capsys.readouterr().err

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from sensorimotor.recording import (
+    AmbiguousRecordingError,
     McapScan,
     MessageSchema,
     NotARecordingError,
@@ -34,6 +35,8 @@ from sensorimotor.recording import (
 from sensorimotor.recording.compare import Tolerance, compare
 from sensorimotor.recording.errors import InvalidRecordingOptionError
 from sensorimotor.recording.info import format_info, summarize
+from sensorimotor.recording.reader import lost_in_recovery
+from sensorimotor.recording.writer import rotated_parts
 
 T0 = 1_700_000_000_000_000_000
 
@@ -179,6 +182,12 @@ def test_a_corrupt_chunk_is_skipped_and_reported_and_the_rest_kept(tmp_path, whe
     report = recover(damaged, tmp_path / "saved.mcap")
     assert report.corrupt_chunks == 1 and report.messages == len(xs)
     assert len(mcap_messages(tmp_path / "saved.mcap")) == len(xs)
+    # the recovered file is whole, but says what it lost (replay warns with it)
+    saved = open_recording(tmp_path / "saved.mcap")
+    assert not saved.damaged
+    assert lost_in_recovery(saved.metadata) == \
+        "recovered from damaged.mcap: 1 corrupt chunk(s) skipped"
+    assert lost_in_recovery(recording.metadata) is None
 
 
 def test_recover_never_writes_over_its_source_nor_leaves_a_part_behind(tmp_path) -> None:
@@ -346,3 +355,35 @@ def test_an_existing_file_is_refused_unless_overwriting_is_asked(tmp_path):
     assert path.read_bytes() == before
     RecordingWriter(path, schemas=SCHEMAS, options=WriterOptions(overwrite=True)).close()
     assert path.read_bytes() != before
+
+
+def test_a_plain_and_a_rotated_recording_of_one_name_never_hide_each_other(tmp_path):
+    """Readers take the file of the name before any parts: a plain file beside parts hid
+    them, and parts written beside a plain file could not be found by name."""
+    rotating = WriterOptions(rotation=Rotation(max_bytes=4096), chunk_size=1024)
+    with RecordingWriter(tmp_path / "rot.mcap", schemas=SCHEMAS, options=rotating) as writer:
+        write_points(writer, 50)
+    with pytest.raises(InvalidRecordingOptionError, match="would hide them"):
+        RecordingWriter(tmp_path / "rot.mcap", schemas=SCHEMAS,
+                        options=WriterOptions(overwrite=True))
+    with RecordingWriter(tmp_path / "plain.mcap", schemas=SCHEMAS) as writer:
+        write_points(writer, 5)
+    with pytest.raises(InvalidRecordingOptionError, match="could not be found by name"):
+        RecordingWriter(tmp_path / "plain.mcap", schemas=SCHEMAS, options=rotating)
+    assert not list(tmp_path.glob("plain_*.mcap"))
+    # made by hand (or by an older version): a reader refuses to guess
+    (tmp_path / "rot.mcap").write_bytes((tmp_path / "plain.mcap").read_bytes())
+    with pytest.raises(AmbiguousRecordingError, match="pass one part's name"):
+        open_recording(tmp_path / "rot.mcap")
+    assert open_recording(tmp_path / "rot_0000.mcap").messages
+
+
+def test_parts_beyond_9999_are_found_in_order(tmp_path):
+    for index in (9998, 9999, 10000, 10001):
+        with RecordingWriter(tmp_path / f"m_{index:04d}.mcap", schemas=SCHEMAS) as writer:
+            writer.write_json("ns/a", {"v": index}, log_time=index)
+    (tmp_path / "m_x123.mcap").write_bytes(b"")  # not a part
+    assert [p.name for p in rotated_parts(tmp_path / "m.mcap")] == [
+        "m_9998.mcap", "m_9999.mcap", "m_10000.mcap", "m_10001.mcap"]
+    values = [json.loads(m.data)["v"] for m in open_recording(tmp_path / "m.mcap").messages]
+    assert values == [9998, 9999, 10000, 10001]
