@@ -59,8 +59,10 @@ JSON = zenoh.Encoding.APPLICATION_JSON
 LOOK_AROUND_S = 3.0
 """Seconds after start at which a service warns if it reached no one (a peer keeps trying
 silently; an operator would not see it)."""
-ALONE_CHECK_S = 0.5
-"""Longest wait, at start, for the answer whether another instance serves the namespace."""
+ALONE_CHECK_S = 2.0
+"""Longest wait, at start, for the answer whether another instance serves the namespace
+(the answer comes at once when none does; 0.5 s missed the other instance once in a full
+test run on a busy 2-core machine)."""
 FAST, SLOW = "fast", "slow"
 
 
