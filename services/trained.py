@@ -27,7 +27,7 @@ from typing import Any, Generic, TypeVar
 
 from sensorimotor import __version__
 from sensorimotor.errors import SensorimotorError
-from sensorimotor.service.errors import ServiceUnavailableError
+from sensorimotor.service.errors import NotReadyError, ServiceUnavailableError
 
 CACHE_ENV = "SENSORIMOTOR_CACHE_DIR"
 log = logging.getLogger("sensorimotor.service.trained")
@@ -105,16 +105,17 @@ class Trained(Generic[M]):
             self._thread.start()
 
     def get(self) -> M:
-        """The model, or :class:`ServiceUnavailableError` while training (or if it failed)."""
+        """The model; :class:`NotReadyError` while it is made, :class:`ServiceUnavailableError`
+        if making it failed."""
         if self.model is not None:
             return self.model
         if self._thread is None:
-            raise ServiceUnavailableError(f"the {self.kind} model is made on the first "
-                                          "request or frame; it has just begun: retry shortly")
+            raise NotReadyError(f"the {self.kind} model is made on the first request or "
+                                "frame; it has just begun: retry shortly")
         if self.error is not None:
             raise ServiceUnavailableError(f"the {self.kind} model could not be made: "
                                           f"{self.error}")
-        raise ServiceUnavailableError(
+        raise NotReadyError(
             f"the {self.kind} service is still training its model "
             f"({time.monotonic() - self._started:.0f} s so far); retry shortly")
 

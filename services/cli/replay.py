@@ -9,16 +9,19 @@ of :mod:`sensorimotor.recording.compare`; what is re-sent, those of
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
 from contextlib import ExitStack
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import zenoh
 
 from sensorimotor.recording import open_recording
 from sensorimotor.recording.compare import DEFAULT_ATOL, DEFAULT_RTOL, VARYING_FIELDS, Tolerance
+from sensorimotor.recording.errors import InvalidRecordingOptionError
 from sensorimotor.service.config import open_session
 from sensorimotor_services.cli.recordings import refuse_empty
 from sensorimotor_services.common import (
@@ -29,8 +32,9 @@ from sensorimotor_services.common import (
     setup_logging,
     zenoh_settings_from,
 )
-from sensorimotor_services.recorder.plan import make_plan
+from sensorimotor_services.recorder.plan import make_plan, recorded_namespace, unmatched_inputs
 from sensorimotor_services.recorder.replay import ReplayOptions, replay
+from sensorimotor_services.recorder.report import ReplayReport
 from sensorimotor_services.recorder.system import LocalSystem, recorded_up_options
 from sensorimotor_services.recorder.topics import INPUT_TOPICS
 
@@ -44,7 +48,8 @@ def register(subparsers) -> None:
                     "requests, stream inputs) to the running services, or with --start to a "
                     "system started for the purpose, and compare each answer with the "
                     "recorded one: numbers within --rtol/--atol, everything else exactly, "
-                    "time stamps and latencies for presence only. Exit 0 if all match.")
+                    "time stamps and latencies for presence only. Exit 0 if all match. A "
+                    f"gateway that requires a token gets it from ${TOKEN_ENV}.")
     parser.add_argument("file", metavar="FILE")
     parser.add_argument("--rtol", type=non_negative_float, default=DEFAULT_RTOL,
                         help=f"relative tolerance for numbers (default {DEFAULT_RTOL:g})")
@@ -64,6 +69,7 @@ def register(subparsers) -> None:
     parser.add_argument("--models-dir", metavar="DIR",
                         help="with --start: the PSOM server's models folder (default: a new one)")
     parser.add_argument("--gateway", default="http://127.0.0.1:8000", metavar="URL",
+                        type=http_url,
                         help="the running gateway (default http://127.0.0.1:8000)")
     parser.add_argument("--via", choices=("auto", "zenoh", "http"), default="auto",
                         help="which exchanges to re-send (default auto: HTTP ones, and Zenoh "
@@ -79,23 +85,42 @@ def register(subparsers) -> None:
     parser.add_argument("--timeout", type=positive_float, default=30.0, metavar="S",
                         help="wait this long for each answer, and keep asking a service that "
                         "answers 503 while it starts this long (default 30)")
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress bar (there is none when standard error is not a "
+                        "terminal)")
     parser.add_argument("-v", "--verbose", action="store_true",
                         help="also list matching and left-out exchanges")
     add_zenoh_arguments(parser)
     parser.set_defaults(func=run)
 
 
+def http_url(text: str) -> str:
+    """An argparse ``type``: an http(s) URL with a host, e.g. http://127.0.0.1:8000."""
+    parts = urlsplit(text)
+    if parts.scheme not in ("http", "https") or not parts.netloc:
+        raise argparse.ArgumentTypeError(f"not an http(s) URL: {text!r} (e.g. "
+                                         "http://127.0.0.1:8000)")
+    return text
+
+
 def run(args) -> int:
     setup_logging("WARNING" if args.log_level == "INFO" else args.log_level)
     refuse_empty(args.file)
+    if args.json:  # refused now, not after a whole replay
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     recording = open_recording(args.file)
     options = ReplayOptions(
         tolerance=Tolerance(args.rtol, args.atol, VARYING_FIELDS + tuple(args.ignore)),
         via=args.via, gateway_url=args.gateway, api_token=os.environ.get(TOKEN_ENV),
         timeout=args.timeout, inputs=INPUT_TOPICS + tuple(args.input), speed=args.speed,
-        settle=args.settle)
+        settle=args.settle, progress=sys.stderr.isatty() and not args.no_progress)
+    _refuse_unmatched_inputs(recording, tuple(args.input))
     if not recording.complete:
         print(f"warning: {args.file} has no footer; replaying its complete chunks")
+    if args.start and not make_plan(recording, via=options.via, inputs=options.inputs).steps:
+        _emit(ReplayReport(str(args.file), options.tolerance,
+                           skipped=make_plan(recording, via=options.via).skipped), args)
+        return 1 if recording.damaged else 0  # no system started for nothing
     for part, text in recording.damaged.items():
         print(f"error: {part} is damaged: {text}; the replay fails whatever it finds")
     report = None
@@ -123,6 +148,21 @@ def run(args) -> int:
             raise
         print(f"warning: closing the Zenoh session failed ({exc})", file=sys.stderr)
     return max(report.exit_code(), 1 if recording.damaged else 0)
+
+
+def _refuse_unmatched_inputs(recording, patterns: tuple[str, ...]) -> None:
+    """A usage error for an ``--input`` that matches no recorded topic: it would publish
+    nothing and compare nothing, and the replay would pass."""
+    unmatched = unmatched_inputs(recording, patterns)
+    if unmatched:
+        namespace = recorded_namespace(recording)
+        topics = sorted({t[len(namespace) + 1:] for t in recording.topics()
+                         if t.startswith(namespace + "/") and "/exchange/" not in t
+                         and not t.endswith("/gateway/http")})
+        raise InvalidRecordingOptionError(
+            f"--input {unmatched[0]!r} matches no stream of the recording (patterns are "
+            f"under the namespace {namespace}, without it); its streams: "
+            f"{', '.join(topics[:8]) or 'none'}{' ...' if len(topics) > 8 else ''}")
 
 
 def _recorded_up_options(recording, services: str | None) -> list[str]:

@@ -8,6 +8,7 @@ replay pairs an HTTP exchange with the Zenoh exchange it caused exactly.
 
 from __future__ import annotations
 
+import base64
 import itertools
 import logging
 import os
@@ -106,17 +107,40 @@ class ZenohLink:
         """Whether anyone subscribes to the gateway's HTTP exchanges."""
         return self._http is not None and self._http.matching_status.matching
 
-    def record(self, document: dict[str, Any], request_body: bytes, reply_body: bytes) -> None:
-        """Publish one ``http-exchange``; bodies go in as JSON when they are JSON."""
+    def record(self, document: dict[str, Any], request_body: bytes | None,
+               reply_body: bytes) -> None:
+        """Publish one ``http-exchange``: the request body exactly, as its
+        ``request_encoding`` says (None: refused before it was read), the reply body as
+        JSON when it is JSON."""
         if self._http is None:
             return
         try:
-            head = messages.dumps(document)
-            payload = (head[:-1] + b',"request_body":' + _json_text(request_body)
+            encoding, request_text = _request_text(request_body)
+            head = messages.dumps({**document, "request_encoding": encoding})
+            payload = (head[:-1] + b',"request_body":' + request_text
                        + b',"reply_body":' + _json_text(reply_body) + b"}")
             self._http.put(payload, encoding=JSON)
         except (zenoh.ZError, ValueError) as exc:
             log.warning("could not publish an HTTP exchange: %s", exc)
+
+
+def _request_text(body: bytes | None) -> tuple[str, bytes]:
+    """(``request_encoding``, the JSON text of ``request_body``) that gives ``body`` back
+    byte for byte in meaning: a replay must send what was sent (an empty body and
+    ``null``, or the JSON string ``"a"`` and the text ``a``, are different requests)."""
+    if body is None:
+        return "unread", b"null"
+    if not body:
+        return "none", b"null"
+    try:
+        messages.loads(body)
+        return "json", body
+    except InvalidMessageError:
+        pass
+    try:
+        return "text", messages.dumps(body.decode("utf-8"))
+    except (UnicodeDecodeError, InvalidMessageError):  # not UTF-8, or a lone surrogate
+        return "base64", messages.dumps(base64.b64encode(body).decode("ascii"))
 
 
 def _json_text(body: bytes) -> bytes:

@@ -78,19 +78,21 @@ class GatewayMiddleware:
             replied = time.time_ns()
             link.record({
                 "method": scope["method"], "path": scope["path"],
-                "query": scope.get("query_string", b"").decode("latin-1"), "status": status,
+                "query": scope.get("query_string", b"").decode("latin-1"),
+                "content_type": _header(scope, b"content-type"), "status": status,
                 "request_time": messages.stamp(started), "reply_time": messages.stamp(replied),
                 "latency_ms": (replied - started) / 1e6, "request_id": request_id,
             }, body, bytes(reply))
 
     async def _answer(self, scope: dict, receive: Callable, send: Callable, link: Any,
-                      request_id: str) -> bytes:
+                      request_id: str) -> bytes | None:
         """Answer the request: 401 before reading the body, 413, or on the fast path or
-        through the application; return the body read (empty when refused)."""
+        through the application; return the body read (None when refused before it was
+        read: the recording then says so)."""
         refusal = self.guard.refusal(scope)
         if refusal is not None:
             await _send_error(send, refusal, [(b"www-authenticate", b"Bearer")])
-            return b""
+            return None
         limit = body_limit(self.settings, scope["method"], scope["path"])
         fast_model = self.fast.model_of(scope) if link is not None else None
         try:
@@ -100,10 +102,10 @@ class GatewayMiddleware:
             await _send_error(send, BodyTimeoutError(
                 f"the body did not arrive within {self.settings.body_timeout_s:g} s; send it "
                 "whole"), [(b"connection", b"close")])
-            return b""
+            return None
         if body is None:
             await _too_large(send, limit)
-            return b""
+            return None
         token = current_request.set(request_id)
         try:
             if fast_model is not None and self.fast.valid(body):
@@ -113,6 +115,14 @@ class GatewayMiddleware:
         finally:
             current_request.reset(token)
         return body
+
+
+def _header(scope: dict, name: bytes) -> str | None:
+    """The first value of request header ``name`` (lower case), None if absent."""
+    for key, value in scope.get("headers", ()):
+        if key == name:
+            return value.decode("latin-1")
+    return None
 
 
 async def _read_body(scope: dict, receive: Callable, limit: int) -> bytes | None:

@@ -25,7 +25,9 @@ Rules for what is left out, each reported:
    only HTTP exchanges.
 3. HTTP paths whose answer is not a computation (:data:`DEFAULT_SKIPPED_PATHS`:
    health, docs, the OpenAPI document).
-4. Reads of live state (:data:`LIVE_STATE_PATHS`, :data:`LIVE_STATE_OPERATIONS`: the
+4. HTTP exchanges the gateway refused before it read their body (401 without a valid
+   token, 408, 413; ``request_encoding`` ``unread``): the recording has no body to send.
+5. Reads of live state (:data:`LIVE_STATE_PATHS`, :data:`LIVE_STATE_OPERATIONS`: the
    newest frame's detections or fingertips, an arm's current state): the answer is
    whatever the streams held when it was asked (another frame, another simulation
    time), so no replay could match it.
@@ -50,10 +52,10 @@ Via = Literal["auto", "zenoh", "http"]
 DEFAULT_SKIPPED_PATHS: tuple[str, ...] = ("/healthz", "/docs*", "/redoc*", "/openapi.json")
 LIVE_STATE_PATHS: tuple[str, ...] = ("/v1/vision/*/objects", "/v1/attention/*/latest",
                                      "/v1/arms/*/state")
-"""Gateway paths that read live state (rule 4 of the module documentation)."""
+"""Gateway paths that read live state (rule 5 of the module documentation)."""
 LIVE_STATE_OPERATIONS: tuple[tuple[str, str], ...] = (
     ("vision", "latest"), ("attention", "latest"), ("arm-sim", "current"))
-"""(service, operation) of the Zenoh queryables that read live state (rule 4)."""
+"""(service, operation) of the Zenoh queryables that read live state (rule 5)."""
 LIVE_STATE = "a read of live state (the newest frame's result, an arm's current state): " \
              "its answer depends on when it is asked"
 RECORDER_ORIGIN = "origin=recorder"
@@ -170,6 +172,9 @@ def _skip_reason(step: Step, via: Via, inner: dict[int, Step],
         path = step.document["path"]
         if any(fnmatch.fnmatchcase(path, p) for p in skip_paths):
             return "not a computation (health, docs)"
+        if step.document.get("request_encoding") == "unread":
+            return (f"refused ({step.document.get('status')}) before its body was read: the "
+                    "recording has no body to send again")
         if any(fnmatch.fnmatchcase(path, p) for p in LIVE_STATE_PATHS):
             return LIVE_STATE
     return ""
@@ -216,6 +221,13 @@ def _parameter(parameters: str, name: str) -> str | None:
 def _model_of_path(path: str) -> str | None:
     parts = path.strip("/").split("/")
     return parts[2] if len(parts) >= 3 and parts[:2] == ["v1", "models"] else None
+
+
+def unmatched_inputs(recording: Recording, patterns: tuple[str, ...]) -> list[str]:
+    """The input patterns (``replay --input``) that no topic of the recording matches."""
+    namespace = recorded_namespace(recording)
+    topics = recording.topics()
+    return [p for p in patterns if not any(_matches(t, namespace, (p,)) for t in topics)]
 
 
 def _matches(topic: str, namespace: str, patterns: tuple[str, ...]) -> bool:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import base64
 import json
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -24,9 +25,11 @@ from typing import Any
 
 import httpx
 import zenoh
+from tqdm import tqdm
 
 from sensorimotor.recording import Recording
 from sensorimotor.recording.compare import Tolerance, compare
+from sensorimotor.recording.reader import lost_in_recovery
 from sensorimotor.recording.schemas import RAW_PAYLOAD
 from sensorimotor.service.keys import Keys
 from sensorimotor_services.recorder.plan import (
@@ -43,10 +46,10 @@ from sensorimotor_services.recorder.topics import INPUT_TOPICS
 JSON = zenoh.Encoding.APPLICATION_JSON
 ZENOH_TIMEOUT = {"error": "Timeout"}
 """What a query that ran into its timeout gets: Zenoh's own error reply (not a service's)."""
-UNAVAILABLE = 503
-"""The status of a service that cannot answer yet (still loading or training its model)."""
+NOT_READY = "not_ready"
+"""The error code of a service that runs but is still making its model (503)."""
 RETRY_S = (0.25, 0.5, 1.0)
-"""Pauses before asking again while a service is unavailable (the last one repeats)."""
+"""Pauses before asking again while a service is not ready (the last one repeats)."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +83,8 @@ class ReplayOptions:
     speed: float = 1.0
     settle: float = 5.0
     skip_paths: tuple[str, ...] = DEFAULT_SKIPPED_PATHS
+    progress: bool = False
+    """A progress bar (standard error) over the steps."""
 
 
 def replay(recording: Recording, session: zenoh.Session, *, namespace: str | None = None,
@@ -92,7 +97,14 @@ def replay(recording: Recording, session: zenoh.Session, *, namespace: str | Non
     report = ReplayReport(source or ", ".join(map(str, recording.paths)), options.tolerance,
                           skipped=list(plan.skipped))
     runner = _Runner(session, plan, target, options)
-    report.warnings += runner.check_models(recording)
+    lost = lost_in_recovery(recording.metadata)
+    if lost:
+        report.warnings.append(f"{lost}: what they held is not in the recording and is not "
+                               "replayed")
+    report.warnings += runner.check_services() + runner.check_models(recording)
+    if options.progress:  # someone watches: say it now, not only in the report at the end
+        for warning in report.warnings:
+            tqdm.write(f"warning: {warning}", file=sys.stderr)
     try:
         report.outcomes += runner.run()
     finally:
@@ -134,7 +146,8 @@ class _Runner:
         outcomes = []
         inputs = [s for s in self.plan.steps if s.kind == "input"]
         clock = _Pacer(inputs[0].start_ns if inputs else 0, self.options.speed)
-        for step in self.plan.steps:
+        for step in tqdm(self.plan.steps, desc="replay", unit="step", leave=False,
+                         disable=not self.options.progress):
             if step.kind in ("http", "zenoh"):
                 outcomes.append(self._exchange(step))
             else:
@@ -145,19 +158,20 @@ class _Runner:
         return outcomes
 
     def _exchange(self, step: Step) -> Outcome:
-        """Send ``step`` again; while the answer is 503 where the recording's was not (a
-        service of a system just started still loads or trains its model), ask again
-        until ``timeout``: the recording did not wait for the model, a fresh system must."""
+        """Send ``step`` again; while the answer is ``not_ready`` where the recording's was
+        not (a service of a system just started still loads or trains its model), ask
+        again until ``timeout``: the recording did not wait for the model, a fresh system
+        must. A service that is not running (503 ``service_unavailable``) is not waited for."""
         send = self._http if step.kind == "http" else self._zenoh
         started = time.monotonic()
         outcome, attempts = send(step), 0
-        while outcome.unavailable and time.monotonic() - started < self.options.timeout:
+        while outcome.not_ready and time.monotonic() - started < self.options.timeout:
             time.sleep(RETRY_S[min(attempts, len(RETRY_S) - 1)])
             outcome, attempts = send(step), attempts + 1
         if attempts:
             outcome.detail = (outcome.detail + " " if outcome.detail else "") + (
                 f"(asked {attempts + 1} times over {time.monotonic() - started:.1f} s: the "
-                "service answered 503 while it was starting)")
+                "service answered not_ready while it made its model)")
         return outcome
 
     def _zenoh(self, step: Step) -> Outcome:
@@ -195,10 +209,7 @@ class _Runner:
 
     def _http(self, step: Step) -> Outcome:
         d = step.document
-        body = d.get("request_body")
-        content = (None if body is None else body.encode() if isinstance(body, str)
-                   else _dumps(body))
-        headers = {"content-type": "application/json"} if content is not None else {}
+        content, headers = _request_of(d)
         url = d["path"] + (f"?{d['query']}" if d.get("query") else "")
         try:
             response = self.http.request(d["method"], url, content=content, headers=headers)
@@ -208,13 +219,19 @@ class _Runner:
                 "(is it running? use --gateway URL or --start)"), log_time=step.message.log_time)
         got = {"status": response.status_code, "body": _loads(response.content)}
         recorded = {"status": d["status"], "body": d.get("reply_body")}
-        return self._outcome(step, recorded, got)
+        outcome = self._outcome(step, recorded, got)
+        if response.status_code == 401 != d["status"]:
+            outcome.detail = ("the gateway wants an API token: set SENSORIMOTOR_API_TOKEN to "
+                              "the one it was started with" if not self.options.api_token else
+                              "the gateway refused SENSORIMOTOR_API_TOKEN: is it the one it "
+                              "was started with?")
+        return outcome
 
     def _outcome(self, step: Step, recorded: Any, got: Any) -> Outcome:
         differences = compare(recorded, got, self.options.tolerance)
-        unavailable = _status(got) == UNAVAILABLE != _status(recorded)
+        not_ready = _error_code(got) == NOT_READY != _error_code(recorded)
         return Outcome(step.label, step.kind, "differ" if differences else "match",
-                       differences, log_time=step.message.log_time, unavailable=unavailable)
+                       differences, log_time=step.message.log_time, not_ready=not_ready)
 
     # -- streams ------------------------------------------------------------------------
     def _publish(self, step: Step) -> None:
@@ -254,6 +271,28 @@ class _Runner:
         return outcomes
 
     # -- models -------------------------------------------------------------------------
+    def check_services(self) -> list[str]:
+        """A warning naming the services the steps need that hold no liveliness token in
+        the namespace (their exchanges will fail: better said before than after)."""
+        needed = {_service_of(step) for step in self.plan.steps} - {None}
+        if not needed:
+            return []
+        keys = Keys(self.namespace)
+        alive = set()
+        try:
+            for reply in self.session.liveliness().get(keys.alive_any(), timeout=2.0):
+                if reply.ok is not None:
+                    alive.add(keys.service_of_alive_key(str(reply.ok.key_expr)))
+        except zenoh.ZError as exc:
+            return [f"could not look for the services the recording needs: {exc}"]
+        missing = sorted(needed - alive)
+        if not missing:
+            return []
+        return [f"the recording has exchanges with {', '.join(missing)}, which "
+                f"{'is' if len(missing) == 1 else 'are'} not running in namespace "
+                f"{self.namespace}: those exchanges will fail (start "
+                f"{'it' if len(missing) == 1 else 'them'}, or replay --start)"]
+
     def check_models(self, recording: Recording) -> list[str]:
         """Warnings for models whose content hash differs from the recorded one."""
         recorded = recording.metadata.get("models")
@@ -312,14 +351,40 @@ def _loads(raw: bytes) -> Any:
         return raw.decode("utf-8", "replace")
 
 
-def _status(answer: Any) -> int | None:
-    """The HTTP status of an answer: ``{"status": ...}`` (HTTP), or of the service error in
-    ``{"error": {"error": {"status": ...}}}`` (a Zenoh error reply); None for a success."""
-    if not isinstance(answer, dict):
-        return None
-    if "status" in answer:
-        return answer["status"]
-    error = answer.get("error")
-    while isinstance(error, dict) and "status" not in error:
+def _request_of(d: dict[str, Any]) -> tuple[bytes | None, dict[str, str]]:
+    """The body and headers to send again for the recorded HTTP exchange ``d``: exactly
+    what was sent, by its ``request_encoding`` and ``content_type`` (recordings older
+    than those fields: a string body as text, anything else as JSON, JSON content type)."""
+    body, encoding = d.get("request_body"), d.get("request_encoding")
+    if encoding is None:  # an older recording
+        content = (None if body is None else body.encode() if isinstance(body, str)
+                   else _dumps(body))
+        return content, {"content-type": "application/json"} if content is not None else {}
+    content = {"json": lambda: _dumps(body), "text": lambda: body.encode(),
+               "base64": lambda: base64.b64decode(body)}.get(encoding, lambda: None)()
+    content_type = d.get("content_type")
+    return content, {"content-type": content_type} if content_type is not None else {}
+
+
+HTTP_SERVICES = {"models": "psom", "arms": "arm-sim", "vision": "vision",
+                 "attention": "attention"}
+"""The service behind each gateway route family (``/v1/<family>/...``)."""
+
+
+def _service_of(step: Step) -> str | None:
+    """The service a replayed step needs (an HTTP step: the gateway's, or the gateway)."""
+    if step.kind == "zenoh":
+        return step.document.get("service") or step.topic.rsplit("/", 2)[-2]
+    if step.kind == "http":
+        parts = step.document.get("path", "").strip("/").split("/")
+        return HTTP_SERVICES.get(parts[1]) if len(parts) > 1 and parts[0] == "v1" else "gateway"
+    return None
+
+
+def _error_code(answer: Any) -> str | None:
+    """The service error code of an answer: of ``{"body": {"error": {...}}}`` (HTTP) or
+    ``{"error": {"error": {...}}}`` (a Zenoh error reply); None for a success."""
+    error = answer.get("body") if isinstance(answer, dict) and "status" in answer else answer
+    while isinstance(error, dict) and "code" not in error:
         error = error.get("error")
-    return error.get("status") if isinstance(error, dict) else None
+    return error.get("code") if isinstance(error, dict) else None

@@ -22,8 +22,8 @@ class Outcome:
     differences: list[Difference] = field(default_factory=list)
     detail: str = ""
     log_time: int = 0
-    unavailable: bool = False
-    """Answered 503 where the recording has another answer (a service still starting)."""
+    not_ready: bool = False
+    """Answered ``not_ready`` where the recording has another answer (a model being made)."""
 
     def as_dict(self) -> dict[str, Any]:
         return {"label": self.label, "kind": self.kind, "status": self.status,

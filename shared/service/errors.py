@@ -76,6 +76,13 @@ class OverloadedError(ServiceUnavailableError):
     code = "overloaded"
 
 
+class NotReadyError(ServiceUnavailableError):
+    """The service runs but its model is still being made (loaded or trained); retry
+    shortly. Unlike a service that is not running, this one will answer soon."""
+
+    code = "not_ready"
+
+
 class ServiceTimeoutError(ServiceError):
     """The service did not answer within the timeout."""
 
@@ -110,7 +117,8 @@ class RemoteError(ServiceError):
 _BY_CODE: dict[str, type[ServiceError]] = {
     cls.code: cls for cls in (
         InvalidMessageError, NotFoundError, ConflictError, PayloadTooLargeError,
-        ServiceUnavailableError, OverloadedError, ServiceTimeoutError, InternalServiceError,
+        ServiceUnavailableError, OverloadedError, NotReadyError, ServiceTimeoutError,
+        InternalServiceError,
     )
 }
 

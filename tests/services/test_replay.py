@@ -155,6 +155,13 @@ def test_a_damaged_recording_fails_replay_even_where_the_rest_matches(fresh, tmp
     assert "is damaged: 1 corrupt chunk(s) skipped" in run.stdout
     report = json.loads(report_path.read_text())
     assert report["matched"] == report["replayed"]  # what is left matches; the file does not
+    # recovered, the file is whole; its replay passes but says what the recovery dropped
+    run = cli("recordings", "recover", str(damaged))
+    assert run.returncode == 0, run.stderr
+    run = cli("replay", str(tmp_path / "damaged.recovered.mcap"), "--gateway", fresh.url,
+              "--connect", fresh.endpoint, "--namespace", fresh.namespace)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "warning: recovered from damaged.mcap: 1 corrupt chunk(s) skipped" in run.stdout
 
 
 def test_replay_start_runs_its_own_system():
@@ -414,8 +421,10 @@ def _replay_against(path: Path, namespace: str, answers, timeout: float):
     return outcome, len(asked)
 
 
-STARTING = {"error": {"code": "service_unavailable", "status": 503, "where": None,
+STARTING = {"error": {"code": "not_ready", "status": 503, "where": None,
                       "message": "the psom service is still loading its models"}}
+NOT_RUNNING = {"error": {"code": "service_unavailable", "status": 503, "where": None,
+                         "message": "the psom service is not running"}}
 
 
 def test_a_service_still_starting_is_asked_again_until_it_answers(tmp_path):
@@ -425,7 +434,7 @@ def test_a_service_still_starting_is_asked_again_until_it_answers(tmp_path):
         path, "starting", lambda n: ("err", STARTING) if n <= 2 else ("ok", {"x": [1, 2]}),
         timeout=30)
     assert outcome.status == "match" and asked == 3, outcome
-    assert "asked 3 times" in outcome.detail and "503 while it was starting" in outcome.detail
+    assert "asked 3 times" in outcome.detail and "not_ready while it made" in outcome.detail
 
 
 def test_a_recorded_503_is_compared_not_waited_out(tmp_path):
@@ -441,6 +450,13 @@ def test_a_service_that_stays_unavailable_is_given_up_after_the_timeout(tmp_path
     outcome, asked = _replay_against(path, "never", lambda n: ("err", STARTING), timeout=1.0)
     assert outcome.status == "differ" and asked >= 2  # 0.25 + 0.5 s of pauses fit in 1 s
     assert f"asked {asked} times" in outcome.detail
+
+
+def test_a_service_that_is_not_running_is_not_waited_for(tmp_path):
+    path = tmp_path / "gone.mcap"
+    _exchange_recording(path, {"reply": {"x": [1, 2]}})
+    outcome, asked = _replay_against(path, "gone", lambda n: ("err", NOT_RUNNING), timeout=30)
+    assert outcome.status == "differ" and asked == 1 and outcome.detail == ""
 
 
 def test_replay_start_takes_the_recorded_up_options():
@@ -464,3 +480,79 @@ def test_replay_start_takes_the_recorded_up_options():
     recording = Recording()
     recording.metadata = metadata
     assert _recorded_up_options(recording, "psom,gateway")[:2] == ["--objects", "duck,mug"]
+
+
+def test_services_the_recording_needs_but_nobody_runs_are_named_before_replaying(fresh,
+                                                                                 tmp_path):
+    path = tmp_path / "arms.mcap"
+    with RecordingWriter(path, metadata={"configuration": {"namespace": "ns"}}) as w:
+        w.write_json("ns/gateway/http", {
+            "method": "GET", "path": "/v1/arms", "query": "", "status": 200,
+            "request_body": None, "reply_body": {}, "request_time": time_msg(10),
+            "reply_time": time_msg(20), "latency_ms": 0}, log_time=20)
+        w.write_json("ns/exchange/psom/models", {
+            "service": "psom", "operation": "models", "key": "ns/psom/models",
+            "parameters": "", "request": None, "reply": {}, "request_time": time_msg(30),
+            "reply_time": time_msg(40), "latency_ms": 0}, log_time=40)
+    report = run_replay(fresh, path, timeout=2.0)
+    service_warnings = [w for w in report.warnings if "not running" in w]
+    assert len(service_warnings) == 1, report.warnings
+    assert "exchanges with arm-sim, which is not running" in service_warnings[0]
+    assert "psom" not in service_warnings[0]  # it runs in the fresh system
+
+
+def test_replay_usage_errors_are_refused_before_anything_runs(tmp_path):
+    golden = str(ROOT / "recordings" / "reach-demo.mcap")
+    run = cli("replay", golden, "--input", "sensorimotor/camera/*/image")
+    assert run.returncode == 2 and "matches no stream of the recording" in run.stderr
+    assert "camera/table/image" in run.stderr  # the streams it has, to choose from
+    run = cli("replay", golden, "--gateway", "notaurl")
+    assert run.returncode == 2 and "not an http(s) URL" in run.stderr
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    run = cli("replay", golden, "--json", str(blocker / "report.json"))
+    assert run.returncode == 2 and "cannot use" in run.stderr
+    assert "replayed" not in run.stdout
+
+
+def test_replay_start_of_a_recording_with_nothing_to_replay_starts_nothing(tmp_path):
+    path = tmp_path / "streams.mcap"
+    stream_recording(path, [1.0, 2.0])
+    run = cli("replay", str(path), "--start")
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "nothing to replay in this recording" in run.stdout
+
+
+ODD_BODIES = [  # (content type, body): each is answered differently, and must replay so
+    ("text/plain", b'{"given": {"x": 0.5}}'),
+    ("application/json", b"null"),
+    ("application/json", b""),
+    ("application/json", b'"hello"'),
+    ("application/json", b'\xff\xfe{"given": 1}'),
+    (None, b'{"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}'),
+    ("application/json", b'{"given": {"x": 0.6579, "y": -0.0197, "z": -0.0314}}'),
+]
+
+
+def test_request_bodies_and_content_types_replay_as_they_were_sent(fresh, tmp_path):
+    path = tmp_path / "bodies.mcap"
+    url = "/v1/models/puma-position/complete"
+    with LocalSystem("sensorimotor", services="psom,gateway,recorder", record=path) as system:
+        with httpx.Client(base_url=system.gateway_url, timeout=60) as http:
+            statuses = []
+            for content_type, body in ODD_BODIES:
+                headers = {"content-type": content_type} if content_type else {}
+                statuses.append(http.post(url, content=body, headers=headers).status_code)
+            big = http.post(url, content=b" " * 3_000_000,
+                            headers={"content-type": "application/json"})
+    assert statuses == [415, 422, 422, 422, 422, 415, 200] and big.status_code == 413
+    recording = open_recording(path, require_complete=True)
+    http_docs = [m.decoded() for m in recording.messages if m.topic.endswith("/gateway/http")]
+    assert [d["request_encoding"] for d in http_docs] == [
+        "json", "json", "none", "json", "base64", "json", "json", "unread"]
+    assert [d["content_type"] for d in http_docs][:2] == ["text/plain", "application/json"]
+    report = run_replay(fresh, path)
+    assert report.exit_code() == 0 and len(report.outcomes) == len(ODD_BODIES), \
+        report.format(verbose=True)
+    assert any("refused (413) before its body was read" in reason
+               for _, reason in report.skipped), report.skipped

@@ -17,7 +17,11 @@ from trained_models import small_models_env
 
 from sensorimotor.service import messages
 from sensorimotor.service.client import query
-from sensorimotor.service.errors import InvalidMessageError, ServiceUnavailableError
+from sensorimotor.service.errors import (
+    InvalidMessageError,
+    NotReadyError,
+    ServiceUnavailableError,
+)
 from sensorimotor_services.frames import Frame, NewestFrames
 from sensorimotor_services.gateway.sensor_models import VisionObjects
 from sensorimotor_services.sensor_messages import stamp_ns, vec
@@ -192,11 +196,11 @@ def test_trained_model_is_unavailable_until_ready_then_cached(tmp_path, monkeypa
         return json.loads((folder / "m.json").read_text())
 
     first = Trained("test", {"n": 1}, train, save, load)
-    with pytest.raises(ServiceUnavailableError, match="first request"):
+    with pytest.raises(NotReadyError, match="first request"):
         first.get()
     first.start()
     first.start()  # once only
-    with pytest.raises(ServiceUnavailableError, match="still training"):
+    with pytest.raises(NotReadyError, match="still training"):
         first.get()
     gate.set()
     assert first.ready.wait(10) and first.get() == {"weights": [1, 2]}
