@@ -556,3 +556,19 @@ def test_request_bodies_and_content_types_replay_as_they_were_sent(fresh, tmp_pa
         report.format(verbose=True)
     assert any("refused (413) before its body was read" in reason
                for _, reason in report.skipped), report.skipped
+
+
+def test_recordings_older_than_request_encoding_are_sent_as_before():
+    from sensorimotor_services.recorder.replay import _request_of
+
+    assert _request_of({"request_body": {"x": [1]}}) == (
+        b'{"x":[1]}', {"content-type": "application/json"})
+    assert _request_of({"request_body": "not json"}) == (
+        b"not json", {"content-type": "application/json"})
+    assert _request_of({"request_body": None}) == (None, {})
+    # and the new ones exactly as sent
+    assert _request_of({"request_body": "aGk=", "request_encoding": "base64",
+                        "content_type": None}) == (b"hi", {})
+    assert _request_of({"request_body": "hello", "request_encoding": "json",
+                        "content_type": "text/plain"}) == (b'"hello"',
+                                                           {"content-type": "text/plain"})
