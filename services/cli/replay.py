@@ -13,6 +13,7 @@ import argparse
 import json
 import os
 import sys
+import time
 from contextlib import ExitStack
 from pathlib import Path
 from urllib.parse import urlsplit
@@ -39,6 +40,8 @@ from sensorimotor_services.recorder.system import LocalSystem, recorded_up_optio
 from sensorimotor_services.recorder.topics import INPUT_TOPICS
 
 TOKEN_ENV = "SENSORIMOTOR_API_TOKEN"
+REACH_S = 3.0
+"""How long replay waits for a router or peer at the endpoints before it warns."""
 
 
 def register(subparsers) -> None:
@@ -139,7 +142,10 @@ def run(args) -> int:
                 options = ReplayOptions(**{**options.__dict__,
                                            "gateway_url": system.gateway_url})
             args.namespace = namespace
-            session = stack.enter_context(open_session(zenoh_settings_from(args)))
+            settings = zenoh_settings_from(args)
+            session = stack.enter_context(open_session(settings))
+            if not args.start:
+                _warn_if_unreached(session, settings.connect)
             report = replay(recording, session, namespace=namespace, options=options,
                             source=str(args.file))
             _emit(report, args)  # before closing: a close can hang on a frozen peer
@@ -163,6 +169,19 @@ def _refuse_unmatched_inputs(recording, patterns: tuple[str, ...]) -> None:
             f"--input {unmatched[0]!r} matches no stream of the recording (patterns are "
             f"under the namespace {namespace}, without it); its streams: "
             f"{', '.join(topics[:8]) or 'none'}{' ...' if len(topics) > 8 else ''}")
+
+
+def _warn_if_unreached(session: zenoh.Session, endpoints: tuple[str, ...]) -> None:
+    """Say at once when nothing answers at the endpoints (every Zenoh exchange would then
+    fail with a line of its own, after the whole replay)."""
+    deadline = time.monotonic() + REACH_S
+    while time.monotonic() < deadline:
+        if list(session.info.routers_zid()) or list(session.info.peers_zid()):
+            return
+        time.sleep(0.05)
+    print(f"warning: nothing answers at {','.join(endpoints) or 'the default endpoint'}: "
+          "Zenoh exchanges will fail; is the system up there ('sensorimotor up')? or pass "
+          "--connect ENDPOINT, or --start", file=sys.stderr)
 
 
 def _recorded_up_options(recording, services: str | None) -> list[str]:

@@ -162,6 +162,14 @@ def test_a_damaged_recording_fails_replay_even_where_the_rest_matches(fresh, tmp
               "--connect", fresh.endpoint, "--namespace", fresh.namespace)
     assert run.returncode == 0, run.stdout + run.stderr
     assert "warning: recovered from damaged.mcap: 1 corrupt chunk(s) skipped" in run.stdout
+    assert "nothing answers" not in run.stderr  # the fresh system's router does
+
+
+def test_a_replay_that_reaches_no_router_says_so_at_once():
+    run = cli("replay", str(ROOT / "recordings" / "psom-zenoh.mcap"), "--connect",
+              "tcp/127.0.0.1:1", "--timeout", "1")
+    assert run.returncode == 1
+    assert "warning: nothing answers at tcp/127.0.0.1:1" in run.stderr
 
 
 def test_replay_start_runs_its_own_system():
