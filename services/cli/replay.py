@@ -112,24 +112,20 @@ def run(args) -> int:
     if args.json:  # refused now, not after a whole replay
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     recording = open_recording(args.file)
-    options = ReplayOptions(
-        tolerance=Tolerance(args.rtol, args.atol, VARYING_FIELDS + tuple(args.ignore)),
-        via=args.via, gateway_url=args.gateway, api_token=os.environ.get(TOKEN_ENV),
-        timeout=args.timeout, inputs=INPUT_TOPICS + tuple(args.input), speed=args.speed,
-        settle=args.settle, progress=sys.stderr.isatty() and not args.no_progress)
+    options = _options_from(args)
     _refuse_unmatched_inputs(recording, tuple(args.input))
     if not recording.complete:
         print(f"warning: {args.file} has no footer; replaying its complete chunks")
-    if args.start and not make_plan(recording, via=options.via, inputs=options.inputs).steps:
-        _emit(ReplayReport(str(args.file), options.tolerance,
-                           skipped=make_plan(recording, via=options.via).skipped), args)
-        return 1 if recording.damaged else 0  # no system started for nothing
     for part, text in recording.damaged.items():
         print(f"error: {part} is damaged: {text}; the replay fails whatever it finds")
+    plan = make_plan(recording, via=options.via, inputs=options.inputs)
+    if args.start and not plan.steps:  # no system started for nothing
+        _emit(ReplayReport(str(args.file), options.tolerance, skipped=plan.skipped), args)
+        return 1 if recording.damaged else 0
     report = None
     try:
         with ExitStack() as stack:
-            namespace = args.namespace or make_plan(recording).namespace
+            namespace = args.namespace or plan.namespace
             if args.start:
                 up_options = _recorded_up_options(recording, args.services)
                 if up_options:
@@ -154,6 +150,14 @@ def run(args) -> int:
             raise
         print(f"warning: closing the Zenoh session failed ({exc})", file=sys.stderr)
     return max(report.exit_code(), 1 if recording.damaged else 0)
+
+
+def _options_from(args) -> ReplayOptions:
+    return ReplayOptions(
+        tolerance=Tolerance(args.rtol, args.atol, VARYING_FIELDS + tuple(args.ignore)),
+        via=args.via, gateway_url=args.gateway, api_token=os.environ.get(TOKEN_ENV),
+        timeout=args.timeout, inputs=INPUT_TOPICS + tuple(args.input), speed=args.speed,
+        settle=args.settle, progress=sys.stderr.isatty() and not args.no_progress)
 
 
 def _refuse_unmatched_inputs(recording, patterns: tuple[str, ...]) -> None:
