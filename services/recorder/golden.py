@@ -29,7 +29,7 @@ from sensorimotor.service.config import open_session, remote_settings
 from sensorimotor.service.errors import ServiceError
 from sensorimotor.service.keys import DEFAULT_NAMESPACE, Keys
 from sensorimotor_services.demos.reach import Constraint, ReachDemo, ReachOptions
-from sensorimotor_services.recorder.system import LocalSystem
+from sensorimotor_services.recorder.system import LocalSystem, recorded_system
 
 NAMESPACE = DEFAULT_NAMESPACE
 
@@ -202,8 +202,7 @@ def write_expected(path: Path) -> Path:
 def recorded_services(path: str | Path) -> set[str] | None:
     """The services a recording was made with (``up --services``), None if it does not say
     (then every service ``up`` starts by default)."""
-    system = open_recording(path).metadata.get("configuration", {}).get("system") or "{}"
-    services = (json.loads(system) if isinstance(system, str) else system).get("services")
+    services = recorded_system(open_recording(path).metadata).get("services")
     return {s.strip() for s in services.split(",") if s.strip()} if services else None
 
 

@@ -46,18 +46,26 @@ the toys on the table and the camera rates. Ports, folders and the recorder's ow
 options are left out: a replay's system has its own."""
 
 
+def recorded_system(metadata: dict[str, Any]) -> dict[str, Any]:
+    """The command-line options of the ``sensorimotor`` command that made a recording (the
+    ``system`` entry of its ``configuration`` metadata, as the recorder stores it); {} when
+    it holds none or is unreadable."""
+    system = (metadata.get("configuration") or {}).get("system") or "{}"
+    try:
+        system = json.loads(system) if isinstance(system, str) else system
+    except json.JSONDecodeError:
+        return {}
+    return system if isinstance(system, dict) else {}
+
+
 def recorded_up_options(metadata: dict[str, Any]) -> list[str]:
     """The ``up`` options a recording made by ``sensorimotor up --record`` was made with
     (:data:`RECORDED_UP_OPTIONS`), as arguments; [] for a recording made another way.
 
     The recorder is not among the services: a replay records nothing.
     """
-    system = (metadata.get("configuration") or {}).get("system") or "{}"
-    try:
-        system = json.loads(system) if isinstance(system, str) else system
-    except json.JSONDecodeError:
-        return []
-    if not isinstance(system, dict) or system.get("command") != "up":
+    system = recorded_system(metadata)
+    if system.get("command") != "up":
         return []
     argv: list[str] = []
     for name, flag in RECORDED_UP_OPTIONS:
