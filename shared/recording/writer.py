@@ -52,7 +52,10 @@ class Compression(Enum):
 class Rotation:
     """Start a new file when the current one reaches ``max_bytes`` or spans ``max_duration`` s.
 
-    Either limit may be ``None``; the duration is measured in log time.
+    Either limit may be ``None``; the duration is measured in log time. A part's size is
+    judged before its summary is written, from the compression seen so far: parts come out
+    within a few percent of ``max_bytes`` (the first ones, before any compression was seen,
+    smaller).
     """
 
     max_bytes: int | None = None
@@ -153,6 +156,10 @@ def _refuse_hidden_parts(path: Path) -> None:
             "move them or choose another name")
 
 
+CHUNK_INDEX_BYTES = 120
+"""About what one chunk adds to the summary (its index entry, message index offsets)."""
+
+
 class _File:
     """One open MCAP file: its stream, writer and channel/schema ids."""
 
@@ -167,6 +174,25 @@ class _File:
         self.channel_ids: dict[tuple[str, str], int] = {}
         self.first_log_time: int | None = None
         self.messages = 0
+        self.start_bytes = self.stream.tell()
+        self.raw_written = 0
+        """Uncompressed bytes of the messages already in written chunks."""
+        self.summary_bytes = 200
+        """What the summary at the end will add (schemas and channels repeated, an index
+        entry per chunk, statistics), estimated as records are written."""
+
+    def chunk_written(self, raw: int) -> None:
+        """``raw`` uncompressed message bytes went out in a chunk (its index entry will
+        be in the summary)."""
+        self.raw_written += raw
+        self.summary_bytes += CHUNK_INDEX_BYTES
+
+    def ratio(self, default: float = 1.0) -> float:
+        """Compressed over uncompressed message bytes so far (``default`` before the first
+        chunk: 1, or the previous part's ratio)."""
+        if self.raw_written <= 0:
+            return default
+        return max(self.stream.tell() - self.start_bytes, 1) / self.raw_written
 
     def channel(self, topic: str, schema: MessageSchema) -> int:
         key = (topic, schema.name)
@@ -174,8 +200,10 @@ class _File:
             if schema.name not in self.schema_ids:
                 self.schema_ids[schema.name] = self.writer.register_schema(
                     schema.name, SchemaEncoding.JSONSchema, schema.encoded())
+                self.summary_bytes += len(schema.encoded()) + len(schema.name) + 40
             self.channel_ids[key] = self.writer.register_channel(
                 topic, MessageEncoding.JSON, self.schema_ids[schema.name])
+            self.summary_bytes += len(topic) + 80
         return self.channel_ids[key]
 
     def finish(self) -> None:
@@ -215,6 +243,7 @@ class RecordingWriter:
         self._clock = clock
         self._sequence: dict[str, int] = {}
         self._index = 0
+        self._ratio = 1.0
         self.paths: list[Path] = []
         self.message_count = 0
         self._file: _File | None = None
@@ -263,9 +292,13 @@ class RecordingWriter:
             file = self._rotate()
         seq = self._sequence.get(topic, 0)
         self._sequence[topic] = seq + 1
+        before = file.stream.tell()
         file.writer.add_message(file.channel(topic, schema), log_time=log_time, data=payload,
                                 publish_time=log_time if publish_time is None else publish_time,
                                 sequence=seq)
+        if file.stream.tell() != before:  # the writer closed a full chunk by itself
+            file.chunk_written(self._pending)
+            self._pending = 0
         if file.first_log_time is None:
             file.first_log_time = log_time
         file.messages += 1
@@ -302,6 +335,8 @@ class RecordingWriter:
         file.writer.flush()
         if self.options.fsync:
             os.fsync(file.stream.fileno())
+        if self._pending:
+            file.chunk_written(self._pending)
         self._pending = 0
         self._last_flush = self._clock()
 
@@ -343,7 +378,10 @@ class RecordingWriter:
         if rotation is None or file.messages == 0:
             return False
         if rotation.max_bytes is not None:
-            if file.stream.tell() + self._pending + size > rotation.max_bytes:
+            # the open chunk's bytes at the compression seen so far (counted uncompressed,
+            # parts came out at a tenth of the size asked), with a tenth of headroom
+            pending = (self._pending + size) * file.ratio(self._ratio) * 1.1
+            if file.stream.tell() + pending + file.summary_bytes > rotation.max_bytes:
                 return True
         if rotation.max_duration is not None and file.first_log_time is not None:
             return log_time - file.first_log_time >= rotation.max_duration * 1e9
@@ -351,6 +389,7 @@ class RecordingWriter:
 
     def _rotate(self) -> _File:
         assert self._file is not None
+        self._ratio = self._file.ratio(self._ratio)  # the next part's first guess
         self._file.finish()
         return self._open_next()
 

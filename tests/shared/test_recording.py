@@ -10,6 +10,7 @@ import math
 from pathlib import Path
 
 import jsonschema
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -387,3 +388,21 @@ def test_parts_beyond_9999_are_found_in_order(tmp_path):
         "m_9998.mcap", "m_9999.mcap", "m_10000.mcap", "m_10001.mcap"]
     values = [json.loads(m.data)["v"] for m in open_recording(tmp_path / "m.mcap").messages]
     assert values == [9998, 9999, 10000, 10001]
+
+
+def test_rotated_parts_come_out_near_the_size_asked(tmp_path):
+    """The size check counted the open chunk uncompressed: asked for 0.3 MB, parts were
+    25-54 kB. It now counts it at the compression seen so far (the first part, which has
+    seen none, comes out small)."""
+    rng = np.random.default_rng(0)
+    max_bytes = 20_000
+    options = WriterOptions(rotation=Rotation(max_bytes=max_bytes))
+    with RecordingWriter(tmp_path / "r.mcap", schemas=SCHEMAS, options=options) as writer:
+        for i in range(6000):
+            writer.write_json("ns/state", {"joints": rng.random(6).round(6).tolist(), "seq": i},
+                              log_time=i + 1)
+            if i % 100 == 0:
+                writer.flush()  # as the recorder's flush interval does
+    sizes = [p.stat().st_size for p in writer.paths]
+    assert len(sizes) > 5 and max(sizes) <= 1.02 * max_bytes, sizes
+    assert min(sizes[2:-1]) >= 0.8 * max_bytes, sizes
