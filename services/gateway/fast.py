@@ -28,6 +28,7 @@ from pydantic import TypeAdapter
 from sensorimotor.service import messages
 from sensorimotor.service.errors import ServiceError
 from sensorimotor.service.keys import is_valid_name
+from sensorimotor_services.gateway.guards import request_header
 from sensorimotor_services.gateway.models import CompletionQuery
 from sensorimotor_services.gateway.settings import GatewaySettings
 
@@ -51,8 +52,7 @@ class CompletionFastPath:
         match = _COMPLETE_PATH.match(scope["path"])
         if match is None or not is_valid_name(match.group(1)):
             return None
-        content_type = next((v for k, v in scope.get("headers", ()) if k == b"content-type"),
-                            None)
+        content_type = request_header(scope, b"content-type")
         if content_type is None or content_type.split(b";")[0].strip().lower() != _JSON:
             return None
         return match.group(1)

@@ -23,6 +23,11 @@ from sensorimotor.service.errors import ServiceError
 JSON = "application/json"
 
 
+def request_header(scope: dict, name: bytes) -> bytes | None:
+    """The first value of request header ``name`` (lower case) in an ASGI ``scope``."""
+    return next((v for k, v in scope.get("headers", ()) if k == name), None)
+
+
 class UnauthorizedError(ServiceError):
     """The bearer token is missing or wrong."""
 
@@ -77,8 +82,7 @@ class TokenGuard:
         """The error to answer ``scope`` with before reading its body; None to go on."""
         if self._token is None or route_path(scope) in self.open_paths:
             return None
-        authorization = next((v for k, v in scope.get("headers", ()) if k == b"authorization"),
-                             None)
+        authorization = request_header(scope, b"authorization")
         return None if bearer_matches(authorization, self._token) else unauthorized()
 
 

@@ -23,7 +23,7 @@ from typing import Any
 from sensorimotor.service import messages
 from sensorimotor.service.errors import PayloadTooLargeError, ServiceError
 from sensorimotor_services.gateway.fast import CompletionFastPath
-from sensorimotor_services.gateway.guards import BodyTimeoutError, TokenGuard
+from sensorimotor_services.gateway.guards import BodyTimeoutError, TokenGuard, request_header
 from sensorimotor_services.gateway.link import current_request, new_request_id
 from sensorimotor_services.gateway.settings import GatewaySettings
 
@@ -79,7 +79,8 @@ class GatewayMiddleware:
             link.record({
                 "method": scope["method"], "path": scope["path"],
                 "query": scope.get("query_string", b"").decode("latin-1"),
-                "content_type": _header(scope, b"content-type"), "status": status,
+                "content_type": _text(request_header(scope, b"content-type")),
+                "status": status,
                 "request_time": messages.stamp(started), "reply_time": messages.stamp(replied),
                 "latency_ms": (replied - started) / 1e6, "request_id": request_id,
             }, body, bytes(reply))
@@ -117,24 +118,19 @@ class GatewayMiddleware:
         return body
 
 
-def _header(scope: dict, name: bytes) -> str | None:
-    """The first value of request header ``name`` (lower case), None if absent."""
-    for key, value in scope.get("headers", ()):
-        if key == name:
-            return value.decode("latin-1")
-    return None
+def _text(value: bytes | None) -> str | None:
+    return None if value is None else value.decode("latin-1")
 
 
 async def _read_body(scope: dict, receive: Callable, limit: int) -> bytes | None:
     """The whole request body, or None as soon as it is known to exceed ``limit``."""
-    for name, value in scope.get("headers", ()):
-        if name == b"content-length":
-            try:
-                if int(value) > limit:
-                    return None
-            except ValueError:
-                pass
-            break
+    length = request_header(scope, b"content-length")
+    if length is not None:
+        try:
+            if int(length) > limit:
+                return None
+        except ValueError:
+            pass
     chunks, size, more = [], 0, True
     while more:
         message = await receive()

@@ -127,33 +127,24 @@ def rotated_parts(path: Path) -> list[Path]:
     return [p for _, p in sorted(found)]
 
 
-def _refuse_earlier_parts(path: Path) -> None:
-    """Parts of an earlier rotated recording under the same name would be read as one
-    recording with the new one (its parts are found by name), and a plain file of the name
-    would hide the new parts from readers: refuse to start beside either."""
+def _refuse_name_clash(path: Path, rotating: bool) -> None:
+    """Refuse to start where readers could not tell this recording from another: parts
+    of an earlier rotated one of the name (read as one recording with new parts, hidden by
+    a new plain file), or, when rotating, a plain file of the name (readers take it first,
+    so the new parts could not be found by name)."""
     earlier = rotated_parts(path)
     if earlier:
         names = ", ".join(p.name for p in earlier[:3]) + (" ..." if len(earlier) > 3 else "")
+        clash = ("they would be read as one recording with this one" if rotating else
+                 "a file of that name would hide them from readers")
         raise InvalidRecordingOptionError(
             f"{path.parent} already holds parts of a recording named {path.name} ({names}); "
-            "they would be read as one recording with this one: move them or choose another "
-            "name")
-    if path.exists():
+            f"{clash}: move them or choose another name")
+    if rotating and path.exists():
         raise InvalidRecordingOptionError(
             f"{path} exists: readers take it for the name before any rotated parts "
             f"{path.stem}_NNNN{path.suffix or '.mcap'}, so this recording could not be found "
             "by name; move it or choose another name")
-
-
-def _refuse_hidden_parts(path: Path) -> None:
-    """A plain recording beside the parts of a rotated one of the same name would hide
-    them from readers (they take the file): refuse."""
-    earlier = rotated_parts(path)
-    if earlier:
-        raise InvalidRecordingOptionError(
-            f"{path.parent} holds the parts of a rotated recording named {path.name} "
-            f"({earlier[0].name} ...); a file of that name would hide them from readers: "
-            "move them or choose another name")
 
 
 CHUNK_INDEX_BYTES = 120
@@ -248,15 +239,13 @@ class RecordingWriter:
         self.message_count = 0
         self._file: _File | None = None
         self._closed = False
-        if self.options.rotation is not None:
-            _refuse_earlier_parts(self.path)
-        else:
-            _refuse_hidden_parts(self.path)
-            if self.path.exists() and not self.options.overwrite:
-                raise InvalidRecordingOptionError(
-                    f"{self.path} exists: a new recording would overwrite it; move it, "
-                    "choose another name or allow overwriting ('sensorimotor record "
-                    "--overwrite', 'sensorimotor up --record-overwrite')")
+        rotating = self.options.rotation is not None
+        _refuse_name_clash(self.path, rotating)
+        if not rotating and self.path.exists() and not self.options.overwrite:
+            raise InvalidRecordingOptionError(
+                f"{self.path} exists: a new recording would overwrite it; move it, choose "
+                "another name or allow overwriting ('sensorimotor record --overwrite', "
+                "'sensorimotor up --record-overwrite')")
         self._open_next()
         for name, data in (metadata or {}).items():
             self.add_metadata(name, data)
