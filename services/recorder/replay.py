@@ -31,6 +31,7 @@ from sensorimotor.recording import Recording
 from sensorimotor.recording.compare import Tolerance, compare
 from sensorimotor.recording.reader import lost_in_recovery
 from sensorimotor.recording.schemas import RAW_PAYLOAD
+from sensorimotor.service.client import AliveServices
 from sensorimotor.service.keys import Keys
 from sensorimotor_services.recorder.plan import (
     DEFAULT_SKIPPED_PATHS,
@@ -50,6 +51,9 @@ NOT_READY = "not_ready"
 """The error code of a service that runs but is still making its model (503)."""
 RETRY_S = (0.25, 0.5, 1.0)
 """Pauses before asking again while a service is not ready (the last one repeats)."""
+SERVICES_CHECK_S = 2.0
+"""How long to wait for the liveliness of the services a recording needs (only a service
+that is really missing makes the replay wait this long)."""
 
 
 @dataclass(frozen=True)
@@ -277,12 +281,13 @@ class _Runner:
         needed = {_service_of(step) for step in self.plan.steps} - {None}
         if not needed:
             return []
-        keys = Keys(self.namespace)
-        alive = set()
+        # A liveliness subscriber with history, not one get: its history query and the live
+        # declarations together see a token even when one query misses it (a full CI run
+        # once warned about a PSOM server that then answered every exchange).
         try:
-            for reply in self.session.liveliness().get(keys.alive_any(), timeout=2.0):
-                if reply.ok is not None:
-                    alive.add(keys.service_of_alive_key(str(reply.ok.key_expr)))
+            with AliveServices(self.session, Keys(self.namespace)) as services:
+                services.wait_for(sorted(needed), SERVICES_CHECK_S)
+                alive = set(services.names())
         except zenoh.ZError as exc:
             return [f"could not look for the services the recording needs: {exc}"]
         missing = sorted(needed - alive)
