@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from sensorimotor.checks import is_integer
+from sensorimotor.checks import as_real_array, is_integer
 from sensorimotor.psom.errors import GridError
 
 
@@ -54,12 +54,7 @@ def validate_nodes(nodes: Sequence[Sequence[float]]) -> list[np.ndarray]:
         raise GridError("the grid needs at least one axis")
     axes = []
     for i, axis in enumerate(nodes):
-        if np.iscomplexobj(axis):
-            raise GridError(f"axis {i}: node positions must be real numbers, got complex ones")
-        try:
-            t = np.asarray(axis, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise GridError(f"axis {i}: node positions must be numbers ({exc})") from None
+        t = as_real_array(axis, GridError, f"axis {i}: node positions must be real numbers")
         if t.ndim != 1:
             raise GridError(f"axis {i}: node positions must be a 1-D list, got shape {t.shape}")
         if t.size < 2:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -36,8 +37,16 @@ def to_dict(psom: PSOM) -> dict:
         "prototypes": psom._prototypes().tolist(),
         "dims": None if psom.dims_ is None else list(psom.dims_),
         "options": {"margin": psom.margin, "n_starts": psom.n_starts,
-                    "max_iter": psom.max_iter, "bounds": psom.bounds},
+                    "max_iter": psom.max_iter, "bounds": _json_bounds(psom.bounds)},
     }
+
+
+def _json_bounds(bounds) -> list | None:
+    """``bounds`` with open sides (None or +-inf) as null: JSON has no infinity."""
+    if bounds is None:
+        return None
+    return [[None if b is None or math.isinf(float(b)) else float(b) for b in pair]
+            for pair in bounds]
 
 
 def from_dict(doc: Mapping) -> PSOM:
@@ -64,8 +73,8 @@ def from_dict(doc: Mapping) -> PSOM:
 
 
 def save(psom: PSOM, path) -> None:
-    """Write the PSOM's document to ``path`` (JSON)."""
-    Path(path).write_text(json.dumps(to_dict(psom)))
+    """Write the PSOM's document to ``path`` (strict JSON: no NaN or infinity)."""
+    Path(path).write_text(json.dumps(to_dict(psom), allow_nan=False))
 
 
 def load(path) -> PSOM:

@@ -184,13 +184,15 @@ def _search(x, c, s, lower, upper, opts, coef, dcoef, centre, half_span, shape,
         scale = max(scale, A[i, i])
     mu, nu = tau * scale, 2.0
     iterations, converged = 0, cost <= floor
-    while not converged and iterations < max_iter:
+    stalled = False  # the last step was below xtol / ftol: done, unless on a flat axis
+    while not converged and (iterations < max_iter or stalled):
         g_max = 0.0
         for i in range(d):
             frozen[i] = (s[i] <= lower[i] and g[i] < 0) or (s[i] >= upper[i] and g[i] > 0)
             if not frozen[i]:
                 g_max = max(g_max, abs(g[i]))
-        if g_max <= gtol:  # the projected gradient vanishes: a minimum, unless flat
+        if g_max <= gtol or stalled:  # a minimum, unless an axis is flat (a saddle)
+            stalled = False
             if cost > floor and _leave_flat_point(x, c, s, lower, upper, frozen, A, cost,
                                                   coef, dcoef, centre, half_span, shape, Wa,
                                                   val, der, w_new, jt_new, s_new):
@@ -238,7 +240,8 @@ def _search(x, c, s, lower, upper, opts, coef, dcoef, centre, half_span, shape,
             _normal_equations(jt, c, r, A, g)
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
-            converged = tiny_step or flat or cost <= floor
+            converged = cost <= floor
+            stalled = tiny_step or flat
         else:
             mu *= nu
             nu *= 2.0
@@ -247,8 +250,28 @@ def _search(x, c, s, lower, upper, opts, coef, dcoef, centre, half_span, shape,
 
 
 @njit(cache=True, nogil=True)
+def value_factor(c, spread):  # pragma: no cover
+    """The power of two ``4**-e`` that brings the weighted values' scale ``2**e`` to about 1.
+
+    ``2**e`` is the root of the weighted mean of ``spread`` (the prototypes' variance per
+    dimension). Multiplying the weights by a power of two is exact in floating point, so
+    the search takes the same steps; only its absolute tolerances now meet values of
+    order 1 (values in units of 1e-7 had a gradient below ``gtol`` at once, and the
+    search answered its start node, "converged").
+    """
+    weighted, total = 0.0, 0.0
+    for m in range(c.size):
+        weighted += c[m] * spread[m]
+        total += c[m]
+    if not weighted > 0.0 or not np.isfinite(weighted):
+        return 1.0
+    e = np.round(0.5 * np.log2(weighted / total))
+    return 2.0 ** (-2.0 * e)
+
+
+@njit(cache=True, nogil=True)
 def solve(X, C, starts, lower, upper, opts, coef, dcoef, centre, half_span, shape, Wa,
-          W, x_out, s_out, cost_out, iter_out, conv_out):  # pragma: no cover
+          spread, W, x_out, s_out, cost_out, iter_out, conv_out):  # pragma: no cover
     """Complete queries: the best of several searches each, then the full vector.
 
     Parameters
@@ -259,14 +282,17 @@ def solve(X, C, starts, lower, upper, opts, coef, dcoef, centre, half_span, shap
         Starting points of the k searches of each query.
     Wa : array, shape (N * Da,); W : array, shape (N * D,)
         Prototypes restricted to the weighted dimensions, and all of them (flattened).
+    spread : array, shape (Da,)
+        The variance of ``Wa``'s columns over the nodes (the scale of the values).
     x_out (B, D), s_out (B, d), cost_out (B,), iter_out (B,), conv_out (B,)
         Receive the completed vector, best-match location, residual, iterations (summed
         over the starts) and the converged flag of the best start.
 
-    Each query's weights are scaled to a largest of 1 for its search, and its residual
-    scaled back: the answer does not depend on the weights' overall scale, while the
-    search's absolute tolerances (``gtol``, the cost floor) would stop it at once for
-    weights of 1e-15 or 1e300.
+    Each query's weights are scaled to a largest of 1 for its search, and then by
+    ``value_factor`` so the weighted values count as of order 1; its residual is scaled
+    back. So the answer depends neither on the weights' overall scale nor on the unit of
+    the values, while the search's absolute tolerances (``gtol``, the cost floor) would
+    stop it at once for weights of 1e-15 or for values in units of 1e-7.
     """
     B, k, d = starts.shape
     n_max, Da, D = coef.shape[1], X.shape[1], x_out.shape[1]
@@ -282,6 +308,9 @@ def solve(X, C, starts, lower, upper, opts, coef, dcoef, centre, half_span, shap
             c_max = max(c_max, C[b, m])
         for m in range(Da):
             c[m] = C[b, m] / c_max
+        factor = value_factor(c, spread)
+        for m in range(Da):
+            c[m] *= factor
         best, total = np.inf, 0
         for start in range(k):
             s[:] = starts[b, start]
@@ -290,7 +319,7 @@ def solve(X, C, starts, lower, upper, opts, coef, dcoef, centre, half_span, shap
             total += iterations
             if cost < best or start == 0:
                 best = cost
-                s_out[b], cost_out[b], conv_out[b] = s, cost * c_max, converged
+                s_out[b], cost_out[b], conv_out[b] = s, cost * c_max / factor, converged
         iter_out[b] = total
         axis_factors(s_out[b], coef, dcoef, centre, half_span, shape, val, der)
         manifold(W, shape, val, der, False, x_out[b], no_jt)

@@ -22,7 +22,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from sensorimotor.checks import is_integer, is_real
+from sensorimotor.checks import MAX_ABS, as_real_array, is_integer, is_real
 from sensorimotor.psom import lm, starts
 from sensorimotor.psom.basis import LagrangeBasis
 from sensorimotor.psom.errors import NotFittedError, PrototypeError, QueryError
@@ -175,12 +175,9 @@ class PSOM:
         -------
         self
         """
-        if np.iscomplexobj(prototypes):
-            raise PrototypeError("prototypes must be real numbers, got complex ones")
-        try:
-            W = np.asarray(prototypes, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise PrototypeError(f"prototypes must be numbers ({exc})") from None
+        # A copy, always: the model must not change when the caller reuses its array.
+        W = np.array(as_real_array(prototypes, PrototypeError, "prototypes must be real numbers"),
+                     dtype=float, order="C")
         N = int(np.prod(self.grid_shape))
         if W.ndim == self.d + 1 and W.shape[:-1] == self.grid_shape:
             W = W.reshape(N, W.shape[-1])
@@ -189,15 +186,19 @@ class PSOM:
                                  f"{self.grid_shape}, got {W.shape}")
         if not np.all(np.isfinite(W)):
             raise PrototypeError("prototypes must be finite (found NaN or inf)")
+        if float(np.max(np.abs(W))) > MAX_ABS:
+            raise PrototypeError(f"prototypes hold values beyond {MAX_ABS:g}, where the "
+                                 "search's squared distances overflow; rescale them")
         if dims is not None:
             if isinstance(dims, str) or not isinstance(dims, Sequence | np.ndarray):
                 raise PrototypeError(f"dims must be a list of {W.shape[1]} names, got {dims!r}")
             dims = [str(n) for n in dims]
             if len(dims) != W.shape[1] or len(set(dims)) != len(dims):
                 raise PrototypeError(f"dims must be {W.shape[1]} unique names, got {dims}")
-        self.prototypes_ = np.ascontiguousarray(W)
+        self.prototypes_ = W
         self.dims_ = dims
         self._w_flat = self.prototypes_.ravel()
+        self._spread = W.var(axis=0)  # the values' scale per dimension, for the search
         self._restricted_cache: dict[bytes, np.ndarray] = {}
         return self
 
@@ -316,6 +317,7 @@ class PSOM:
         active = (C > 0).any(axis=0)  # only weighted dimensions enter the search
         Wa = self._restricted(active)
         Xa, Ca = np.ascontiguousarray(X[:, active]), np.ascontiguousarray(C[:, active])
+        spread = np.ascontiguousarray(self._spread[active])
         b, opts = self.basis_, lm.LMOptions(max_iter=self.max_iter).as_array()
 
         def run(lo: int, hi: int) -> None:
@@ -323,7 +325,8 @@ class PSOM:
             if S0 is not None:
                 s0[:, 0, :] = S0[lo:hi]
             lm.solve(Xa[lo:hi], Ca[lo:hi], s0, self.lower_, self.upper_, opts,
-                     b.coef, b.dcoef, b.centre, b.half_span, b.shape_array, Wa, self._w_flat,
+                     b.coef, b.dcoef, b.centre, b.half_span, b.shape_array, Wa, spread,
+                     self._w_flat,
                      out.x[lo:hi], out.s[lo:hi], out.residual[lo:hi], out.iterations[lo:hi],
                      out.converged[lo:hi])
 

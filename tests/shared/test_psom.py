@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import least_squares
 
+from sensorimotor import strict_json
 from sensorimotor.errors import SensorimotorError
 from sensorimotor.psom import (
     PSOM,
@@ -471,3 +472,74 @@ def test_an_overflowing_completion_is_not_called_converged(psom3):
     batch = psom3.complete_batch(np.array([[1e200, 0.5, np.nan], [0.3, 0.3, np.nan]]))
     assert not np.isfinite(batch.residual[0]) and not batch.converged[0]
     assert batch.converged[1] and np.isfinite(batch.residual[1])
+
+
+def test_fit_takes_a_copy_of_the_prototypes():
+    """The model kept the caller's array: reusing it changed the model under the search's
+    cached copy, and a query then came back contradicting its own given values."""
+    nodes = [equidistant_nodes(0, 1, 3)]
+    W = np.c_[grid_points(nodes), grid_points(nodes) ** 2]
+    psom = PSOM(nodes).fit(W)
+    before = psom.complete([None, 0.25])
+    W[:] = 0.0
+    after = psom.complete([None, 0.25])
+    np.testing.assert_array_equal(after.x, before.x)
+    assert not np.shares_memory(psom.prototypes_, W)
+
+
+@settings(max_examples=25, deadline=None)
+@given(log_unit=st.floats(-12, 12), seed=st.integers(0, 1000))
+def test_completion_invariant_under_the_unit_of_the_values(log_unit, seed):
+    """Values in units of 1e-7 had a gradient below the search's absolute gtol at the start:
+    it answered the start node after 0 iterations, "converged"."""
+    rng = np.random.default_rng(seed)
+    psom = smooth_psom(rng, d=2, D=6, n=3)
+    unit = 10.0 ** log_unit
+    scaled = PSOM(psom.nodes).fit(psom.prototypes_ * unit)
+    x = psom.value(rng.uniform(-0.8, 0.8, 2))
+    x[:2] = np.nan
+    a, b = psom.complete(x), scaled.complete(x * unit)
+    np.testing.assert_allclose(a.s, b.s, atol=1e-7)
+    np.testing.assert_allclose(a.x * unit, b.x, rtol=1e-7, atol=1e-7 * unit)
+    assert b.converged == a.converged and b.iterations > 0
+
+
+def test_a_search_that_stalls_on_a_saddle_leaves_it():
+    """c = a^2 + b given b and c: from the start node a = 0 (flat along a) the search stopped
+    on its step tolerance at a compromise b, "converged" with residual 0.004, although
+    a = 0.3 answers exactly."""
+    nodes = [equidistant_nodes(0, 1, 3), equidistant_nodes(0, 2, 4)]
+    G = grid_points(nodes)
+    psom = PSOM(nodes).fit(np.c_[G, G[:, 0] ** 2 + G[:, 1]])
+    out = psom.complete([None, 0.7, 0.79])
+    assert out.converged and out.residual < 1e-12
+    np.testing.assert_allclose(out.s, [0.3, 0.7], atol=1e-6)
+
+
+@pytest.mark.parametrize("W, match", [
+    ([[0.0], [1.0, 2.0], [3.0]], "real numbers"),  # ragged: numpy's own ValueError before
+    ([["0"], ["1"], ["2"]], "real numbers"),  # strings were parsed as numbers
+    (np.ones((3, 2)) * 1e160, "beyond"),  # every completion overflowed to x = 0
+])
+def test_prototypes_that_are_not_usable_numbers_are_refused(W, match):
+    with pytest.raises(PrototypeError, match=match):
+        PSOM([[0.0, 0.5, 1.0]]).fit(W)
+
+
+def test_a_ragged_node_axis_is_a_grid_error():
+    with pytest.raises(GridError, match="real numbers"):
+        PSOM([[[0.0, 1.0], [2.0]]])
+
+
+def test_open_bounds_are_saved_as_strict_json(tmp_path):
+    """+-inf bounds (documented as open sides) were written as Infinity: not JSON, and
+    refused by the gateway's strict parser when the file was uploaded."""
+    nodes = [equidistant_nodes(0, 1, 3)]
+    psom = PSOM(nodes, bounds=[(-np.inf, 2.0)]).fit(np.c_[grid_points(nodes)])
+    path = tmp_path / "open.json"
+    psom.save(path)
+    doc = strict_json.loads(path.read_text())
+    assert doc["options"]["bounds"] == [[None, 2.0]]
+    back = PSOM.load(path)
+    assert back.content_hash() == psom.content_hash()
+    np.testing.assert_array_equal(back.lower_, psom.lower_)
