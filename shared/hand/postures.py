@@ -45,7 +45,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from sensorimotor import checks
-from sensorimotor.checks import is_integer
+from sensorimotor.checks import as_real_array, is_integer
 from sensorimotor.hand.camera import Camera
 from sensorimotor.hand.errors import ParameterShapeError, ParameterValueError
 from sensorimotor.hand.geometry import FINGERS
@@ -173,11 +173,8 @@ def sample_params(n: int, rng: np.random.Generator | int | None = None,
 
 
 def _as_float_array(values: object, what: str) -> np.ndarray:
-    try:
-        return np.asarray(values, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ParameterValueError(
-            f"{what} must be a rectangular array of real numbers: {exc}") from exc
+    return as_real_array(values, ParameterValueError,
+                         f"{what} must be a rectangular array of real numbers")
 
 
 def _worst(values: np.ndarray, centre: float = 0.0) -> float:

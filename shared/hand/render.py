@@ -126,7 +126,7 @@ class HandRenderer:
     def __init__(self, camera: Camera | None = None, geometry: HandGeometry | None = None,
                  supersample: int = 1, lighting: Lighting | None = None) -> None:
         if int(supersample) != supersample or supersample < 1:
-            raise ParameterValueError(f"supersample must be an integer >= 1, got {supersample}")
+            raise ParameterValueError(f"supersample must be an integer >= 1, got {supersample!r}")
         self.camera = camera or Camera()
         self.geometry = geometry or HandGeometry()
         self.supersample = int(supersample)

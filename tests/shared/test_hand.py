@@ -369,3 +369,11 @@ def test_camera_fields_are_validated(kwargs):
 def test_valid_cameras_are_accepted():
     cam = Camera(width=np.int64(64), height=48, fov_deg=30, near=0.05, far=3, target=[0, 0, 0])
     assert fingertips(np.zeros(5), camera=cam).shape == (5, 2)
+
+
+def test_numbers_as_strings_are_refused_like_in_the_other_packages():
+    """numpy parsed ["1", "0", ...] as numbers here, while every other package refuses them."""
+    with pytest.raises(ParameterValueError, match="real numbers"):
+        fingertips(["1", "0", "0", "0", "0"])
+    with pytest.raises(ParameterValueError, match="got '2'"):  # "got 2" looked valid
+        HandRenderer(supersample="2")
