@@ -47,7 +47,8 @@ def as_real_array(value, error: type[Exception], what: str, dtype=np.float64) ->
     try:
         arr = np.asarray(value)
         if arr.dtype.kind not in "biufO":
-            raise TypeError(f"dtype {arr.dtype}")
+            kinds = {"U": "got text", "S": "got bytes", "c": "got complex numbers"}
+            raise TypeError(kinds.get(arr.dtype.kind, f"got dtype {arr.dtype}"))
         return arr.astype(dtype)
     except (TypeError, ValueError) as exc:
         raise error(f"{what} ({exc})") from None

@@ -63,7 +63,7 @@ from sensorimotor.service.errors import (
     ServiceError,
     ServiceUnavailableError,
 )
-from sensorimotor.sim import JointCommandError, SimWorld, UnknownSimArmError
+from sensorimotor.sim import JointCommandError, SimClosedError, SimWorld, UnknownSimArmError
 from sensorimotor.sim.arms import default_arms
 from sensorimotor_services.arm_sim import commands
 from sensorimotor_services.arm_sim.commands import InvalidJointsError
@@ -224,10 +224,14 @@ class ArmSimulator(Service):
         deadline = time.monotonic() + timeout
         while True:
             left = deadline - time.monotonic()
-            outcome = self.world.wait_settled(arm, command, max(min(left, STOP_POLL_S), 0.0))
-            if outcome != "timeout" or left <= STOP_POLL_S:
+            try:
+                outcome = self.world.wait_settled(arm, command,
+                                                  max(min(left, STOP_POLL_S), 0.0))
+            except SimClosedError:  # the simulator closed its world meanwhile
+                outcome = None
+            if outcome is not None and (outcome != "timeout" or left <= STOP_POLL_S):
                 return outcome
-            if self._stop.is_set():
+            if outcome is None or self._stop.is_set():
                 raise ServiceUnavailableError(
                     f"the arm simulator stopped before arm {arm} reached its target; move it "
                     "again once the simulator is back", where="arm")

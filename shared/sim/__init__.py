@@ -7,11 +7,18 @@ at bounded joint speed as the world is stepped; cameras render it.
 """
 
 from sensorimotor.sim.arms import ArmSpec, default_arms
-from sensorimotor.sim.errors import JointCommandError, SimError, UnknownSimArmError
+from sensorimotor.sim.errors import (
+    JointCommandError,
+    SimArgumentError,
+    SimClosedError,
+    SimError,
+    UnknownSimArmError,
+)
 from sensorimotor.sim.motion import check_joints, step_towards
 from sensorimotor.sim.world import ArmState, SimObject, SimWorld
 
 __all__ = [
-    "ArmSpec", "ArmState", "JointCommandError", "SimError", "SimObject", "SimWorld",
+    "ArmSpec", "ArmState", "JointCommandError", "SimArgumentError", "SimClosedError",
+    "SimError", "SimObject", "SimWorld",
     "UnknownSimArmError", "check_joints", "default_arms", "step_towards",
 ]

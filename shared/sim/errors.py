@@ -26,3 +26,12 @@ class JointCommandError(SimError, InvalidInputError):
     def __init__(self, message: str, where: str | None = None) -> None:
         self.where = where
         super().__init__(message)
+
+
+class SimArgumentError(SimError, InvalidInputError):
+    """An argument of the world is not valid: a time step that is not finite and >= 0,
+    two arms of one name, a command id that was never issued."""
+
+
+class SimClosedError(SimError):
+    """The world was closed; nothing can be asked of it any more."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sensorimotor.checks import as_real_array
 from sensorimotor.sim.errors import JointCommandError
 
 
@@ -17,10 +18,13 @@ def check_joints(joints, limits: np.ndarray, what: str = "joints") -> np.ndarray
         message names the joint, its value and its range.
     """
     n = len(limits)
+    if _has_bool(joints):  # numpy would take True for 1 rad
+        raise JointCommandError(f"{what} must be {n} numbers (radians), got booleans",
+                                where=what)
     try:
-        q = np.asarray(joints, dtype=float)
-    except (TypeError, ValueError):
-        raise JointCommandError(f"{what} must be {n} numbers (radians)", where=what) from None
+        q = as_real_array(joints, JointCommandError, f"{what} must be {n} numbers (radians)")
+    except JointCommandError as exc:
+        raise JointCommandError(str(exc), where=what) from None
     if q.ndim != 1 or len(q) != n:
         raise JointCommandError(f"{what} must be {n} numbers (radians), got shape "
                                 f"{tuple(q.shape)}", where=what)
@@ -40,6 +44,16 @@ def check_joints(joints, limits: np.ndarray, what: str = "joints") -> np.ndarray
             f"[{lo[j]:.4f}, {hi[j]:.4f}] rad ([{np.rad2deg(lo[j]):.1f}, "
             f"{np.rad2deg(hi[j]):.1f}] deg)", where=f"{what}[{j}]")
     return np.clip(q, lo, hi)
+
+
+def _has_bool(values) -> bool:
+    try:
+        arr = values if isinstance(values, np.ndarray) else np.asarray(values, dtype=object)
+    except ValueError:  # ragged: refused by the shape check
+        return False
+    if arr.dtype.kind == "b":
+        return True
+    return arr.dtype.kind == "O" and any(isinstance(v, bool | np.bool_) for v in arr.ravel())
 
 
 def step_towards(current: np.ndarray, target: np.ndarray, max_speed: float,

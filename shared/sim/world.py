@@ -8,7 +8,8 @@ sequence therefore always gives the same poses, which is what replay needs. A se
 private pybullet client holds copies of the arms for :meth:`SimWorld.fk`, so that asking
 where some joints would put the tool never moves the arm that is seen.
 
-Every method takes the world's lock (pybullet clients are not thread-safe);
+Every method takes the world's lock (pybullet clients are not thread-safe), closing
+too; after :meth:`SimWorld.close` every method raises :class:`SimClosedError`.
 :meth:`SimWorld.wait_settled` waits on a condition the stepping notifies.
 """
 
@@ -21,13 +22,19 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
+from sensorimotor.checks import is_real
 from sensorimotor.kinematics.urdf import write_urdf
 from sensorimotor.scenes.camera import CameraInfo, Lighting
 from sensorimotor.scenes.footprint import footprint_centre
 from sensorimotor.scenes.layout import Placement, place
 from sensorimotor.scenes.toys import Frame, TableScene
 from sensorimotor.sim.arms import ArmSpec, default_arms
-from sensorimotor.sim.errors import JointCommandError, UnknownSimArmError
+from sensorimotor.sim.errors import (
+    JointCommandError,
+    SimArgumentError,
+    SimClosedError,
+    UnknownSimArmError,
+)
 from sensorimotor.sim.motion import check_joints, step_towards
 
 
@@ -94,8 +101,13 @@ class SimWorld:
 
     def __init__(self, arms: Sequence[ArmSpec] | None = None,
                  layout: Sequence[Placement] = (), table_position=(0.5, 0.0)) -> None:
+        specs = list(arms if arms is not None else default_arms())
+        names = [spec.name for spec in specs]
+        if len(set(names)) != len(names):
+            raise SimArgumentError(f"two arms of one name: {names}; each needs its own")
         self.lock = threading.RLock()
         self._changed = threading.Condition(self.lock)
+        self.closed = False
         self.client = p.connect(p.DIRECT)
         self._shadow = p.connect(p.DIRECT)
         self.time = 0.0
@@ -106,8 +118,7 @@ class SimWorld:
             p.removeBody(self.table.plane_id, physicsClientId=self.client)
             self._toys = list(layout)
             self._bodies = place(self.table, self._toys)
-            self._arms = {spec.name: _Arm(spec, self.client, self._shadow)
-                          for spec in (arms if arms is not None else default_arms())}
+            self._arms = {spec.name: _Arm(spec, self.client, self._shadow) for spec in specs}
             for arm in self._arms.values():
                 self._set(arm.body, arm.joints, self.client)
         except BaseException:
@@ -138,6 +149,7 @@ class SimWorld:
     def objects(self) -> list[SimObject]:
         """Ground truth of the toys on the table (for evaluation, never for control)."""
         with self.lock:
+            self._check_open()
             out = []
             for i, (toy, body) in enumerate(zip(self._toys, self._bodies, strict=True)):
                 pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
@@ -159,10 +171,12 @@ class SimWorld:
         """
         arm = self._arm(name)
         q = check_joints(joints, arm.limits)
-        if speed is not None and not (0.0 < float(speed) <= arm.spec.max_speed):
+        if speed is not None and not (is_real(speed) and
+                                      0.0 < float(speed) <= arm.spec.max_speed):
             raise JointCommandError(f"speed must be in (0, {arm.spec.max_speed:g}] rad/s, "
-                                    f"got {speed}", where="speed")
+                                    f"got {speed!r}", where="speed")
         with self._changed:
+            self._check_open()
             arm.target = q
             arm.speed = float(speed) if speed is not None else arm.spec.max_speed
             arm.command += 1
@@ -170,8 +184,15 @@ class SimWorld:
             return arm.command
 
     def step(self, dt: float) -> None:
-        """Advance the world by ``dt`` seconds: move the arms, step pybullet, notify."""
+        """Advance the world by ``dt`` seconds (finite, >= 0): move the arms, step pybullet,
+        notify. A NaN step made every joint NaN for good, a negative one drove the arms past
+        their limits, so both are refused (:class:`SimArgumentError`)."""
+        if not (is_real(dt) and 0.0 <= float(dt) < np.inf):
+            raise SimArgumentError(f"a time step must be a finite number of seconds >= 0, "
+                                   f"got {dt!r}")
+        dt = float(dt)
         with self._changed:
+            self._check_open()
             for arm in self._arms.values():
                 if not np.array_equal(arm.joints, arm.target):
                     arm.joints = step_towards(arm.joints, arm.target, arm.speed, dt)
@@ -184,19 +205,25 @@ class SimWorld:
     def settled(self, name: str) -> bool:
         arm = self._arm(name)
         with self.lock:
+            self._check_open()
             return bool(np.array_equal(arm.joints, arm.target))
 
     def wait_settled(self, name: str, command: int, timeout: float) -> str:
         """Wait until arm ``name`` has reached the target of ``command``.
 
         Returns ``"settled"``, ``"preempted"`` (a newer command came first) or
-        ``"timeout"``.
+        ``"timeout"``; a ``command`` never issued to the arm is a :class:`SimArgumentError`.
         """
         arm = self._arm(name)
         with self._changed:
+            self._check_open()
+            if not (is_real(command) and 1 <= command <= arm.command):
+                raise SimArgumentError(f"arm {name!r} has had commands 1..{arm.command}, "
+                                       f"not {command!r}")
             done = self._changed.wait_for(
-                lambda: arm.command != command or np.array_equal(arm.joints, arm.target),
-                timeout)
+                lambda: (self.closed or arm.command != command
+                         or np.array_equal(arm.joints, arm.target)), timeout)
+            self._check_open()
             if not done:
                 return "timeout"
             return "settled" if arm.command == command else "preempted"
@@ -204,6 +231,7 @@ class SimWorld:
     def state(self, name: str) -> ArmState:
         arm = self._arm(name)
         with self.lock:
+            self._check_open()
             pos, orn = self._tool(arm, arm.body, self.client)
             return ArmState(name, arm.joints.copy(), arm.target.copy(),
                             not np.array_equal(arm.joints, arm.target), arm.command, pos, orn,
@@ -218,6 +246,7 @@ class SimWorld:
         arm = self._arm(name)
         q = check_joints(joints, arm.limits)
         with self.lock:
+            self._check_open()
             self._set(arm.shadow, q, self._shadow)
             return self._tool(arm, arm.shadow, self._shadow)
 
@@ -225,12 +254,14 @@ class SimWorld:
     def render(self, camera: CameraInfo, lighting: Lighting | None = None) -> Frame:
         """The world as ``camera`` sees it (arms included), labels of the toys."""
         with self.lock:
+            self._check_open()
             return self.table.render(camera, lighting)
 
     def render_rgb(self, camera: CameraInfo, lighting: Lighting | None = None) -> np.ndarray:
         """Only the RGB frame (H, W, 3) uint8: no segmentation, no labels (faster)."""
         light = lighting or Lighting()
         with self.lock:
+            self._check_open()
             _, _, rgba, _, _ = p.getCameraImage(
                 camera.width, camera.height,
                 viewMatrix=camera.view_matrix.T.ravel().tolist(),
@@ -243,11 +274,15 @@ class SimWorld:
         return np.ascontiguousarray(rgb[..., :3])
 
     def close(self) -> None:
-        for attr in ("client", "_shadow"):
-            client = getattr(self, attr, -1)
-            if client is not None and client >= 0 and p.isConnected(client):
-                p.disconnect(physicsClientId=client)
-            setattr(self, attr, -1)
+        """Disconnect pybullet (after any call in progress); closing twice is fine."""
+        with self._changed:
+            self.closed = True
+            for attr in ("client", "_shadow"):
+                client = getattr(self, attr, -1)
+                if client is not None and client >= 0 and p.isConnected(client):
+                    p.disconnect(physicsClientId=client)
+                setattr(self, attr, -1)
+            self._changed.notify_all()  # a wait_settled in progress ends
 
     def __enter__(self) -> SimWorld:
         return self
@@ -256,6 +291,10 @@ class SimWorld:
         self.close()
 
     # -- helpers -----------------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self.closed:
+            raise SimClosedError("the simulated world is closed")
+
     def _arm(self, name: str) -> _Arm:
         arm = self._arms.get(name)
         if arm is None:

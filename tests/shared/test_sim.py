@@ -15,6 +15,8 @@ from sensorimotor.kinematics import puma, redundant_arm
 from sensorimotor.scenes.layout import Region, random_layout
 from sensorimotor.sim import (
     JointCommandError,
+    SimArgumentError,
+    SimClosedError,
     SimWorld,
     UnknownSimArmError,
     check_joints,
@@ -142,3 +144,75 @@ def test_parked_arms_stay_out_of_the_table_camera(world):
     objects = world.objects()
     assert [o.class_name for o in objects] == ["duck", "mug", "torus"]
     assert all(np.isclose(o.position[2], world.table_height) for o in objects)
+
+
+@pytest.mark.parametrize("dt", [float("nan"), -5.0, float("inf"), "0.1", True])
+def test_a_bad_time_step_is_refused_and_moves_nothing(world, dt):
+    """step(nan) made every joint and the clock NaN for good; step(-5) drove the arm past
+    its limits (12.6 rad) and ran the clock backwards."""
+    command = world.command("puma", np.zeros(6))
+    before, clock = world.state("puma").joints, world.time
+    with pytest.raises(SimArgumentError, match="time step"):
+        world.step(dt)
+    np.testing.assert_array_equal(world.state("puma").joints, before)
+    assert world.time == clock
+    while not world.settled("puma"):
+        world.step(0.05)
+    assert world.wait_settled("puma", command, 0.0) == "settled"
+
+
+@pytest.mark.parametrize("joints, match", [
+    ([True, False, False, False, False, False], "booleans"),  # True was 1 rad
+    (["0.1", "0", "0", "0", "0", "0"], "text"),  # numbers as text were parsed
+])
+def test_joints_that_are_not_numbers_are_refused(world, joints, match):
+    with pytest.raises(JointCommandError, match=match):
+        world.command("puma", joints)
+
+
+def test_a_speed_that_is_not_a_number_is_a_joint_command_error(world):
+    with pytest.raises(JointCommandError, match="speed"):  # a bare ValueError before
+        world.command("puma", np.zeros(6), speed="fast")
+
+
+def test_waiting_for_a_command_never_issued_is_refused(world):
+    """It answered "preempted" for an id the arm had never been given."""
+    latest = world.command("puma", np.zeros(6))
+    with pytest.raises(SimArgumentError, match="never|commands 1"):
+        world.wait_settled("puma", latest + 5, 0.0)
+
+
+def test_two_arms_of_one_name_are_refused():
+    arm = default_arms()[0]
+    with pytest.raises(SimArgumentError, match="one name"):
+        SimWorld(arms=[arm, arm])
+
+
+def test_a_closed_world_says_so_and_close_waits_for_a_call_in_progress():
+    """close() did not take the lock (a render in progress then got a bare pybullet.error),
+    and after it state() and step() raised pybullet.error while command() was accepted."""
+    world = SimWorld()
+    entered, release = threading.Event(), threading.Event()
+    closed = threading.Event()
+
+    def hold_the_lock():
+        with world.lock:
+            entered.set()
+            release.wait(5.0)
+            world.state("puma")  # must still work: close waits for the lock
+
+    holder = threading.Thread(target=hold_the_lock)
+    holder.start()
+    assert entered.wait(5.0)
+    closer = threading.Thread(target=lambda: (world.close(), closed.set()))
+    closer.start()
+    assert not closed.wait(0.2)  # blocked behind the call in progress
+    release.set()
+    holder.join(5.0)
+    assert closed.wait(5.0)
+    closer.join(5.0)
+    for call in (lambda: world.state("puma"), lambda: world.step(0.1),
+                 lambda: world.command("puma", np.zeros(6))):
+        with pytest.raises(SimClosedError, match="closed"):
+            call()
+    world.close()  # twice is fine
