@@ -68,7 +68,8 @@ def grid_lattice(shape: tuple[int, ...]) -> np.ndarray:
     """
     if not isinstance(shape, tuple | list) or len(shape) == 0 \
             or not all(is_integer(s) and s >= 1 for s in shape):
-        raise SOMError(f"grid shape must be a non-empty tuple of positive ints, got {shape!r}")
+        raise SOMError(f"grid shape must be a non-empty tuple or list of positive ints, "
+                       f"got {shape!r}")
     axes = [np.arange(int(s), dtype=np.float64) for s in shape]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(shape))
 
@@ -105,10 +106,14 @@ class SOM:
 
     Parameters
     ----------
-    topology : tuple of ints (rectangular grid) or array of shape (N, q) of lattice
-        coordinates, one row per node; the neighbourhood is Gaussian in these coordinates.
+    topology : tuple or list of ints (a rectangular grid, e.g. ``(4, 6)`` or ``[4, 6]``)
+        or array of shape (N, q) of lattice coordinates, one row per node; the
+        neighbourhood is Gaussian in these coordinates.
     schedule : :class:`SOMSchedule`.
-    random_state : int or numpy Generator, for the initialisation.
+    random_state : None, int or numpy Generator.  Used only when the lattice has more
+        axes than the data (q > L): the map then starts from prototypes drawn at random
+        from the data.  Otherwise it starts from the data's principal plane (PCA), and
+        the fit is deterministic whatever ``random_state`` is.
 
     Attributes
     ----------
@@ -122,17 +127,19 @@ class SOM:
         self.random_state = random_state
 
     def _lattice(self) -> np.ndarray:
-        if isinstance(self.topology, tuple):
-            return grid_lattice(self.topology)
+        topo = self.topology
+        if isinstance(topo, tuple) or (
+                isinstance(topo, list) and all(is_integer(s) for s in topo)):
+            return grid_lattice(topo)
         try:
-            lat = np.asarray(self.topology, dtype=np.float64)
+            lat = np.asarray(topo, dtype=np.float64)
         except (TypeError, ValueError) as exc:
-            raise SOMError(f"topology must be a grid shape tuple or an (N, q) coordinate "
-                           f"array of numbers ({exc})") from exc
+            raise SOMError(f"topology must be a grid shape (tuple or list of ints) or an (N, q) "
+                           f"coordinate array of numbers ({exc})") from exc
         if lat.ndim != 2 or lat.shape[0] < 1 or not np.all(np.isfinite(lat)):
             raise SOMError(
-                f"topology must be a grid shape tuple or a finite (N, q) coordinate array; "
-                f"got shape {lat.shape}"
+                f"topology must be a grid shape (tuple or list of ints) or a finite (N, q) "
+                f"coordinate array; got shape {lat.shape}"
             )
         if lat.size and float(np.max(np.abs(lat))) > MAX_ABS:
             raise SOMError(f"topology coordinates beyond {MAX_ABS:g} overflow the "
@@ -167,8 +174,18 @@ class SOM:
 
     @staticmethod
     def _best_match(X: np.ndarray, w: np.ndarray) -> np.ndarray:
-        d2 = (X * X).sum(1)[:, None] - 2.0 * X @ w.T + (w * w).sum(1)[None, :]
-        return np.argmin(d2, axis=1)
+        """Index of the nearest prototype per row, shape (n,).
+
+        Expanded about the prototypes' mean c, not the origin (which cancels
+        catastrophically for data far from it): ``|x - w_r|^2 = |x - c|^2
+        - 2 (x - c).(w_r - c) + |w_r - c|^2``, whose first term is the same for every
+        node and is left out.
+        """
+        ref = w.mean(axis=0)
+        wc = w - ref
+        score = (X - ref) @ (-2.0 * wc).T
+        score += (wc * wc).sum(1)[None, :]
+        return np.argmin(score, axis=1)
 
     def predict(self, X) -> np.ndarray:
         """Index of the best-matching node per row of ``X`` (n, L); returns shape (n,)."""

@@ -22,10 +22,12 @@ When to use which fit (16 nodes, beta 2, on the smooth 2-D -> 2-D map of
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import asdict
 
 import numpy as np
 
+from sensorimotor.checks import is_integer, is_real
 from sensorimotor.llm import lstsq, network
 from sensorimotor.llm.adaptive import AdaptiveSchedule, Params, adapt
 from sensorimotor.llm.errors import (
@@ -89,10 +91,23 @@ class LLMRegressor:
 
     Attributes
     ----------
+    n_nodes_ : int, the number of nodes trained, N below: ``n_nodes`` for the regressor;
+        fewer for a stratified :class:`LLMClassifier` whose classes have fewer samples
+        than their share of nodes.
     w_in_ : shape (N, L), w_out_ : shape (N, M), A_ : shape (N, M, L) — in the internal
         (standardised) input coordinates; :attr:`prototypes_` gives w_in in input units.
     scale_ : distance scale; x_mean_, x_std_ : shape (L,), the standardisation.
+    n_features_in_ : L; n_outputs_ : M.
+
+    Notes
+    -----
+    The estimator protocol of scikit-learn is followed without depending on it:
+    :meth:`get_params` / :meth:`set_params` give and take every constructor argument, so
+    ``sklearn.base.clone``, ``cross_val_score`` and ``GridSearchCV`` accept the networks.
     """
+
+    _estimator_type = "regressor"  # scikit-learn < 1.6 reads this instead of the tags
+    _y_1d = False  # fit was given a 1-D Y: predict returns shape (n,)
 
     def __init__(
         self,
@@ -201,6 +216,7 @@ class LLMRegressor:
             if self.fit_method == "both":
                 w_out, A = self._lstsq(Z, Y, w_in, beta)
         self.w_in_, self.w_out_, self.A_ = w_in, w_out, A
+        self.n_nodes_ = w_in.shape[0]
         self.n_features_in_, self.n_outputs_ = n_in, m_out
         return self
 
@@ -226,11 +242,24 @@ class LLMRegressor:
         return lambda epoch: bar.update(1) if epoch < n - 1 else (bar.update(1), bar.close())
 
     def fit(self, X, Y) -> LLMRegressor:
-        """Learn the map from ``X`` (n, L) to ``Y`` (n, M) (a 1-D ``Y`` is read as M = 1)."""
+        """Learn the map from inputs to outputs.
+
+        Parameters
+        ----------
+        X : array-like, shape (n, L)
+        Y : array-like, shape (n, M), or shape (n,) for one output (then :meth:`predict`
+            returns shape (n,) too, as scikit-learn's regressors do).
+
+        Returns
+        -------
+        self
+        """
         X = as_matrix(X, "X")
-        Y = as_matrix(Y, "Y", column=True)
-        same_rows(X, Y)
-        return self._fit_arrays(X, Y)
+        Y2 = as_matrix(Y, "Y", column=True)
+        same_rows(X, Y2)
+        self._fit_arrays(X, Y2)
+        self._y_1d = np.ndim(Y) == 1
+        return self
 
     # ------------------------------------------------------------------ recall
     def activities(self, X, beta: float | None = None) -> np.ndarray:
@@ -245,13 +274,28 @@ class LLMRegressor:
             return _check_beta("beta", beta)
         return float(self.beta_recall if self.beta_recall is not None else self.beta_train)
 
-    def predict(self, X, beta: float | None = None) -> np.ndarray:
-        """Network output of eq. (3) (or winner-take-all), shape (n, M)."""
+    def _outputs(self, X, beta: float | None) -> np.ndarray:
+        """Network output of eq. (3), always shape (n, M)."""
         self._check_fitted()
         Z = self._transform(as_matrix(X, "X", self.n_features_in_))
         g = network.activities(network.distances(Z, self.w_in_) / self.scale_,
                                self._recall_beta(beta))
         return network.blend(Z, g, self.w_in_, self.w_out_, self.A_)
+
+    def predict(self, X, beta: float | None = None) -> np.ndarray:
+        """Network output of eq. (3) (or winner-take-all).
+
+        Parameters
+        ----------
+        X : array-like, shape (n, L)
+        beta : recall inverse temperature (default ``beta_recall``).
+
+        Returns
+        -------
+        shape (n, M), or shape (n,) when :meth:`fit` was given a 1-D ``Y``.
+        """
+        out = self._outputs(X, beta)
+        return out[:, 0] if self._y_1d else out
 
     def score(self, X, Y) -> float:
         """Coefficient of determination R^2 over all outputs."""
@@ -259,7 +303,7 @@ class LLMRegressor:
         X = as_matrix(X, "X", self.n_features_in_)
         Y = as_matrix(Y, "Y", self.n_outputs_)
         same_rows(X, Y)
-        resid = ((Y - self.predict(X)) ** 2).sum()
+        resid = ((Y - self._outputs(X, None)) ** 2).sum()
         total = ((Y - Y.mean(axis=0)) ** 2).sum()
         return float(1.0 - resid / total) if total > 0 else 0.0
 
@@ -275,12 +319,74 @@ class LLMRegressor:
         self._check_fitted()
         return self.A_ / self.x_std_[None, None, :]
 
+    # ------------------------------------------------------------------ parameters
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        """The constructor's argument names, in order."""
+        sig = inspect.signature(cls.__init__)
+        return [p.name for p in sig.parameters.values() if p.name != "self"]
+
+    def get_params(self, deep: bool = True) -> dict:
+        """Every constructor argument, as given (scikit-learn's estimator protocol).
+
+        Parameters
+        ----------
+        deep : accepted for scikit-learn; no parameter is itself an estimator, so the
+            answer is the same either way.
+
+        Returns
+        -------
+        dict of parameter name to value; ``type(self)(**self.get_params())`` is an
+        unfitted copy.
+        """
+        return {name: getattr(self, name) for name in self._param_names()}
+
+    def set_params(self, **params) -> LLMRegressor:
+        """Set constructor arguments by name; values are checked by the next :meth:`fit`.
+
+        Raises
+        ------
+        InvalidParameterError : for a name the constructor does not take.
+
+        Returns
+        -------
+        self
+        """
+        names = self._param_names()
+        unknown = sorted(set(params) - set(names))
+        if unknown:
+            raise InvalidParameterError(
+                f"{type(self).__name__} has no parameter {', '.join(map(repr, unknown))}; "
+                f"valid parameters are {names}"
+            )
+        for name, value in params.items():
+            setattr(self, name, value)
+        return self
+
+    def __repr__(self) -> str:
+        defaults = {p.name: p.default
+                    for p in inspect.signature(type(self).__init__).parameters.values()}
+        args = [f"{k}={v!r}" for k, v in self.get_params().items()
+                if not _is_default(v, defaults[k])]
+        return f"{type(self).__name__}({', '.join(args)})"
+
+    def __sklearn_tags__(self):
+        """Tags for scikit-learn >= 1.6 (only scikit-learn calls this, so it is installed)."""
+        from sklearn.utils import RegressorTags, Tags, TargetTags
+
+        return Tags(estimator_type="regressor", regressor_tags=RegressorTags(),
+                    target_tags=TargetTags(required=True, multi_output=True))
+
     # ------------------------------------------------------------------ persistence
-    def get_params(self) -> dict:
-        """Hyperparameters as a JSON-friendly dict (the constructor's arguments)."""
+    def _json_params(self) -> dict:
+        """The constructor arguments as a JSON-friendly dict (the model file's header).
+
+        ``random_state`` is kept when it is None or an int seed; a numpy Generator
+        cannot be written and is left out (a loaded model then has the default seed).
+        """
         sched = self.schedule
         topo = self.som_topology
-        return {
+        params = {
             "n_nodes": int(self.n_nodes),
             "beta_train": float(self.beta_train),
             "beta_recall": None if self.beta_recall is None else float(self.beta_recall),
@@ -293,7 +399,12 @@ class LLMRegressor:
             "standardize": bool(self.standardize),
             "normalize_distance": bool(self.normalize_distance),
             "som_topology": None if topo is None else np.asarray(topo).tolist(),
+            "progress": bool(self.progress),
         }
+        if self.random_state is None or is_integer(self.random_state):
+            params["random_state"] = (None if self.random_state is None
+                                      else int(self.random_state))
+        return params
 
     def _arrays(self) -> dict[str, np.ndarray]:
         return {"w_in": self.w_in_, "w_out": self.w_out_, "A": self.A_,
@@ -306,6 +417,7 @@ class LLMRegressor:
         n_nodes, m_out, n_in = self.A_.shape
         if self.w_in_.shape != (n_nodes, n_in) or self.w_out_.shape != (n_nodes, m_out):
             raise ShapeMismatchError("saved LLM arrays have inconsistent shapes")
+        self.n_nodes_ = n_nodes
         self.n_features_in_, self.n_outputs_ = n_in, m_out
 
     def save(self, path) -> None:
@@ -331,22 +443,59 @@ class LLMRegressor:
 class LLMClassifier(LLMRegressor):
     """LLM network as a classifier: one output per class (one-hot targets), arg-max.
 
-    Takes every parameter of :class:`LLMRegressor`, plus
+    Takes every parameter of :class:`LLMRegressor` (``n_nodes`` defaults to 20), plus
 
     stratified : place ``n_nodes`` prototypes class by class (in proportion to the
-        class sizes, at least one per class) instead of on the pooled data.
+        class sizes, at least one per class) instead of on the pooled data.  A class
+        gets at most one node per sample, so with few samples per class (a few views
+        of each object) fewer than ``n_nodes`` nodes are trained: ``n_nodes_`` says
+        how many.  Without stratification ``n_nodes`` samples are needed.
 
     Attributes
     ----------
     classes_ : shape (C,), the sorted class labels.
+    n_nodes_ : int, the number of nodes trained (<= ``n_nodes``, >= C when stratified).
     """
 
-    def __init__(self, n_nodes: int = 20, *, stratified: bool = True, **kwargs) -> None:
-        super().__init__(n_nodes=n_nodes, **kwargs)
+    _estimator_type = "classifier"
+
+    def __init__(
+        self,
+        n_nodes: int = 20,
+        beta_train: float = 2.0,
+        beta_recall: float | None = None,
+        placement: str = "kmeans",
+        fit_method: str = "lstsq",
+        ridge: float = 1e-3,
+        lstsq_mode: str = "auto",
+        activity_weighted: bool = False,
+        schedule: AdaptiveSchedule | None = None,
+        standardize: bool = True,
+        normalize_distance: bool = True,
+        som_topology=None,
+        progress: bool = False,
+        random_state=0,
+        *,
+        stratified: bool = True,
+    ) -> None:
+        super().__init__(
+            n_nodes=n_nodes, beta_train=beta_train, beta_recall=beta_recall,
+            placement=placement, fit_method=fit_method, ridge=ridge, lstsq_mode=lstsq_mode,
+            activity_weighted=activity_weighted, schedule=schedule, standardize=standardize,
+            normalize_distance=normalize_distance, som_topology=som_topology,
+            progress=progress, random_state=random_state,
+        )
         self.stratified = stratified
 
-    def get_params(self) -> dict:
-        return {**super().get_params(), "stratified": bool(self.stratified)}
+    def _json_params(self) -> dict:
+        return {**super()._json_params(), "stratified": bool(self.stratified)}
+
+    def __sklearn_tags__(self):
+        """Tags for scikit-learn >= 1.6 (only scikit-learn calls this, so it is installed)."""
+        from sklearn.utils import ClassifierTags, Tags, TargetTags
+
+        return Tags(estimator_type="classifier", classifier_tags=ClassifierTags(),
+                    target_tags=TargetTags(required=True))
 
     def _place(self, Z, rng, labels=None):
         if not self.stratified or labels is None:
@@ -373,7 +522,7 @@ class LLMClassifier(LLMRegressor):
 
     def decision_function(self, X, beta: float | None = None) -> np.ndarray:
         """The network's C outputs, shape (n, C)."""
-        return super().predict(X, beta)
+        return self._outputs(X, beta)
 
     def predict(self, X, beta: float | None = None) -> np.ndarray:
         """Class label of the largest output, shape (n,)."""
@@ -406,8 +555,24 @@ class LLMClassifier(LLMRegressor):
         self.classes_ = arrays["classes"]
 
 
+def _is_default(value, default) -> bool:
+    """Whether a parameter still has its default (for :meth:`LLMRegressor.__repr__`)."""
+    if value is default:
+        return True
+    if isinstance(value, bool) or isinstance(default, bool):
+        return False  # True == 1, but they are different settings
+    if (is_real(value) and is_real(default)) or (isinstance(value, str)
+                                                 and isinstance(default, str)):
+        return bool(value == default)
+    return False
+
+
 def _apportion(total: int, counts: np.ndarray) -> np.ndarray:
-    """Split ``total`` nodes over classes in proportion to ``counts`` (>= 1 each)."""
+    """Split ``total`` nodes over classes in proportion to ``counts`` (>= 1 each).
+
+    No class gets more nodes than it has samples, so the shares sum to
+    ``min(total, counts.sum())``.
+    """
     share = np.maximum(1, np.floor(total * counts / counts.sum())).astype(int)
     share = np.minimum(share, counts)
     order = np.argsort(-(total * counts / counts.sum() - share))

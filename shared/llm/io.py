@@ -17,8 +17,14 @@ FORMAT = "sensorimotor.llm/1"
 
 
 def save_model(model, path) -> None:
-    """Write ``model`` (a fitted LLMRegressor or LLMClassifier) to ``path``."""
-    header = {"format": FORMAT, "class": type(model).__name__, "params": model.get_params()}
+    """Write ``model`` (a fitted LLMRegressor or LLMClassifier) to ``path``.
+
+    The header holds the constructor arguments and ``target_ndim`` (1 when the
+    regressor was fitted on a 1-D target, so that its :meth:`predict` gives shape (n,)
+    after loading too); the arrays hold the ``n_nodes_`` nodes actually trained.
+    """
+    header = {"format": FORMAT, "class": type(model).__name__,
+              "params": model._json_params(), "target_ndim": 1 if model._y_1d else 2}
     arrays = model._arrays()
     with open(Path(path), "wb") as fh:
         np.savez(fh, header=np.array(json.dumps(header)), **arrays)
@@ -40,8 +46,15 @@ def load_model(path):
     arrays = _read_arrays(path)
     header = _read_header(arrays.pop("header", None), path, classes)
     model = _build(classes[header["class"]], header["params"], path)
-    _check_arrays(arrays, model, path, header["class"] == "LLMClassifier")
+    classifier = header["class"] == "LLMClassifier"
+    _check_arrays(arrays, model, path, classifier)
     model._set_arrays(arrays)
+    target_ndim = header.get("target_ndim", 2)  # files written before it was recorded: 2
+    if target_ndim not in (1, 2) or isinstance(target_ndim, bool) or (
+            target_ndim == 1 and (classifier or model.n_outputs_ != 1)):
+        raise ModelFileError(f"{path}: 'target_ndim' must be 2, or 1 for a regressor with "
+                             f"one output; got {target_ndim!r}")
+    model._y_1d = target_ndim == 1
     return model
 
 
@@ -122,14 +135,22 @@ def _check_arrays(arrays: dict, model, path, classifier: bool) -> None:
                                  f"dimensions, got dtype {a.dtype}, shape {a.shape}")
     n, n_in = arrays["w_in"].shape
     m_out = arrays["w_out"].shape[1]
-    expected = {"w_in": (model.n_nodes, n_in), "w_out": (model.n_nodes, m_out),
-                "A": (model.n_nodes, m_out, n_in), "x_mean": (n_in,), "x_std": (n_in,)}
+    # a stratified classifier trains at most one node per sample of a class, so it may
+    # hold fewer than n_nodes nodes, but at least one per class
+    fewer = classifier and model.stratified and m_out <= n <= model.n_nodes
+    if n != model.n_nodes and not fewer:
+        allowed = (f"{m_out} to {model.n_nodes}" if classifier and model.stratified
+                   else f"{model.n_nodes}")
+        raise ModelFileError(f"{path}: array 'w_in' has {n} rows (nodes), expected "
+                             f"{allowed} (n_nodes={model.n_nodes})")
+    expected = {"w_in": (n, n_in), "w_out": (n, m_out),
+                "A": (n, m_out, n_in), "x_mean": (n_in,), "x_std": (n_in,)}
     if classifier:
         expected["classes"] = (m_out,)
     for name, shape in expected.items():
         if arrays[name].shape != shape or 0 in shape:
             raise ModelFileError(f"{path}: array {name!r} has shape {arrays[name].shape}, "
-                                 f"expected {shape} (n_nodes={model.n_nodes})")
+                                 f"expected {shape} ({n} nodes, n_nodes={model.n_nodes})")
     if np.any(arrays["x_std"] <= 0) or not float(arrays["scale"]) > 0:
         raise ModelFileError(f"{path}: 'x_std' and 'scale' must be > 0")
     if classifier:

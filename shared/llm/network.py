@@ -23,6 +23,13 @@ import numpy as np
 def distances(X: np.ndarray, w_in: np.ndarray) -> np.ndarray:
     """Euclidean distances d_r(x).
 
+    Computed as ``|x - c|^2 - 2 (x - c).(w_r - c) + |w_r - c|^2`` with ``c`` the mean of
+    the prototypes: distances do not depend on the origin, and expanding about the
+    origin itself cancels catastrophically for data far from it (a spread of 1 at an
+    offset of 1e8 lost every digit).  The rounding error of d_r^2 is about
+    eps (|x - c|^2 + |w_r - c|^2): small against d_r^2 unless the prototypes' own extent
+    dwarfs the distances that matter (structure of size 1 spread over 1e8).
+
     Parameters
     ----------
     X : shape (n, L)
@@ -32,12 +39,14 @@ def distances(X: np.ndarray, w_in: np.ndarray) -> np.ndarray:
     -------
     shape (n, N)
     """
-    sq = (
-        np.einsum("nl,nl->n", X, X)[:, None]
-        - 2.0 * X @ w_in.T
-        + np.einsum("rl,rl->r", w_in, w_in)[None, :]
-    )
-    return np.sqrt(np.maximum(sq, 0.0))
+    ref = w_in.mean(axis=0)
+    Xc = X - ref
+    Wc = w_in - ref
+    sq = Xc @ (-2.0 * Wc).T
+    sq += np.einsum("nl,nl->n", Xc, Xc)[:, None]
+    sq += np.einsum("rl,rl->r", Wc, Wc)[None, :]
+    np.maximum(sq, 0.0, out=sq)
+    return np.sqrt(sq, out=sq)
 
 
 def activities(d: np.ndarray, beta: float) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 
@@ -473,3 +474,184 @@ def test_a_node_no_sample_reaches_gives_finite_outputs(placement):
     assert np.isfinite(net.w_out_).all() and np.isfinite(net.A_).all()
     assert np.isfinite(net.predict(X, beta=1.0)).all()
     assert rmse(net.predict(X), Y) < 0.01  # the winners still reproduce the data
+
+
+# ---------------------------------------------------------------- few samples per class
+@pytest.fixture(scope="module")
+def small_classes():
+    """12 samples of 3 classes: a stratified 20-node classifier can train only 12 nodes."""
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(12, 3)) + np.repeat(np.eye(3) * 4, 4, axis=0)
+    return X, np.repeat(np.array(["a", "b", "c"]), 4)
+
+
+def test_stratified_classifier_on_few_samples_records_its_nodes_and_loads(tmp_path,
+                                                                        small_classes):
+    """Few views per class (the object-recognition setting): the classifier trains one node
+    per sample, says so in n_nodes_, and the file save() writes is one load() reads."""
+    X, y = small_classes
+    clf = LLMClassifier(n_nodes=20).fit(X, y)
+    assert clf.n_nodes == 20 and clf.n_nodes_ == 12 == clf.w_in_.shape[0]
+    assert clf.score(X, y) == 1.0
+    clf.save(tmp_path / "few.npz")
+    back = load(tmp_path / "few.npz")
+    assert back.n_nodes == 20 and back.n_nodes_ == 12
+    assert np.array_equal(back.decision_function(X), clf.decision_function(X))
+    assert LLMRegressor(n_nodes=5).fit(X, X[:, :1]).n_nodes_ == 5
+
+
+@pytest.mark.parametrize("params, match", [
+    ({"n_nodes": 10}, "expected 3 to 10"),  # more nodes than n_nodes
+    ({"stratified": False}, "expected 20 "),  # pooled placement trains exactly n_nodes
+])
+def test_load_refuses_a_classifier_whose_node_count_its_parameters_cannot_give(
+        tmp_path, small_classes, params, match):
+    X, y = small_classes
+    LLMClassifier(n_nodes=20).fit(X, y).save(tmp_path / "few.npz")
+    with np.load(tmp_path / "few.npz") as data:
+        header = json.loads(str(data["header"]))
+    _rewrite(tmp_path / "few.npz", tmp_path / "bad.npz", header=_with_params(header, **params))
+    with pytest.raises(ModelFileError, match=match):
+        load(tmp_path / "bad.npz")
+
+
+def test_load_refuses_a_classifier_with_fewer_nodes_than_classes(tmp_path, small_classes):
+    X, y = small_classes
+    LLMClassifier(n_nodes=20).fit(X, y).save(tmp_path / "few.npz")
+    with np.load(tmp_path / "few.npz") as data:
+        arrays = {k: data[k][:2] for k in ("w_in", "w_out", "A")}
+    _rewrite(tmp_path / "few.npz", tmp_path / "bad.npz", **arrays)
+    with pytest.raises(ModelFileError, match="has 2 rows"):
+        load(tmp_path / "bad.npz")
+
+
+# ---------------------------------------------------------------- data far from the origin
+def _exact_distances(X, W):
+    return np.sqrt(((X[:, None, :] - W[None, :, :]) ** 2).sum(-1))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), exponent=st.integers(0, 9), n_in=st.integers(1, 6))
+def test_distances_are_accurate_far_from_the_origin(seed, exponent, n_in):
+    """|x|^2 - 2 x.w + |w|^2 about the origin lost every digit at an offset of 1e8."""
+    rng = np.random.default_rng(seed)
+    offset = rng.normal(size=n_in) * 10.0**exponent
+    X = rng.uniform(-1, 1, (30, n_in)) + offset
+    W = rng.uniform(-1, 1, (7, n_in)) + offset
+    # translation invariance: the distances of the shifted points are those at the origin
+    assert np.allclose(network.distances(X, W), _exact_distances(X - offset, W - offset),
+                       rtol=0, atol=1e-6)
+    assert np.allclose(network.distances(X, W), _exact_distances(X, W), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("offset", [1e6, 1e8])
+def test_unstandardised_fit_does_not_depend_on_the_origin(offset):
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, (200, 2))
+    Y = smooth_map(X)
+    kw = dict(n_nodes=16, placement="random", standardize=False)
+    ref = LLMRegressor(**kw).fit(X, Y)
+    far = LLMRegressor(**kw).fit(X + offset, Y)
+    assert np.allclose(far.predict(X + offset), ref.predict(X), atol=1e-5)
+    assert far.score(X + offset, Y) == pytest.approx(ref.score(X, Y), abs=1e-6)
+
+
+# ---------------------------------------------------------------- one output as a 1-D target
+def test_a_one_d_target_gives_one_d_predictions_also_after_load(tmp_path, rand_data):
+    """predict gave (n, 1) for a 1-D y, so y - predict(X) broadcast to (n, n)."""
+    X, Y, _ = rand_data
+    y = Y[:, 0]
+    net = LLMRegressor(n_nodes=6).fit(X, y)
+    column = LLMRegressor(n_nodes=6).fit(X, y[:, None])
+    assert net.predict(X).shape == (len(X),) and column.predict(X).shape == (len(X), 1)
+    assert np.array_equal(net.predict(X), column.predict(X)[:, 0])
+    assert net.score(X, y) == column.score(X, y[:, None])
+    net.save(tmp_path / "one.npz")
+    column.save(tmp_path / "column.npz")
+    assert load(tmp_path / "one.npz").predict(X).shape == (len(X),)
+    assert load(tmp_path / "column.npz").predict(X).shape == (len(X), 1)
+    net.fit(X, Y)  # a refit on (n, M) targets answers (n, M) again
+    assert net.predict(X).shape == (len(X), 2)
+
+
+def test_a_file_without_target_ndim_loads_with_two_d_outputs(tmp_path, saved_model):
+    path, header = saved_model
+    out = _rewrite(path, tmp_path / "old.npz",
+                   header={k: v for k, v in header.items() if k != "target_ndim"})
+    assert load(out).predict(np.zeros((3, 2))).shape == (3, 2)
+
+
+@pytest.mark.parametrize("value", [1, 3, True, "1"])
+def test_load_refuses_a_target_ndim_the_model_cannot_have(tmp_path, saved_model, value):
+    path, header = saved_model  # two outputs: not a 1-D target
+    out = _rewrite(path, tmp_path / "bad.npz", header={**header, "target_ndim": value})
+    with pytest.raises(ModelFileError, match="target_ndim"):
+        load(out)
+
+
+# ---------------------------------------------------------------- scikit-learn's protocol
+def _constructor_args(cls) -> list[str]:
+    return [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+
+
+@pytest.mark.parametrize("cls", [LLMRegressor, LLMClassifier])
+def test_get_params_gives_every_constructor_argument_as_given(cls):
+    sched = AdaptiveSchedule(n_epochs=3)
+    gen = np.random.default_rng(1)
+    net = cls(n_nodes=8, schedule=sched, som_topology=(2, 4), random_state=gen, progress=True)
+    for deep in (True, False):
+        params = net.get_params(deep=deep)
+        assert list(params) == _constructor_args(cls)
+        assert params["schedule"] is sched and params["random_state"] is gen
+        assert params["som_topology"] == (2, 4) and params["progress"] is True
+    assert cls(**cls(random_state=7).get_params()).random_state == 7
+
+
+def test_the_classifier_takes_the_regressors_defaults_but_n_nodes():
+    reg = inspect.signature(LLMRegressor.__init__).parameters
+    clf = inspect.signature(LLMClassifier.__init__).parameters
+    assert {k: p.default for k, p in clf.items() if k not in ("n_nodes", "stratified")} == \
+        {k: p.default for k, p in reg.items() if k != "n_nodes"}
+
+
+def test_set_params_sets_known_names_and_refuses_unknown_ones():
+    net = LLMClassifier()
+    assert net.set_params(n_nodes=5, stratified=False) is net
+    assert net.n_nodes == 5 and net.stratified is False
+    with pytest.raises(InvalidParameterError, match="'colour'.*valid parameters"):
+        net.set_params(n_nodes=6, colour="red")
+    assert net.n_nodes == 5  # nothing is set when a name is unknown
+
+
+def test_save_load_keeps_an_integer_seed_and_the_progress_flag(tmp_path, rand_data):
+    X, Y, _ = rand_data
+    net = LLMRegressor(n_nodes=4, random_state=7, progress=True).fit(X, Y)
+    net.save(tmp_path / "seed.npz")
+    back = load(tmp_path / "seed.npz")
+    assert back.random_state == 7 and back.progress is True
+    assert back.get_params() == net.get_params()
+
+
+def test_sklearn_clone_cross_validation_and_grid_search_accept_the_networks(rand_data):
+    base = pytest.importorskip("sklearn.base")
+    model_selection = pytest.importorskip("sklearn.model_selection")
+    X, Y, lab = rand_data
+    reg = LLMRegressor(n_nodes=4, random_state=7).fit(X, Y[:, 0])
+    twin = base.clone(reg)
+    assert twin.get_params() == reg.get_params() and not hasattr(twin, "w_in_")
+    assert base.is_regressor(reg) and base.is_classifier(LLMClassifier())
+    scores = model_selection.cross_val_score(LLMRegressor(n_nodes=4), X, Y[:, 0], cv=3)
+    assert scores.shape == (3,) and np.all(np.isfinite(scores))
+    acc = model_selection.cross_val_score(LLMClassifier(n_nodes=4), X, lab, cv=3)
+    assert np.all(acc > 0.8)
+    search = model_selection.GridSearchCV(LLMClassifier(), {"n_nodes": [2, 4]}, cv=2)
+    assert search.fit(X, lab).best_params_["n_nodes"] in (2, 4)
+
+
+def test_repr_shows_the_arguments_that_differ_from_their_defaults():
+    assert repr(LLMRegressor()) == "LLMRegressor()"
+    assert repr(LLMClassifier(n_nodes=20, beta_train=2)) == "LLMClassifier()"
+    assert repr(LLMRegressor(n_nodes=8, random_state=7)) == \
+        "LLMRegressor(n_nodes=8, random_state=7)"
+    assert repr(LLMClassifier(10, stratified=False, beta_recall=math.inf)) == \
+        "LLMClassifier(n_nodes=10, beta_recall=inf, stratified=False)"

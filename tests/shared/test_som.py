@@ -159,3 +159,42 @@ def test_lattice_coordinates_that_overflow_are_refused():
 def test_grid_lattice_refuses_a_non_sequence(shape):
     with pytest.raises(SOMError, match="grid shape"):
         grid_lattice(shape)
+
+
+def test_a_list_of_ints_is_a_grid_shape_like_a_tuple():
+    X = np.random.default_rng(0).uniform(size=(100, 2))
+    som = SOM([4, 6]).fit(X)
+    assert som.lattice_.shape == (24, 2)
+    assert np.array_equal(som.prototypes_, SOM((4, 6)).fit(X).prototypes_)
+    with pytest.raises(SOMError, match="grid shape"):
+        SOM([0, 3]).fit(X)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), exponent=st.integers(0, 9), n_in=st.integers(1, 5))
+def test_best_match_is_the_nearest_prototype_far_from_the_origin(seed, exponent, n_in):
+    """|x|^2 - 2 x.w + |w|^2 about the origin picked the wrong node at an offset of 5e6."""
+    rng = np.random.default_rng(seed)
+    offset = rng.normal(size=n_in) * 10.0**exponent
+    X = rng.uniform(0, 1, (200, n_in)) + offset
+    W = rng.uniform(0, 1, (9, n_in)) + offset
+    nearest = np.argmin(((X[:, None, :] - W[None, :, :]) ** 2).sum(-1), axis=1)
+    assert np.array_equal(SOM._best_match(X, W), nearest)
+
+
+@pytest.mark.parametrize("offset", [5e6, 1e8])
+def test_fit_does_not_depend_on_the_origin(offset):
+    X = np.random.default_rng(0).uniform(0, 1, (500, 2))
+    ref = SOM((5, 5)).fit(X)
+    far = SOM((5, 5)).fit(X + offset)
+    assert np.allclose(far.prototypes_ - offset, ref.prototypes_, atol=1e-6)
+    assert np.array_equal(far.predict(X + offset), ref.predict(X))
+
+
+def test_random_state_matters_only_when_the_lattice_has_more_axes_than_the_data():
+    """As documented: the PCA start is deterministic; a random start only for q > L."""
+    X = np.random.default_rng(0).uniform(size=(60, 2))
+    a, b = (SOM((3, 4), random_state=s).fit(X).prototypes_ for s in (0, 1))
+    assert np.array_equal(a, b)
+    a, b = (SOM((2, 2, 2), random_state=s).fit(X).prototypes_ for s in (0, 1))
+    assert not np.allclose(a, b)
