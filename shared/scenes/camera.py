@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet as p
 
+from sensorimotor.checks import as_real_array, is_integer, is_real
 from sensorimotor.scenes.errors import SceneConfigError
 
 
@@ -52,10 +53,16 @@ class CameraInfo:
         marker's mask centroid lands on its projection.  TinyRenderer's rasterisation gives
         ``x = (1 + ndc_x) W / 2`` and ``y = (1 - ndc_y) H / 2 - 1`` (the "-1 row offset";
         measured with rendered spheres in the tests, as in :mod:`sensorimotor.hand.camera`).
+        A point in the camera's plane or behind it has no pixel: NaN (the perspective
+        division would mirror it into the image).
         """
-        pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        pts = np.atleast_2d(as_real_array(points, SceneConfigError, "points must be numbers"))
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise SceneConfigError(f"points must have shape (n, 3), got {pts.shape}")
         hom = np.c_[pts, np.ones(len(pts))] @ (self.projection_matrix @ self.view_matrix).T
-        ndc = hom[:, :3] / hom[:, 3:4]
+        w = hom[:, 3:4]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ndc = np.where(w > 0, hom[:, :3] / w, np.nan)
         col = (ndc[:, 0] + 1.0) * 0.5 * self.width
         row = (1.0 - ndc[:, 1]) * 0.5 * self.height - 1.0
         return np.c_[col, row]
@@ -65,12 +72,33 @@ def make_camera(
     position, target, up=(0.0, 0.0, 1.0), width: int = 160, height: int = 120,
     fov_deg: float = 45.0, near: float = 0.02, far: float = 3.0,
 ) -> CameraInfo:
-    """A camera at ``position`` looking at ``target``."""
-    if width < 1 or height < 1 or not (0.0 < fov_deg < 180.0) or not (0.0 < near < far):
-        raise SceneConfigError("need width, height >= 1, 0 < fov < 180 and 0 < near < far")
-    pos = np.asarray(position, float)
-    tgt = np.asarray(target, float)
-    upv = np.asarray(up, float)
+    """A camera at ``position`` looking at ``target``, ``up`` (3,) not along the view.
+
+    Raises
+    ------
+    SceneConfigError
+        Sizes that are not integers >= 1, a field of view outside (0, 180) deg, clipping
+        planes not 0 < near < far, a pose that is not finite (3,) vectors, ``target`` at
+        ``position``, or ``up`` parallel to the view (the view matrix would be NaN and
+        nothing would show).
+    """
+    if not (is_integer(width) and is_integer(height) and width >= 1 and height >= 1):
+        raise SceneConfigError(f"width and height must be integers >= 1, got {width!r}, "
+                               f"{height!r}")
+    if not (is_real(fov_deg) and is_real(near) and is_real(far)
+            and 0.0 < fov_deg < 180.0 and 0.0 < near < far < math.inf):
+        raise SceneConfigError(f"need 0 < fov_deg < 180 and 0 < near < far, got fov_deg="
+                               f"{fov_deg!r}, near={near!r}, far={far!r}")
+    pos, tgt, upv = (_vector3(v, name) for v, name in
+                     ((position, "position"), (target, "target"), (up, "up")))
+    view_dir = tgt - pos
+    if not np.linalg.norm(view_dir) > 0:
+        raise SceneConfigError("the camera's target must differ from its position")
+    if not np.linalg.norm(np.cross(view_dir, upv)) > 1e-9 * np.linalg.norm(view_dir) * \
+            np.linalg.norm(upv):
+        raise SceneConfigError(f"up {upv.tolist()} must not be parallel to the view "
+                               f"direction {view_dir.tolist()} (looking straight down? give "
+                               "another up, e.g. (1, 0, 0))")
     view = np.asarray(p.computeViewMatrix(pos.tolist(), tgt.tolist(), upv.tolist())).reshape(4, 4).T
     proj = np.asarray(
         p.computeProjectionMatrixFOV(fov_deg, width / height, near, far)
@@ -79,6 +107,14 @@ def make_camera(
     K = np.array([[fy, 0.0, width / 2.0], [0.0, fy, height / 2.0 - 1.0],
                   [0.0, 0.0, 1.0]])
     return CameraInfo(width, height, fov_deg, near, far, pos, tgt, upv, view, proj, K)
+
+
+def _vector3(value, name: str) -> np.ndarray:
+    v = as_real_array(value, SceneConfigError, f"the camera's {name} must be 3 numbers")
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise SceneConfigError(f"the camera's {name} must be 3 finite numbers, got "
+                               f"{np.asarray(value).tolist()}")
+    return v
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
+from sensorimotor.checks import as_generator, is_integer, is_real
 from sensorimotor.scenes.camera import CameraInfo, Lighting
 from sensorimotor.scenes.errors import PlacementFailedError, SceneConfigError
 from sensorimotor.scenes.shapes import CLASSES, footprint_radius
@@ -44,7 +45,7 @@ class Region:
             raise SceneConfigError(f"half extents must be positive, got {self.half_extent}")
 
 
-def random_layout(rng: np.random.Generator, class_names: Sequence[str], region: Region,
+def random_layout(rng: np.random.Generator | int | None, class_names: Sequence[str], region: Region,
                   scale: tuple[float, float] = (0.9, 1.1), gap: float = 0.015,
                   max_tries: int = 500) -> list[Placement]:
     """Place one toy of each of ``class_names`` inside ``region``, footprints ``gap`` apart.
@@ -57,6 +58,12 @@ def random_layout(rng: np.random.Generator, class_names: Sequence[str], region: 
     PlacementFailedError
         No arrangement was found in ``max_tries`` draws (too many toys for the region).
     """
+    rng = as_generator(rng, SceneConfigError, "rng")
+    if isinstance(class_names, str):
+        raise SceneConfigError(f"class_names must be a list of names, got the string "
+                               f"{class_names!r}")
+    if not (is_real(gap) and gap >= 0 and is_integer(max_tries) and max_tries >= 1):
+        raise SceneConfigError(f"need gap >= 0 and max_tries >= 1, got {gap!r}, {max_tries!r}")
     toys = [CLASSES[class_id(name)] for name in class_names]
     scales = rng.uniform(*scale, len(toys))
     yaws = rng.uniform(0.0, 2.0 * np.pi, len(toys))
@@ -74,11 +81,12 @@ def random_layout(rng: np.random.Generator, class_names: Sequence[str], region: 
                                f"after {max_tries} draws; use fewer toys or a larger region")
 
 
-def balanced_layouts(rng: np.random.Generator, views_per_class: int, region: Region,
+def balanced_layouts(rng: np.random.Generator | int | None, views_per_class: int, region: Region,
                      per_layout: int = 5, class_names: Sequence[str] | None = None,
                      **kwargs) -> list[list[Placement]]:
     """Layouts holding ``views_per_class`` toys of every class, dealt ``per_layout`` at a
     time in a random order (``kwargs`` go to :func:`random_layout`)."""
+    rng = as_generator(rng, SceneConfigError, "rng")
     names = list(class_names or [c.name for c in CLASSES])
     deck = np.repeat(np.arange(len(names)), views_per_class)
     rng.shuffle(deck)

@@ -21,7 +21,7 @@ import numpy as np
 import pybullet as p
 import pybullet_data
 
-from sensorimotor.checks import as_generator, is_integer
+from sensorimotor.checks import as_generator, is_integer, is_real
 from sensorimotor.scenes.camera import CameraInfo, Lighting, make_camera, render
 from sensorimotor.scenes.errors import PlacementFailedError, SceneConfigError, UnknownClassError
 from sensorimotor.scenes.shapes import CLASS_NAMES, CLASSES, ToyClass, create_toy, footprint_radius
@@ -45,6 +45,22 @@ class SceneConfig:
     max_tries: int = 150
 
     def validate(self) -> None:
+        if not (is_integer(self.width) and is_integer(self.height)
+                and self.width >= 1 and self.height >= 1):
+            raise SceneConfigError(f"width and height must be integers >= 1, got "
+                                   f"{self.width!r}, {self.height!r}")
+        if not (is_real(self.camera_distance) and self.camera_distance > 0):
+            raise SceneConfigError(f"camera_distance must be > 0 m, got "
+                                   f"{self.camera_distance!r}")
+        if not (is_real(self.noise_std) and 0 <= self.noise_std < math.inf):
+            raise SceneConfigError(f"noise_std must be >= 0 grey levels, got {self.noise_std!r}")
+        if not (is_integer(self.background) and 0 <= self.background <= 255):
+            raise SceneConfigError(f"background must be a grey level 0..255, got "
+                                   f"{self.background!r}")
+        for name in ("min_gap_px", "min_area_px", "max_tries"):
+            value, least = getattr(self, name), 0 if name == "min_gap_px" else 1
+            if not (is_integer(value) and value >= least):
+                raise SceneConfigError(f"{name} must be an integer >= {least}, got {value!r}")
         lo, hi = self.n_objects
         if not (1 <= lo <= hi <= 5):
             raise SceneConfigError(f"need 1 <= lo <= hi <= 5 objects, got {self.n_objects}")
@@ -162,6 +178,12 @@ class ToySceneGenerator:
                                    f"got {seed!r}")
         self.seed = int(seed)
         self.classes = tuple(classes)
+        if not self.classes:
+            raise SceneConfigError(f"classes must hold at least one of {list(CLASS_NAMES)}")
+        unknown = [getattr(c, "name", c) for c in self.classes if c not in CLASSES]
+        if unknown:  # create_toy builds only the built-in shapes
+            raise SceneConfigError(f"unknown toy classes {unknown}: the renderer draws only "
+                                   f"{list(CLASS_NAMES)}")
         self._client = p.connect(p.DIRECT)
 
     def close(self) -> None:
@@ -218,6 +240,11 @@ class ToySceneGenerator:
     def scene(self, index: int, class_names: Sequence[str] | None = None) -> Frame:
         """Render scene ``index``; ``class_names`` fixes the objects (default: random)."""
         cfg = self.config
+        if not (is_integer(index) and index >= 0):  # 1.7 was scene 1, -1 numpy's error
+            raise SceneConfigError(f"a scene index must be an integer >= 0, got {index!r}")
+        if isinstance(class_names, str):  # "duck" was split into letters
+            raise SceneConfigError(f"class_names must be a list of names, got the string "
+                                   f"{class_names!r}")
         rng = np.random.default_rng([self.seed, int(index)])
         if class_names is None:
             n = int(rng.integers(cfg.n_objects[0], cfg.n_objects[1] + 1))

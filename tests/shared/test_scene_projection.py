@@ -120,3 +120,16 @@ def test_rendered_layouts_show_every_toy_whole():
         assert whole_in_view(frame)
         assert [o.class_name for o in frame.objects] == [t.class_name for t in layout]
         assert all(o.mask.sum() > 30 for o in frame.objects)
+
+
+@pytest.mark.parametrize("rng", [0, None, np.random.default_rng(1)])
+def test_layouts_take_every_kind_of_rng(rng):
+    """random_layout and balanced_layouts refused an int or None (every other rng takes them)."""
+    region = Region((0.5, 0.0), (0.2, 0.2))
+    assert len(random_layout(rng, ["duck", "mug"], region)) == 2
+    assert sum(len(layout) for layout in balanced_layouts(rng, 1, region)) == 10
+
+
+def test_layout_class_names_as_one_string_are_refused():
+    with pytest.raises(SceneConfigError, match="list of names"):
+        random_layout(0, "duck", Region((0.5, 0.0), (0.2, 0.2)))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 
 import cv2
@@ -135,3 +136,60 @@ def test_table_scene_renders_toys_with_camera():
         assert frame.camera.intrinsics.shape == (3, 3)
         with pytest.raises(UnknownClassError):
             table.add_toy("unicorn", (0.5, 0.0))
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"noise_std": -1.0}, "noise_std"),
+    ({"min_gap_px": -1}, "min_gap_px"),
+    ({"camera_distance": -0.3}, "camera_distance"),
+    ({"width": 160.5}, "integers"),
+    ({"background": 300}, "background"),
+    ({"max_tries": 0}, "max_tries"),
+])
+def test_scene_configurations_out_of_range_are_refused_up_front(change, match):
+    """They failed deep inside numpy, cv2 or pybullet with their own errors."""
+    with pytest.raises(SceneConfigError, match=match):
+        ToySceneGenerator(SceneConfig(**change))
+
+
+@pytest.mark.parametrize("index", [-1, 1.7, "0"])
+def test_a_scene_index_must_be_a_whole_number(generator, index):
+    """1.7 rendered scene 1; -1 raised numpy's seed error."""
+    with pytest.raises(SceneConfigError, match="index"):
+        generator.scene(index)
+
+
+def test_class_names_as_one_string_are_refused(generator):
+    """scene(0, "duck") was split into the letters d, u, c, k."""
+    with pytest.raises(SceneConfigError, match="list of names"):
+        generator.scene(0, "duck")
+
+
+def test_only_the_built_in_toy_classes_can_be_rendered():
+    with pytest.raises(SceneConfigError, match="at least one"):
+        ToySceneGenerator(classes=())
+    custom = dataclasses.replace(CLASSES[0], name="cube")
+    with pytest.raises(SceneConfigError, match="cube"):  # it failed at the first scene()
+        ToySceneGenerator(classes=[custom])
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"position": (0.5, 0.0, 1.0), "target": (0.5, 0.0, 0.5)}, "parallel"),  # default up
+    ({"position": (0.5, 0.0, 1.0), "target": (0.5, 0.0, 1.0)}, "differ"),
+    ({"position": (np.nan, 0.0, 1.0), "target": (0.0, 0.0, 0.0)}, "finite"),
+    ({"position": (1.0, 0.0), "target": (0.0, 0.0, 0.0)}, "3 finite numbers"),
+    ({"position": (1.0, 0.0, 1.0), "target": (0.0, 0.0, 0.0), "width": "160"}, "integers"),
+])
+def test_a_camera_that_cannot_see_is_refused(kwargs, match):
+    """Looking straight down with the default up made the view matrix NaN: every
+    projection was NaN and the render showed no toy at all, without an error."""
+    with pytest.raises(SceneConfigError, match=match):
+        make_camera(**kwargs)
+
+
+def test_a_point_behind_the_camera_has_no_pixel():
+    """The perspective division mirrored it into the image, onto the centre for a point on
+    the axis, so a visibility test by projection said yes."""
+    cam = make_camera((1.0, 0.0, 1.0), (0.0, 0.0, 0.0))
+    ahead, behind = cam.project([[0.0, 0.0, 0.0], [2.0, 0.0, 2.0]])
+    assert np.all(np.isfinite(ahead)) and np.all(np.isnan(behind))
