@@ -23,3 +23,17 @@ class GaborConfigError(VisionError, InvalidInputError):
 
 class ClassifierNotTrainedError(VisionError, RuntimeError):
     """The recognition pipeline was asked for labels before it was trained or loaded."""
+
+
+class ImageScaleError(ImageFormatError):
+    """A float frame looks like a 0..1 image where the 0..255 scale of 8-bit frames is needed."""
+
+
+class PipelineConfigError(VisionError, InvalidInputError):
+    """A pipeline configuration (a dict or ``config.json``) lacks a field, has an unknown one
+    or holds a value of the wrong kind."""
+
+
+class PipelineFileError(VisionError, OSError):
+    """A saved pipeline's ``config.json`` is missing, unreadable, not JSON or not a pipeline
+    configuration; the message names the file."""

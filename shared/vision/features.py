@@ -89,7 +89,8 @@ def _mosaic(grey: np.ndarray, blobs: list[Blob], reach: int, isolate: bool):
 def blob_features(grey: np.ndarray, blobs: list[Blob], config: JetFeatureConfig,
                   bank: GaborBank | None = None, rgb: np.ndarray | None = None,
                   scale: float = 1.0) -> np.ndarray:
-    """Feature vectors of ``blobs`` in the grey image ``grey`` (H, W).
+    """Feature vectors of ``blobs`` in the grey image ``grey`` (H, W), on the 0..255 scale
+    the classifiers are trained on (the appended log norm depends on it).
 
     All blobs' windows go into one mosaic image, so the whole frame costs one jet call.
 

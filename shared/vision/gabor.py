@@ -11,7 +11,8 @@ gathered with one fancy-indexing step and contracted with the kernel stack of ea
 wavelength, so the cost is O(P F K^2) instead of a full-image convolution.  The per-call
 ``scale`` multiplies every wavelength, sigma and kernel size, so a zoom cascade can shrink
 the wavelets with its window; kernels are cached per scale.  Coarse wavelets are
-evaluated on a reduced image (``pyramid_wavelength``) to keep their kernels small.
+evaluated on a reduced image (``pyramid_wavelength``) to keep their kernels small, which
+approximates full-resolution filtering (a few per cent low, on a coarser grid of points).
 """
 
 from __future__ import annotations
@@ -44,8 +45,14 @@ class GaborBankConfig:
     support : kernel half-size in units of sigma.
     pyramid_wavelength : evaluate a wavelet on the image halved L times (cv2.pyrDown),
         the largest L that keeps its wavelength there >= this value (0 disables).  A
-        coarse wavelet then costs a quarter per octave; responses are rescaled by 2^L so
-        they match full-resolution filtering.
+        coarse wavelet then costs a quarter per octave.  Its responses are multiplied by
+        2^L (the kernels' unit L2 norm on a grid of 4^L times fewer pixels), which only
+        approximates full-resolution filtering: pyrDown's blur makes them lower (on a
+        grating of the wavelet's own wavelength, measured with the default 8: 0.92 to
+        0.98 of the full-resolution magnitude, lowest when the reduced wavelength equals
+        this value, e.g. 0.935 for 16 px and 0.923 for 32 px), and a point is rounded to
+        the level-L grid, so its coarse responses are those at the nearest multiple of
+        2^L px (points 1 px apart can share them, phase included).
     """
 
     wavelengths: tuple[float, ...] = (4.0, 8.0, 16.0)
@@ -184,10 +191,15 @@ class GaborBank:
 
         Parameters
         ----------
-        image : shape (H, W) grey or (H, W, 3) RGB (converted to grey), any numeric dtype.
+        image : shape (H, W) grey or (H, W, 3) RGB (converted to grey), any numeric dtype
+            and intensity scale (the jets are linear in the image).
         points : shape (P, 2), (x, y) = (column, row) pixel coordinates, rounded to the
-            nearest pixel; points may lie anywhere, outside pixels count as 0
-            (``border="constant"``) or as the mirrored image (``"reflect"``).
+            nearest pixel (for a wavelet on pyramid level L, to the nearest multiple of
+            2^L px: see ``pyramid_wavelength``); points may lie anywhere, outside pixels
+            count as 0 (``border="constant"``: a point whose kernels all lie outside the
+            image gets exactly 0) or as the mirrored image (``"reflect"``; a point
+            beyond the mirrored band, as wide as the largest kernel's half size, is
+            moved onto its outer edge).
         scale : multiplies the wavelengths, sigmas and kernel sizes.
         mode : ``"magnitude"`` (|response|, shape (P, F)), ``"complex"`` (shape (P, F),
             complex) or ``"real"`` (even and odd parts, shape (P, 2F)).
@@ -220,8 +232,9 @@ class GaborBank:
             pimg = padded[level]
             h, w = lev_img.shape
             lp = pts / 2**level
-            col = np.clip(np.rint(lp[:, 0]).astype(int), -pad, w - 1 + pad) + pad
-            row = np.clip(np.rint(lp[:, 1]).astype(int), -pad, h - 1 + pad) + pad
+            constant = cv_border == cv2.BORDER_CONSTANT
+            col = _padded_index(lp[:, 0], w, pad, constant)
+            row = _padded_index(lp[:, 1], h, pad, constant)
             patches = _patches(pimg, row, col, half)  # (P, K, K)
             resp = patches.reshape(len(pts), -1) @ stack.reshape(stack.shape[0], -1).T
             parts.append(resp.astype(np.float64))  # (P, 2 n_or)
@@ -232,6 +245,20 @@ class GaborBank:
         if mode == "complex":
             return even + 1j * odd
         return np.concatenate([even, odd], axis=1)
+
+
+def _padded_index(coord: np.ndarray, size: int, pad: int, constant: bool) -> np.ndarray:
+    """Index in the image padded by ``pad`` of the pixel nearest each ``coord``, shape (P,).
+
+    Coordinates beyond the padding are clamped (in float, before the cast, so that huge
+    ones cannot wrap around to the other side). With the constant (zero) border a point
+    is clamped one pixel beyond the padding, where even a kernel of half size ``pad``
+    covers only padding and the edge rows it repeats (:func:`_patches`): a point whose
+    every kernel lies outside the image gets exactly 0. With the mirrored border it stays
+    on the outermost padded pixel, as before.
+    """
+    lo, hi = (-pad - 1, size + pad) if constant else (-pad, size - 1 + pad)
+    return np.clip(np.rint(coord), lo, hi).astype(int) + pad
 
 
 def _patches(pimg: np.ndarray, row: np.ndarray, col: np.ndarray, half: int) -> np.ndarray:

@@ -17,13 +17,22 @@ from threadpoolctl import ThreadpoolController
 
 from sensorimotor.llm import LLMClassifier
 from sensorimotor.llm import load as load_llm
-from sensorimotor.vision.errors import ClassifierNotTrainedError, ImageFormatError
-from sensorimotor.vision.features import JetFeatureConfig, blob_features
-from sensorimotor.vision.gabor import GaborBank, GaborBankConfig
-from sensorimotor.vision.preprocess import preprocess, to_grey
+from sensorimotor.vision.config_io import config_fields, read_json
+from sensorimotor.vision.errors import (
+    ClassifierNotTrainedError,
+    ImageFormatError,
+    PipelineConfigError,
+    PipelineFileError,
+    VisionError,
+)
+from sensorimotor.vision.features import JetFeatureConfig, blob_features, feature_length
+from sensorimotor.vision.gabor import GaborBank, GaborBankConfig, lattice_points
+from sensorimotor.vision.preprocess import check_255_scale, preprocess, to_grey
 from sensorimotor.vision.segmentation import Blob, SegmentationConfig, find_blobs
 
 _THREADS: list[ThreadpoolController] = []
+CONFIG_FILE, CLASSIFIER_FILE = "config.json", "classifier.npz"
+_FLAGS = ("use_colour", "log_transform", "laplacian")
 
 
 def single_blas_thread():
@@ -61,17 +70,48 @@ class PipelineConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def validate(self) -> None:
+        """Check the segmentation method, the Gabor bank and the jet lattice.
+
+        Raises
+        ------
+        VisionError
+            (:class:`~sensorimotor.vision.errors.ImageFormatError` for the method,
+            :class:`~sensorimotor.vision.errors.GaborConfigError` for the rest).
+        """
+        self.segmentation.validate()
+        self.features.bank.validate()
+        lattice_points(np.zeros(2), self.features.lattice, self.features.spacing)
+
     @classmethod
     def from_dict(cls, d: dict) -> PipelineConfig:
-        feat = dict(d["features"])
-        bank = dict(feat.pop("bank"))
-        bank["wavelengths"] = tuple(bank["wavelengths"])
-        feat["lattice"] = tuple(feat["lattice"])
-        feat["rings"] = tuple(feat["rings"])
-        return cls(segmentation=SegmentationConfig(**d["segmentation"]),
-                   features=JetFeatureConfig(bank=GaborBankConfig(**bank), **feat),
-                   use_colour=d["use_colour"], log_transform=d["log_transform"],
-                   laplacian=d["laplacian"])
+        """The configuration :meth:`to_dict` gave (e.g. read back from JSON).
+
+        Fields missing inside ``segmentation`` and ``features`` take their defaults,
+        except ``features.bank``, ``features.lattice``, ``features.rings`` and
+        ``features.bank.wavelengths``.
+
+        Raises
+        ------
+        PipelineConfigError
+            naming the field that is missing, unknown, of the wrong kind or invalid.
+        """
+        top = config_fields(d, cls, "",
+                            required=("segmentation", "features", *_FLAGS),
+                            nested=("segmentation", "features"))
+        feat = config_fields(top["features"], JetFeatureConfig, "features",
+                             required=("bank", "lattice", "rings"), nested=("bank",))
+        bank = config_fields(feat.pop("bank"), GaborBankConfig, "features.bank",
+                             required=("wavelengths",))
+        seg = config_fields(top["segmentation"], SegmentationConfig, "segmentation")
+        config = cls(segmentation=SegmentationConfig(**seg),
+                     features=JetFeatureConfig(bank=GaborBankConfig(**bank), **feat),
+                     **{k: top[k] for k in _FLAGS})
+        try:
+            config.validate()
+        except VisionError as exc:
+            raise PipelineConfigError(f"invalid value: {exc}") from exc
+        return config
 
 
 @dataclass
@@ -117,8 +157,32 @@ class RecognitionPipeline:
     def _colour(self, image: np.ndarray) -> bool:
         return bool(self.config.use_colour and image.ndim == 3)
 
+    def _feature_width(self, colour: bool) -> int:
+        """Length of the feature vectors of a frame with (True) or without colour."""
+        return feature_length(replace(self.config.features, colour=colour), colour)
+
+    def _check_frame_kind(self, image: np.ndarray) -> None:
+        """Refuse a grey frame if the classifier was trained on RGB frames' colour
+        features, or an RGB frame if it was trained on grey frames (use_colour=True).
+
+        Without this the classifier refused the features with a column count ("X has
+        597 columns but the network expects 600") that does not say what to pass.
+        """
+        n_in = getattr(self.classifier, "n_features_in_", None)
+        colour = self._colour(image)
+        if n_in is None or n_in == self._feature_width(colour) \
+                or n_in != self._feature_width(not colour):
+            return  # matches, or a classifier of another width: it says so itself
+        if colour:
+            raise ImageFormatError(f"this pipeline was trained on grey frames (H, W); got an "
+                                   f"RGB frame of shape {image.shape}: pass its grey image "
+                                   "(sensorimotor.vision.preprocess.to_grey)")
+        raise ImageFormatError(f"this pipeline was trained on RGB frames (H, W, 3) and uses "
+                               f"their colour; got shape {image.shape}: pass the RGB frame")
+
     def blobs(self, image, grey=None) -> list[Blob]:
-        """Blobs of ``image`` (H, W) grey or (H, W, 3) RGB (``grey``: its luminance, if known)."""
+        """Blobs of ``image`` (H, W) grey or (H, W, 3) RGB on the 0..255 scale (``grey``:
+        its luminance, if known), largest first."""
         img = _check_image(image)
         seg = self.config.segmentation
         if grey is None:
@@ -126,7 +190,8 @@ class RecognitionPipeline:
         return find_blobs(img if seg.method == "colour" else grey, seg, grey=grey)
 
     def features(self, image, blobs: Sequence[Blob], grey=None) -> np.ndarray:
-        """Feature vectors of ``blobs``, shape (len(blobs), D)."""
+        """Feature vectors of ``blobs`` of ``image`` (H, W) or (H, W, 3) on the 0..255
+        scale, shape (len(blobs), D); colour features only for an RGB image."""
         img = _check_image(image)
         cfg = self.config
         if grey is None or cfg.log_transform or cfg.laplacian:
@@ -141,7 +206,9 @@ class RecognitionPipeline:
     def training_set(self, images: Iterable, annotations: Iterable) -> tuple[np.ndarray, list]:
         """Features and labels of the blobs that overlap an annotated mask.
 
-        ``annotations[i]`` is a list of ``(mask (H, W) bool, label)`` for ``images[i]``.
+        ``images[i]`` is (H, W) grey or (H, W, 3) RGB on the 0..255 scale of 8-bit frames
+        (all of one kind when ``use_colour``); ``annotations[i]`` is a list of ``(mask
+        (H, W) bool, label)`` for ``images[i]``.
         """
         with single_blas_thread():
             return self._training_set(images, annotations)
@@ -157,6 +224,10 @@ class RecognitionPipeline:
                 y.extend(ann[k][1] for k in idx if k >= 0)
         if not X:
             raise ImageFormatError("no annotated object was found by the segmentation")
+        if len({x.shape[1] for x in X}) > 1:
+            raise ImageFormatError("the training images mix grey (H, W) and RGB (H, W, 3) "
+                                   "frames, whose features differ in length (colour): pass "
+                                   "one kind, or use_colour=False")
         return np.vstack(X), y
 
     def fit(self, images: Iterable, annotations: Iterable) -> RecognitionPipeline:
@@ -173,10 +244,22 @@ class RecognitionPipeline:
         return self
 
     def detect(self, image) -> list[Detection]:
-        """Detections of every blob in ``image``, largest blob first."""
+        """Detections of every blob in ``image``, largest blob first.
+
+        Parameters
+        ----------
+        image : shape (H, W) grey or (H, W, 3) RGB, the kind the pipeline was trained
+            on when it uses colour, on the 0..255 scale of 8-bit frames (a float frame
+            that looks like a 0..1 image is refused: multiply it by 255).
+
+        Returns
+        -------
+        list of :class:`Detection`.
+        """
         if not self._fitted:
             raise ClassifierNotTrainedError("train the pipeline (fit) or load one first")
         img = _check_image(image)
+        self._check_frame_kind(img)
         with single_blas_thread():
             grey = to_grey(img)
             blobs = self.blobs(img, grey)
@@ -197,17 +280,40 @@ class RecognitionPipeline:
             raise ClassifierNotTrainedError("only a trained pipeline with an LLM can be saved")
         path = Path(directory)
         path.mkdir(parents=True, exist_ok=True)
-        (path / "config.json").write_text(json.dumps(self.config.to_dict(), indent=1))
-        self.classifier.save(path / "classifier.npz")
+        (path / CONFIG_FILE).write_text(json.dumps(self.config.to_dict(), indent=1))
+        self.classifier.save(path / CLASSIFIER_FILE)
 
     @classmethod
     def load(cls, directory) -> RecognitionPipeline:
-        """Read a pipeline written by :meth:`save`."""
-        path = Path(directory)
-        config = PipelineConfig.from_dict(json.loads((path / "config.json").read_text()))
-        pipe = cls(config, load_llm(path / "classifier.npz"))
+        """Read a pipeline written by :meth:`save`.
+
+        Raises
+        ------
+        PipelineFileError
+            if ``config.json`` is missing, unreadable, not JSON or not a valid
+            configuration; the message names the file and the fault.
+        sensorimotor.llm.ModelFileError
+            if ``classifier.npz`` is missing or damaged.
+        """
+        pipe = cls(read_config(Path(directory) / CONFIG_FILE),
+                   load_llm(Path(directory) / CLASSIFIER_FILE))
         pipe._fitted = True
         return pipe
+
+
+def read_config(file) -> PipelineConfig:
+    """The :class:`PipelineConfig` in the JSON file ``file`` (a ``config.json``).
+
+    Raises
+    ------
+    PipelineFileError
+        naming ``file`` and what is wrong with it.
+    """
+    d = read_json(file, "the pipeline configuration")
+    try:
+        return PipelineConfig.from_dict(d)
+    except PipelineConfigError as exc:
+        raise PipelineFileError(f"{file} is not a valid pipeline configuration: {exc}") from exc
 
 
 def default_classifier() -> LLMClassifier:
@@ -221,4 +327,7 @@ def _check_image(image) -> np.ndarray:
         raise ImageFormatError(f"image dtype {img.dtype} is not numeric")
     if not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] in (3, 4))) or img.size == 0:
         raise ImageFormatError(f"image must be (H, W) or (H, W, 3), got shape {img.shape}")
+    # every method: the features (the jet's log norm, the log transform) and the trained
+    # classifier assume 0..255 intensities even where Otsu's segmentation would not
+    check_255_scale(img)
     return img

@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from sensorimotor.vision.errors import ImageFormatError
+from sensorimotor.vision.errors import ImageFormatError, ImageScaleError
 
 
 def to_grey(image) -> np.ndarray:
@@ -27,6 +27,35 @@ def to_grey(image) -> np.ndarray:
     return grey
 
 
+def check_255_scale(image) -> None:
+    """Refuse an image that looks like a 0..1 image where frames are on the 0..255 scale.
+
+    Parameters
+    ----------
+    image : array, shape (H, W) or (H, W, 3), any numeric dtype.
+
+    Raises
+    ------
+    ImageScaleError
+        when every value is <= 1 and some lie strictly between 0 and 1.
+
+    Refusing beats guessing: a 0..1 image (skimage's and matplotlib's convention) falls
+    below every fixed 0..255 threshold silently (no blobs), and multiplying a frame by 255 on
+    a guess would turn a dark 0..255 frame's noise into blobs. The rule cannot fire on
+    8-bit data, whole numbers, a black frame or any frame brighter than 1 grey level;
+    the only 0..255 frames it refuses are darker than one grey level everywhere, where
+    a threshold of a grey level or more (the default is 30) finds nothing anyway.
+    """
+    img = np.asarray(image)
+    if img.dtype.kind != "f" or img.size == 0:
+        return
+    hi = float(img.max())
+    if hi <= 1.0 and np.any((img > 0) & (img < 1)):
+        raise ImageScaleError(f"the frame's values all lie in [0, 1] (max {hi:.3g}): frames "
+                              "are on the 0..255 scale of 8-bit images; multiply a 0..1 "
+                              "image by 255")
+
+
 def log_intensity(grey: np.ndarray, max_value: float = 255.0) -> np.ndarray:
     """Logarithmic intensity transform onto [0, max_value]: log(1 + I) / log(1 + max) * max.
 
@@ -43,7 +72,11 @@ def laplacian(grey: np.ndarray, ksize: int = 3) -> np.ndarray:
 
 
 def preprocess(image, log: bool = False, use_laplacian: bool = False) -> np.ndarray:
-    """Grey image, then optionally the log transform, then optionally the Laplacian."""
+    """Grey image, then optionally the log transform, then optionally the Laplacian.
+
+    ``image`` is (H, W) or (H, W, 3) on the 0..255 scale (the log transform maps
+    0..255 onto 0..255); returns float32 (H, W).
+    """
     g = to_grey(image)
     if log:
         g = log_intensity(g)

@@ -109,7 +109,7 @@ class TabletopVision:
 
     # -- segmentation ----------------------------------------------------------------------
     def mask(self, image: np.ndarray, grey: np.ndarray | None = None) -> np.ndarray:
-        """The figure mask (H, W) bool, before closing.
+        """The figure mask (H, W) bool, before closing, of a frame on the 0..255 scale.
 
         For the colour method (the default) it is :func:`foreground_mask`'s, computed with
         OpenCV channel minima and maxima: 0.2 ms instead of 3 ms per 160 x 120 frame
@@ -125,7 +125,8 @@ class TabletopVision:
         return (chroma > seg.threshold) | (grey > 2 * seg.threshold)
 
     def blobs(self, image: np.ndarray, grey: np.ndarray | None = None) -> list[Blob]:
-        """Blobs of an RGB frame (H, W, 3), largest first (colour mask, then closing)."""
+        """Blobs of an RGB frame (H, W, 3) on the 0..255 scale, largest first (colour mask,
+        then closing)."""
         seg = self.config.segmentation
         grey = to_grey(image) if grey is None else grey
         mask = self.mask(image, grey)

@@ -49,13 +49,14 @@ def crop_windows(images: np.ndarray, centres: np.ndarray, size: int) -> np.ndarr
 
     Parameters
     ----------
-    images : float array, shape (n, H, W).
-    centres : int array, shape (n, 2), (x, y) window centres.
+    images : array, shape (n, H, W), any dtype (a nested list becomes a numpy array).
+    centres : array, shape (n, 2), (x, y) window centres, rounded to pixels.
     size : window side.
 
     Returns
     -------
-    windows : float32 array, shape (n, size, size), 0 outside the image.
+    windows : array of the images' dtype (not scaled: uint8 stays uint8, unlike
+        :func:`as_image_batch`), shape (n, size, size), 0 outside the image.
     """
     images = np.asarray(images)
     centres = _pixel_centres(images, centres, size)

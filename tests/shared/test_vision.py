@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import copy
+import json
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -14,12 +18,16 @@ from sensorimotor.vision.errors import (
     ClassifierNotTrainedError,
     GaborConfigError,
     ImageFormatError,
+    ImageScaleError,
+    PipelineConfigError,
+    PipelineFileError,
     PointsShapeError,
+    VisionError,
 )
 from sensorimotor.vision.features import JetFeatureConfig, blob_features, feature_length
 from sensorimotor.vision.gabor import _patches, ring_invariant, ring_points
 from sensorimotor.vision.pipeline import PipelineConfig, RecognitionPipeline
-from sensorimotor.vision.preprocess import laplacian, log_intensity, preprocess
+from sensorimotor.vision.preprocess import check_255_scale, laplacian, log_intensity, preprocess
 from sensorimotor.vision.segmentation import SegmentationConfig, find_blobs, foreground_mask
 
 FULL_RES = GaborBankConfig(wavelengths=(4.0, 8.0), n_orientations=4, pyramid_wavelength=0)
@@ -117,6 +125,52 @@ def test_rotation_invariant_descriptors_for_quarter_turns():
     # and the descriptor is not trivially constant
     other = ring_invariant(bank.jet(textured(4, (81, 81)), ring_points(centre, 8.0, 16)), 8)
     assert np.linalg.norm(ra - other) > 0.2 * np.linalg.norm(ra)
+
+
+@pytest.mark.parametrize("mode", ["magnitude", "complex", "real"])
+def test_points_far_outside_the_image_see_only_the_zero_border(mode):
+    """A point beyond the padding was clamped onto its edge, where the largest kernel
+    still covered the image's last row or column: 1e6 px away it answered like a point
+    beside the image (up to 16 for a 0..255 image)."""
+    img = textured(5)  # 64 x 80
+    for config in (GaborBankConfig(), FULL_RES):
+        bank = GaborBank(config)
+        far = [[1e6, 30.0], [30.0, -1e6], [-1e6, 1e6], [1e20, -1e20], [-60.0, 30.0], [40.0, 130]]
+        assert np.all(bank.jet(img, far, mode=mode) == 0)
+    # at full resolution every point, near or far, sees what it sees on a zero canvas
+    bank = GaborBank(FULL_RES)
+    canvas = np.zeros((64 + 200, 80 + 200), np.float32)
+    canvas[100:164, 100:180] = img
+    pts = np.c_[np.linspace(-60, 140, 41), np.linspace(-50, 115, 41)]
+    np.testing.assert_allclose(bank.jet(img, pts, mode=mode),
+                               bank.jet(canvas, pts + 100, mode=mode), rtol=1e-5, atol=1e-4)
+
+
+def test_huge_points_with_the_mirrored_border_stay_on_their_side():
+    """x = 1e20 overflowed the cast to int and was treated as a point far to the left."""
+    img = textured(6)
+    bank = GaborBank()
+    for huge, far in ((1e20, 1e6), (-1e20, -1e6)):
+        np.testing.assert_array_equal(bank.jet(img, [[huge, 30.0]], border="reflect"),
+                                      bank.jet(img, [[far, 30.0]], border="reflect"))
+    assert not np.array_equal(bank.jet(img, [[1e6, 30.0]], border="reflect"),
+                              bank.jet(img, [[-1e6, 30.0]], border="reflect"))
+
+
+def test_pyramid_responses_are_a_little_low_and_on_the_coarse_grid():
+    """What GaborBankConfig.pyramid_wavelength documents (it once claimed that the
+    pyramid matched full-resolution filtering): on a grating of the wavelet's own
+    wavelength the magnitude is 0.92-0.98 of full resolution, and a point is rounded to
+    the level-L grid, so points 1 px apart share a coarse response."""
+    xx = np.mgrid[0:128, 0:128][1]
+    for lam, ratio in ((16.0, 0.935), (24.0, 0.968), (32.0, 0.923)):
+        img = 100 + 50 * np.cos(2 * np.pi * xx / lam)
+        pts = [[64, 64], [65, 64]]
+        pyr = GaborBank(GaborBankConfig(wavelengths=(lam,))).jet(img, pts, mode="complex")[:, 0]
+        full = GaborBank(GaborBankConfig(wavelengths=(lam,), pyramid_wavelength=0)).jet(
+            img, pts, mode="complex")[:, 0]
+        np.testing.assert_allclose(np.abs(pyr) / np.abs(full), ratio, atol=0.005)
+        assert pyr[0] == pyr[1] and abs(np.angle(full[1]) - np.angle(full[0])) > 0.15
 
 
 @settings(max_examples=20, deadline=None)
@@ -243,6 +297,53 @@ def test_colour_segmentation_sees_dim_coloured_objects():
         foreground_mask(img[..., 0], SegmentationConfig(method="colour"))
 
 
+def unit_square_image(noise: float = 0.05) -> np.ndarray:
+    """A bright square (0.8) on a dark noisy ground, float in [0, 1]."""
+    img = np.zeros((64, 64))
+    img[20:40, 25:45] = 0.8
+    return img + np.random.default_rng(0).uniform(0, noise, img.shape)
+
+
+def test_otsu_thresholds_the_images_own_values_at_any_scale():
+    """A [0, 1] image was clipped to 0..255 and cast to uint8 (all 0): no blobs."""
+    img = unit_square_image()
+    otsu = SegmentationConfig(method="otsu")
+    expected = [(b.area, b.bbox) for b in find_blobs(np.rint(img * 255).astype(np.uint8), otsu)]
+    assert len(expected) == 1 and expected[0][1] == (25, 20, 44, 39)
+    for scaled in (img, img * 255, img * 1000, img.astype(np.float32)):
+        assert [(b.area, b.bbox) for b in find_blobs(scaled, otsu)] == expected
+    for flat in (np.zeros((30, 30)), np.zeros((30, 30), np.uint8), np.full((30, 30), 0.5)):
+        assert find_blobs(flat, otsu) == []
+
+
+def test_otsu_keeps_the_8_bit_levels_of_uint8_frames():
+    """uint8 frames (and whole-number float ones) are thresholded as they are."""
+    rng = np.random.default_rng(1)
+    img = cv2.GaussianBlur(rng.integers(0, 256, (60, 70)).astype(np.uint8), (0, 0), 3)
+    img[10:30, 10:30] //= 2
+    _, ref = cv2.threshold(img, 0, 1, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    cfg = SegmentationConfig(method="otsu", open_px=0)
+    for frame in (img, img.astype(np.float32), np.repeat(img[..., None], 3, axis=2)):
+        np.testing.assert_array_equal(foreground_mask(frame, cfg), ref.astype(bool))
+
+
+def test_fixed_thresholds_refuse_a_frame_that_looks_like_a_0_to_1_image():
+    """The grey-level thresholds silently found nothing in a [0, 1] image."""
+    img = unit_square_image()
+    rgb = np.repeat(img[..., None], 3, axis=2)
+    for frame, method in ((img, "intensity"), (rgb, "intensity"), (rgb, "colour")):
+        with pytest.raises(ImageScaleError, match="multiply a 0..1 image by 255"):
+            find_blobs(frame, SegmentationConfig(method=method))
+        assert len(find_blobs(frame * 255, SegmentationConfig(method=method))) == 1
+    # no 0..1 look: black, whole numbers, uint8 frames darker than 2 grey levels
+    for frame in (np.zeros((30, 30)), np.zeros((30, 30, 3)), (img > 0.5).astype(float),
+                  (img > 0.5).astype(np.uint8), np.full((30, 30), 1.0)):
+        assert find_blobs(frame) == []
+    with pytest.raises(ImageScaleError, match="max 0.85"):
+        check_255_scale(img.astype(np.float32))
+    assert issubclass(ImageScaleError, ImageFormatError)
+
+
 def test_preprocessing():
     ramp = np.linspace(0, 255, 256, dtype=np.float32)[None, :]
     out = log_intensity(ramp)
@@ -306,6 +407,140 @@ def test_pipeline_learns_shapes_and_detects_them(tmp_path):
     assert pipe.detect(np.zeros((50, 50), np.uint8)) == []
     with pytest.raises(ImageFormatError):
         pipe.detect(np.zeros((4, 4, 2)))
+
+
+def pipeline_on_random_features(use_colour: bool, colour_features: bool) -> RecognitionPipeline:
+    """A pipeline whose classifier saw random features of a grey or an RGB frame's width."""
+    pipe = RecognitionPipeline(PipelineConfig(use_colour=use_colour),
+                               LLMClassifier(n_nodes=2, beta_train=2.0, ridge=1.0))
+    feat = replace(pipe.config.features, colour=colour_features)
+    width = feature_length(feat, colour=colour_features)
+    X = np.random.default_rng(0).normal(size=(12, width))
+    return pipe.fit_features(X, ["a"] * 6 + ["b"] * 6)
+
+
+def test_pipeline_says_which_kind_of_frame_it_was_trained_on():
+    """A grey frame for a pipeline trained on colour failed with "X has 597 columns but
+    the network expects 600"."""
+    grey = shapes_image([("disc", (40, 40), 10, 0, 200)])
+    rgb = shapes_image([("disc", (40, 40), 10, 0, (200, 40, 40))], rgb=True)
+    on_rgb = pipeline_on_random_features(use_colour=True, colour_features=True)
+    assert len(on_rgb.detect(rgb)) == 1
+    for frame in (grey, np.zeros((30, 30), np.uint8)):  # with or without blobs
+        with pytest.raises(ImageFormatError, match=r"trained on RGB frames \(H, W, 3\)"):
+            on_rgb.detect(frame)
+    on_grey = pipeline_on_random_features(use_colour=True, colour_features=False)
+    assert len(on_grey.detect(grey)) == 1
+    with pytest.raises(ImageFormatError, match=r"trained on grey frames \(H, W\)"):
+        on_grey.detect(rgb)
+    # without colour every frame is grey to the pipeline
+    no_colour = pipeline_on_random_features(use_colour=False, colour_features=False)
+    assert len(no_colour.detect(grey)) == len(no_colour.detect(rgb)) == 1
+
+
+def test_training_frames_of_both_kinds_are_refused_when_colour_is_used():
+    """Grey and RGB training frames gave features of two lengths: numpy's vstack error."""
+    grey = shapes_image([("disc", (40, 40), 10, 0, 200)])
+    rgb = shapes_image([("disc", (40, 40), 10, 0, (200, 40, 40))], rgb=True)
+    ann = [(grey > 100, "disc")]
+    with pytest.raises(ImageFormatError, match="mix grey"):
+        RecognitionPipeline(PipelineConfig(use_colour=True)).fit([grey, rgb], [ann, ann])
+
+
+def test_pipeline_refuses_a_frame_that_looks_like_a_0_to_1_image():
+    """Even with Otsu (which finds the blob) the jets' log norm and the classifier
+    assume 0..255 intensities."""
+    img = unit_square_image()
+    pipe = pipeline_on_random_features(use_colour=False, colour_features=False)
+    pipe = RecognitionPipeline(replace(pipe.config, segmentation=SegmentationConfig(
+        method="otsu")), pipe.classifier).fit_features(
+        np.random.default_rng(0).normal(size=(12, pipe.classifier.n_features_in_)),
+        ["a"] * 6 + ["b"] * 6)
+    assert len(pipe.detect(img * 255)) == 1
+    for frame in (img, np.repeat(img[..., None], 3, axis=2)):
+        with pytest.raises(ImageScaleError, match="0..255"):
+            pipe.detect(frame)
+    assert pipe.detect(np.zeros((40, 40))) == []
+
+
+def saved_pipeline(directory) -> dict:
+    """Save a small trained pipeline to ``directory``; returns its config dict."""
+    pipeline_on_random_features(use_colour=False, colour_features=False).save(directory)
+    return PipelineConfig(use_colour=False).to_dict()
+
+
+def _with(d: dict, path: str, value) -> dict:
+    """Copy of the nested dict ``d`` with ``path`` ("a.b") set to ``value`` (or deleted)."""
+    out = copy.deepcopy(d)
+    *parents, key = path.split(".")
+    node = out
+    for p in parents:
+        node = node[p]
+    if value is _DELETE:
+        del node[key]
+    else:
+        node[key] = value
+    return out
+
+
+_DELETE = object()
+DAMAGED_CONFIGS = [  # (the file's text, or (field, value) changed in a good config), message
+    pytest.param("{", "not valid JSON", id="not JSON"),
+    pytest.param("[1, 2]", "the configuration must be an object, got a list", id="not an object"),
+    pytest.param(("use_colour", _DELETE), "the configuration lacks the field(s) 'use_colour'",
+                 id="missing key"),
+    pytest.param(("laplacian", "no"), "laplacian must be true or false, got 'no'", id="flag"),
+    pytest.param(("segmentation.thresh", 3), "unknown field(s) 'thresh'", id="unknown field"),
+    pytest.param(("features", None), "features must be an object, got null", id="null"),
+    pytest.param(("features.bank", _DELETE), "'bank'", id="bank missing"),
+    pytest.param(("features.lattice", 3), "features.lattice", id="lattice not a list"),
+    pytest.param(("features.rings", ["5"]), "features.rings", id="rings of strings"),
+    pytest.param(("segmentation.threshold", "30"), "segmentation.threshold must be a number",
+                 id="threshold a string"),
+    pytest.param(("segmentation.method", "edges"), "method must be one of", id="bad method"),
+    pytest.param(("features.bank.wavelengths", [-4.0]), "finite and positive",
+                 id="bad wavelength"),
+    pytest.param(("features.lattice", [0, 1]), "shape", id="bad lattice"),
+]
+
+
+@pytest.mark.parametrize("damage, match", DAMAGED_CONFIGS)
+def test_load_names_the_damaged_config_file_and_the_fault(tmp_path, damage, match):
+    """A damaged config.json leaked KeyError, TypeError or JSONDecodeError."""
+    good = saved_pipeline(tmp_path)
+    bad = damage if isinstance(damage, str) else _with(good, *damage)
+    (tmp_path / "config.json").write_text(bad if isinstance(bad, str) else json.dumps(bad))
+    with pytest.raises(PipelineFileError, match="config.json") as info:
+        RecognitionPipeline.load(tmp_path)
+    assert match in str(info.value)
+    assert isinstance(info.value, VisionError)
+    if not isinstance(bad, str):  # the dict itself: PipelineConfigError naming the field
+        with pytest.raises(PipelineConfigError) as direct:
+            PipelineConfig.from_dict(bad)
+        assert match in str(direct.value)
+
+
+def test_load_names_a_missing_or_unreadable_config_file(tmp_path):
+    with pytest.raises(PipelineFileError, match=r"cannot read .*nowhere.*config.json"):
+        RecognitionPipeline.load(tmp_path / "nowhere")
+    saved_pipeline(tmp_path)
+    (tmp_path / "config.json").write_bytes(b"\xff\xfe{}")
+    with pytest.raises(PipelineFileError, match="not UTF-8"):
+        RecognitionPipeline.load(tmp_path)
+
+
+def test_configurations_round_trip_through_json(tmp_path):
+    for config in (PipelineConfig(), PipelineConfig(
+            segmentation=SegmentationConfig(method="otsu", threshold=12, open_px=0),
+            features=JetFeatureConfig(lattice=(2, 3), rings=(4.0,)), use_colour=False,
+            log_transform=True)):
+        assert PipelineConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
+        assert PipelineConfig.from_dict(config.to_dict()) == config  # tuples, not lists
+    # fields missing below the top level take their defaults, as before
+    partial = _with(PipelineConfig().to_dict(), "segmentation", {"min_area": 10})
+    assert PipelineConfig.from_dict(partial).segmentation == SegmentationConfig(min_area=10)
+    good = saved_pipeline(tmp_path)
+    assert RecognitionPipeline.load(tmp_path).config == PipelineConfig.from_dict(good)
 
 
 # ---------------------------------------------------------------- Fisher-optimised masks

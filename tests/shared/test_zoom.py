@@ -94,6 +94,15 @@ def test_crop_windows_copies_pixels_and_pads_with_zero():
     np.testing.assert_array_equal(corner[2:, 2:], img[0, :2, :2])
 
 
+def test_crop_windows_keep_the_images_dtype():
+    """As documented (the docstring said float32, but the pixels are copied as they are)."""
+    img = (np.arange(100).reshape(1, 10, 10) * 2).astype(np.uint8)
+    for images in (img, img.astype(np.float32), img.astype(np.float64), img.tolist()):
+        windows = crop_windows(images, np.array([[5, 5]]), 4)
+        assert windows.dtype == np.asarray(images).dtype
+        np.testing.assert_array_equal(windows[0], img[0, 3:7, 3:7])
+
+
 def test_crop_windows_checks_its_arguments():
     images = np.zeros((2, 20, 20), np.float32)
     for centres, size, error in ((np.zeros((1, 2)), 5, LandmarkShapeError),  # too few
