@@ -36,6 +36,7 @@ from sensorimotor.checks import is_integer, is_real
 from sensorimotor.hand import ParamRanges
 from sensorimotor.posture.errors import EstimatorConfigError
 from sensorimotor.posture.model import (
+    DIMS,
     INSET,
     N_PARAMS,
     N_STARTS,
@@ -111,6 +112,10 @@ class PostureEstimator:
         """Build the PSOM(s) from the hand model; ``psom`` replaces the first member."""
         if psom is not None and not isinstance(psom, PSOM):
             raise EstimatorConfigError(f"psom must be a fitted PSOM or None, got {psom!r}")
+        if psom is not None and list(getattr(psom, "dims_", None) or []) != list(DIMS):
+            # said here, not at estimate() about a 13-component vector never passed
+            raise EstimatorConfigError(f"psom must be a hand-posture PSOM with dims "
+                                       f"{list(DIMS)}, got dims {getattr(psom, 'dims_', None)}")
         insets = self.ensemble_insets if self.remedy == "ensemble" else (INSET,)
         self.psoms_ = [psom if (i == 0 and psom is not None) else
                        hand_posture_psom(inset=inset, ranges=self.ranges)

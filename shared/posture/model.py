@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sensorimotor.checks import as_real_array
 from sensorimotor.hand import FINGERS, POSTURE_NAMES, ParamRanges, fingertips
 from sensorimotor.models.spacing import axis_nodes
 from sensorimotor.posture.errors import ObservationShapeError
@@ -58,6 +59,9 @@ DIMS: list[str] = PARAM_DIMS + TIP_DIMS
 N_PARAMS = len(PARAM_DIMS)
 N_NODES = 3
 INSET = 0.12
+MAX_TIP_PX = 1e6
+"""Farther from the image than this, a fingertip is not an observation (the squared
+residuals of the search would overflow long before the PSOM's own limit)."""
 N_STARTS = 8
 """Default starts of the built-in model (see :mod:`sensorimotor.posture.estimate`)."""
 
@@ -81,7 +85,7 @@ def embed(params: np.ndarray) -> np.ndarray:
 
 def as_tip_vectors(tips: np.ndarray) -> np.ndarray:
     """Observed fingertips (B, 4, 2), (B, 8), (4, 2) or (8,) as (B, 8) pixel vectors."""
-    arr = np.asarray(tips, dtype=float)
+    arr = as_real_array(tips, ObservationShapeError, "fingertips must be pixel coordinates")
     if arr.shape in ((4, 2), (8,)):
         arr = arr.reshape(1, 8)
     if arr.ndim == 3 and arr.shape[1:] == (4, 2):
@@ -92,6 +96,9 @@ def as_tip_vectors(tips: np.ndarray) -> np.ndarray:
             f"(u, v each), got shape {np.shape(tips)}")
     if not np.all(np.isfinite(arr)):
         raise ObservationShapeError("fingertip positions must be finite")
+    if arr.size and float(np.max(np.abs(arr))) > MAX_TIP_PX:  # 1e200 gave residual inf
+        raise ObservationShapeError(f"fingertip positions must lie within +-{MAX_TIP_PX:g} px "
+                                    f"of the image, got {float(np.max(np.abs(arr))):.3g}")
     return arr
 
 

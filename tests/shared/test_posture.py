@@ -168,3 +168,19 @@ def test_options_of_the_wrong_kind_are_config_errors(kwargs, match):
 def test_fit_refuses_something_that_is_not_a_psom():
     with pytest.raises(EstimatorConfigError, match="PSOM"):
         PostureEstimator().fit("hand-posture")
+
+
+def test_fit_refuses_a_psom_of_another_model():
+    """It was accepted, and estimate() then failed about a 13-component vector."""
+    with pytest.raises(EstimatorConfigError, match="dims"):
+        PostureEstimator().fit(build("puma-position"))
+
+
+@pytest.mark.parametrize("tips, match", [
+    (np.ones((4, 2)) * (1 + 1j), "complex"),  # the imaginary part was dropped
+    ([["10", "20"]] * 4, "text"),  # parsed as numbers
+    (np.full((4, 2), 1e200), "within"),  # a posture with residual inf, no error
+])
+def test_fingertips_that_are_not_pixel_positions_are_refused(estimators, tips, match):
+    with pytest.raises(ObservationShapeError, match=match):
+        estimators["single"].estimate(tips)
