@@ -94,7 +94,7 @@ def build(name: str) -> PSOM:
     """Build the built-in model ``name`` (a key of :data:`BUILTIN_MODELS`)."""
     try:
         factory = BUILTIN_MODELS[name]
-    except KeyError:
+    except (KeyError, TypeError):  # TypeError: an unhashable name, e.g. a list
         raise InvalidInputError(
             f"unknown built-in model {name!r}; known: {', '.join(BUILTIN_MODELS)}"
         ) from None

@@ -14,6 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from sensorimotor.checks import as_real_array
 from sensorimotor.errors import InvalidInputError
 from sensorimotor.psom import chebyshev_nodes, equidistant_nodes
 
@@ -49,9 +50,18 @@ def axis_nodes(ranges: np.ndarray, n: int, spacing: str, inset=0.0) -> list[np.n
     -------
     list of d arrays of shape (n,)
     """
-    ranges = np.asarray(ranges, dtype=float)
+    ranges = as_real_array(ranges, InvalidInputError, "ranges must be numbers")
+    if ranges.ndim != 2 or ranges.shape[1] != 2 or len(ranges) == 0:
+        raise InvalidInputError(f"ranges must be (low, high) per axis, shape (d, 2), got "
+                                f"shape {ranges.shape}")
+    if not (np.all(np.isfinite(ranges)) and np.all(ranges[:, 0] < ranges[:, 1])):
+        raise InvalidInputError(f"every axis needs finite low < high, got {ranges.tolist()}")
     if spacing == "inset":
-        fractions = np.broadcast_to(np.asarray(inset, dtype=float), (len(ranges),))
+        fractions = as_real_array(inset, InvalidInputError, "inset must be numbers")
+        if fractions.ndim > 1 or fractions.size not in (1, len(ranges)):
+            raise InvalidInputError(f"inset must be one fraction or one per axis "
+                                    f"({len(ranges)}), got shape {fractions.shape}")
+        fractions = np.broadcast_to(fractions.ravel(), (len(ranges),))
         return [inset_nodes(lo, hi, n, f) for (lo, hi), f in zip(ranges, fractions, strict=True)]
     if spacing not in SPACINGS:
         raise InvalidInputError(

@@ -12,6 +12,7 @@ from sensorimotor.errors import InvalidInputError
 from sensorimotor.kinematics import puma
 from sensorimotor.kinematics import redundant_arm as ra
 from sensorimotor.models import BUILTIN_MODELS, build
+from sensorimotor.models.spacing import axis_nodes
 from sensorimotor.psom import PSOM, grid_points
 
 
@@ -85,3 +86,20 @@ def test_redundant_arm_positions_with_the_soft_joint_variance_constraint():
     q = model.complete_batch(X, c).x[:, :4]
     assert np.linalg.norm(ra.fk(q) - targets, axis=1).max() < 0.004
     np.testing.assert_allclose(q[:, 2], q[:, 3], atol=np.deg2rad(1.0))
+
+
+@pytest.mark.parametrize("ranges, inset, match", [
+    ([[1.0, 0.0]], 0.1, "low < high"),  # was accepted: the axis ran backwards
+    ([[np.nan, 1.0]], 0.1, "low < high"),
+    ([0.0, 1.0], 0.1, r"shape \(d, 2\)"),  # numpy's unpacking error before
+    ([[0.0, 1.0], [0.0, 2.0]], "0.1", "numbers"),  # parsed as a number
+    ([[0.0, 1.0], [0.0, 2.0]], [0.1, 0.1, 0.1], "one per axis"),
+])
+def test_bad_boxes_and_insets_are_refused(ranges, inset, match):
+    with pytest.raises(InvalidInputError, match=match):
+        axis_nodes(ranges, 3, "inset", inset)
+
+
+def test_a_name_that_is_not_a_string_is_an_unknown_model():
+    with pytest.raises(InvalidInputError, match="unknown built-in model"):  # TypeError before
+        build(["puma-ik"])
