@@ -13,3 +13,8 @@ class SensorimotorError(Exception):
 
 class InvalidInputError(SensorimotorError, ValueError):
     """An argument has the wrong shape, type or value; the message says which and why."""
+
+
+class NotFittedError(SensorimotorError, RuntimeError):
+    """A model was used before it was fitted (or loaded); every package's own "not fitted"
+    error derives from this one, so one ``except`` catches them all."""

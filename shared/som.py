@@ -23,11 +23,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from sensorimotor.checks import MAX_ABS, as_generator, as_real_array, is_integer, is_real
-from sensorimotor.errors import InvalidInputError
+from sensorimotor.errors import InvalidInputError, NotFittedError
 
 
 class SOMError(InvalidInputError):
     """A SOM argument (topology, data, schedule) is invalid."""
+
+
+class SOMNotFittedError(NotFittedError):
+    """The SOM was asked for its best matches before :meth:`SOM.fit`."""
 
 
 
@@ -190,7 +194,7 @@ class SOM:
     def predict(self, X) -> np.ndarray:
         """Index of the best-matching node per row of ``X`` (n, L); returns shape (n,)."""
         if not hasattr(self, "prototypes_"):
-            raise SOMError("SOM is not fitted; call fit(X) first")
+            raise SOMNotFittedError("SOM is not fitted; call fit(X) first")
         X = _as_data(X, self.prototypes_.shape[1])
         return self._best_match(X, self.prototypes_)
 

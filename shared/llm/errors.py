@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from sensorimotor import errors
 from sensorimotor.errors import InvalidInputError, SensorimotorError
 
 
@@ -25,7 +26,7 @@ class InvalidParameterError(LLMError, InvalidInputError):
     """A hyperparameter is outside its valid range."""
 
 
-class NotFittedError(LLMError, RuntimeError):
+class NotFittedError(LLMError, errors.NotFittedError):
     """The network was used before ``fit`` (or ``load``) gave it prototypes."""
 
 

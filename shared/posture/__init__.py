@@ -8,7 +8,12 @@
 ((3, 5), (3, 4, 2))
 """
 
-from sensorimotor.posture.errors import EstimatorConfigError, ObservationShapeError, PostureError
+from sensorimotor.posture.errors import (
+    EstimatorConfigError,
+    EstimatorNotFittedError,
+    ObservationShapeError,
+    PostureError,
+)
 from sensorimotor.posture.estimate import (
     ENSEMBLE_INSETS,
     REMEDIES,
@@ -39,6 +44,7 @@ from sensorimotor.posture.model import (
 __all__ = [
     "DIMS", "ENSEMBLE_INSETS", "INSET", "N_STARTS", "PARAM_DIMS", "REMEDIES", "TIP_DIMS",
     "TIP_FINGERS", "TIP_NAMES", "WRONG_POSTURE_MM", "EstimatorConfigError",
+    "EstimatorNotFittedError",
     "ObservationShapeError", "PostureError", "PostureEstimate", "PostureEstimator", "embed",
     "grid_nodes", "hand_posture_psom", "observed_tips", "param_errors", "posture_box",
     "reprojection_error", "tip_error_3d",

@@ -1,6 +1,6 @@
 """Errors raised by the hand-posture estimator, all under :class:`PostureError`."""
 
-from sensorimotor.errors import InvalidInputError, SensorimotorError
+from sensorimotor.errors import InvalidInputError, NotFittedError, SensorimotorError
 
 
 class PostureError(SensorimotorError):
@@ -13,3 +13,7 @@ class ObservationShapeError(PostureError, InvalidInputError):
 
 class EstimatorConfigError(PostureError, InvalidInputError):
     """An estimator option is unusable (unknown remedy, n_starts < 1, an empty ensemble)."""
+
+
+class EstimatorNotFittedError(PostureError, NotFittedError):
+    """The estimator was asked for a posture before :meth:`fit` built its PSOMs."""

@@ -34,7 +34,7 @@ import numpy as np
 
 from sensorimotor.checks import is_integer, is_real
 from sensorimotor.hand import ParamRanges
-from sensorimotor.posture.errors import EstimatorConfigError
+from sensorimotor.posture.errors import EstimatorConfigError, EstimatorNotFittedError
 from sensorimotor.posture.model import (
     DIMS,
     INSET,
@@ -129,7 +129,7 @@ class PostureEstimator:
 
     def _members(self) -> list[PSOM]:
         if not hasattr(self, "psoms_"):
-            raise EstimatorConfigError("the estimator is not fitted; call fit() first")
+            raise EstimatorNotFittedError("the estimator is not fitted; call fit() first")
         return self.psoms_
 
     def estimate(self, tips: np.ndarray) -> PostureEstimate:

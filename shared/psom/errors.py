@@ -1,5 +1,6 @@
 """Errors raised by the PSOM, all under :class:`PSOMError`."""
 
+from sensorimotor import errors
 from sensorimotor.errors import InvalidInputError, SensorimotorError
 
 
@@ -19,7 +20,7 @@ class QueryError(PSOMError, InvalidInputError):
     """A completion query is malformed: wrong length, bad weights, a weighted missing value."""
 
 
-class NotFittedError(PSOMError):
+class NotFittedError(PSOMError, errors.NotFittedError):
     """The PSOM was used before :meth:`PSOM.fit` gave it prototypes."""
 
 

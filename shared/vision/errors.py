@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sensorimotor.errors import InvalidInputError, SensorimotorError
+from sensorimotor.errors import InvalidInputError, NotFittedError, SensorimotorError
 
 
 class VisionError(SensorimotorError):
@@ -21,7 +21,7 @@ class GaborConfigError(VisionError, InvalidInputError):
     """A Gabor bank parameter (wavelength, orientation count, scale...) is invalid."""
 
 
-class ClassifierNotTrainedError(VisionError, RuntimeError):
+class ClassifierNotTrainedError(VisionError, NotFittedError):
     """The recognition pipeline was asked for labels before it was trained or loaded."""
 
 

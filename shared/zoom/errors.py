@@ -1,6 +1,6 @@
 """Errors of the neural-zooming cascade, all under :class:`ZoomError`."""
 
-from sensorimotor.errors import InvalidInputError, SensorimotorError
+from sensorimotor.errors import InvalidInputError, NotFittedError, SensorimotorError
 
 
 class ZoomError(SensorimotorError):
@@ -19,5 +19,5 @@ class LandmarkShapeError(ZoomError, InvalidInputError):
     """Landmark targets are not (n, 2) or (n, K, 2), or a mask does not match them."""
 
 
-class CascadeNotFittedError(ZoomError, RuntimeError):
+class CascadeNotFittedError(ZoomError, NotFittedError):
     """The cascade was asked to predict before :meth:`ZoomCascade.fit`."""

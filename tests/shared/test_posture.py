@@ -16,6 +16,7 @@ from sensorimotor.posture import (
     DIMS,
     TIP_FINGERS,
     EstimatorConfigError,
+    EstimatorNotFittedError,
     ObservationShapeError,
     PostureEstimator,
     embed,
@@ -150,7 +151,7 @@ def test_bad_input_and_options_are_refused(estimators):
         PostureEstimator("vote")
     with pytest.raises(EstimatorConfigError, match="n_starts"):
         PostureEstimator(n_starts=0)
-    with pytest.raises(EstimatorConfigError, match="fit"):
+    with pytest.raises(EstimatorNotFittedError, match="fit"):
         PostureEstimator().estimate(np.zeros((1, 8)))
 
 

@@ -8,7 +8,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sensorimotor.errors import InvalidInputError
-from sensorimotor.som import SOM, SOMError, SOMSchedule, grid_lattice, near_square_shape
+from sensorimotor.som import (
+    SOM,
+    SOMError,
+    SOMNotFittedError,
+    SOMSchedule,
+    grid_lattice,
+    near_square_shape,
+)
 
 
 def test_chain_on_a_line_becomes_ordered():
@@ -64,7 +71,7 @@ def test_som_errors():
         SOM((5,)).fit(np.zeros((3, 2)))
     with pytest.raises(InvalidInputError):
         SOM((2,)).fit(np.full((5, 2), np.nan))
-    with pytest.raises(SOMError):
+    with pytest.raises(SOMNotFittedError, match="fit"):  # not an input error: a RuntimeError
         SOM((2,)).predict(np.zeros((1, 2)))
 
 
