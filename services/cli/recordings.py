@@ -33,6 +33,9 @@ def register(subparsers) -> None:
     rec.add_argument("file", metavar="FILE")
     rec.add_argument("-o", "--output", metavar="OUTPUT",
                      help="where to write (default: FILE's name with .recovered)")
+    rec.add_argument("--overwrite", action="store_true",
+                     help="replace OUTPUT if it exists (by default an existing OUTPUT is "
+                          "refused; FILE itself always is)")
     rec.set_defaults(func=_recover)
 
     gold = sub.add_parser(
@@ -68,7 +71,7 @@ def _recover(args) -> int:
     refuse_empty(args.file)
     parts = resolve_parts(args.file)
     if len(parts) == 1:
-        _recover_one(parts[0], args.output)
+        _recover_one(parts[0], args.output, args.overwrite)
         return 0
     if args.output:
         raise InvalidRecordingOptionError(
@@ -76,7 +79,7 @@ def _recover(args) -> int:
             "recovered beside itself")
     damaged = [part for part in parts if _needs_recovery(part)]
     for part in damaged:
-        _recover_one(part, None)
+        _recover_one(part, None, args.overwrite)
     if not damaged:
         print(f"every one of the {len(parts)} parts of {args.file} is complete: nothing to do")
     else:  # the recovered parts are not named as parts: say how to put them in place
@@ -88,20 +91,23 @@ def _recover(args) -> int:
 
 
 def _needs_recovery(part: Path) -> bool:
-    """Whether a part lacks its footer or holds corrupt chunks (read through to know)."""
+    """Whether a part lacks its footer or holds corrupt chunks or records (read through to
+    know)."""
     scan = McapScan(part)
     for _ in scan:
         pass
-    return not scan.complete or scan.corrupt_chunks > 0
+    return not scan.complete or scan.corrupt_chunks > 0 or scan.corrupt_records > 0
 
 
-def _recover_one(path: Path, output: str | None) -> None:
-    report = recover(path, output)
+def _recover_one(path: Path, output: str | None, overwrite: bool) -> None:
+    report = recover(path, output, overwrite=overwrite)
     state = "was complete" if report.was_complete else (
         f"had no footer ({report.problem}; {report.lost_bytes} bytes after the last "
         "complete record dropped)")
     if report.corrupt_chunks:
         state += f"; {report.corrupt_chunks} corrupt chunk(s) skipped, their messages lost"
+    if report.corrupt_records:
+        state += f"; {report.corrupt_records} corrupt record(s) outside chunks skipped"
     print(f"{report.source} {state}: wrote {report.messages} messages from "
           f"{report.chunks} chunks to {report.output}")
 

@@ -12,6 +12,10 @@ No network I/O here; the recorder service lives in ``sensorimotor_services.recor
 
 from sensorimotor.recording.errors import (
     AmbiguousRecordingError,
+    CorruptMessageError,
+    InvalidMessageError,
+    InvalidMetadataError,
+    InvalidRecordingOptionError,
     NotARecordingError,
     RecordingError,
     RecordingNotFoundError,
@@ -37,7 +41,8 @@ from sensorimotor.recording.writer import (
 )
 
 __all__ = [
-    "AmbiguousRecordingError", "Compression", "McapScan", "MessageSchema",
+    "AmbiguousRecordingError", "Compression", "CorruptMessageError", "InvalidMessageError",
+    "InvalidMetadataError", "InvalidRecordingOptionError", "McapScan", "MessageSchema",
     "NotARecordingError", "RecordedMessage", "Recording", "RecordingError",
     "RecordingNotFoundError", "RecordingWriter", "Rotation", "TopicSchemas",
     "TruncatedRecordingError", "WriterClosedError", "WriterOptions", "iter_messages",

@@ -67,3 +67,27 @@ class WriterClosedError(RecordingError):
 
 class InvalidRecordingOptionError(RecordingError, InvalidInputError):
     """A writer or rotation option is out of range; the message names the option."""
+
+
+class InvalidMessageError(RecordingError, InvalidInputError):
+    """A message given to :meth:`RecordingWriter.write` cannot be recorded as given (a time
+    stamp that is not an integer in [0, 2**64), a topic that is not UTF-8 text); the message
+    names the field. Nothing was written: the writer stays usable."""
+
+
+class InvalidMetadataError(RecordingError, InvalidInputError):
+    """A metadata record cannot be written (a value that is not JSON, a name or key that is
+    not UTF-8 text); the message names the record and the key. Nothing was written."""
+
+
+class CorruptMessageError(RecordingError, ValueError):
+    """A recorded message's payload is not the JSON its channel says (a damaged file: e.g. a
+    flipped opcode made another record read as a message). A ``ValueError``, as the JSON
+    error it replaces."""
+
+    def __init__(self, topic: str, sequence: int, detail: str) -> None:
+        self.topic = topic
+        self.sequence = sequence
+        super().__init__(
+            f"message #{sequence} on {topic!r} is not JSON ({detail}): the recording is "
+            "damaged; 'sensorimotor recordings info' shows what else it lost")

@@ -5,8 +5,10 @@ A recorder killed with SIGKILL leaves a file with no summary and no footer, so t
 front to back instead and stops cleanly at the first record that is incomplete: every
 complete chunk before that is recovered. A chunk that fails its CRC or does not
 decompress (a damaged disk or copy) is skipped and counted (``corrupt_chunks``), and
-reading goes on with the next record. :func:`recover` writes the readable records into a
-new, properly finished file.
+reading goes on with the next record; so is a record outside chunks that does not decode
+(``corrupt_records``: a damaged header, metadata, schema or channel record). A record
+whose length runs past the end of the file ends the reading there, as a cut would.
+:func:`recover` writes the readable records into a new, properly finished file.
 
 Rotated recordings (``<stem>_0000.mcap``, ``<stem>_0001.mcap``, ...) read as one
 stream through :func:`resolve_parts` / :func:`open_recording`.
@@ -14,8 +16,10 @@ stream through :func:`resolve_parts` / :func:`open_recording`.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
+import os
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -28,10 +32,11 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import MAGIC_SIZE, CRCValidationError, breakup_chunk
 from mcap.writer import CompressionType, Writer
-from zstandard import ZstdError
+from zstandard import ZstdDecompressor, ZstdError
 
 from sensorimotor.recording.errors import (
     AmbiguousRecordingError,
+    CorruptMessageError,
     InvalidRecordingOptionError,
     NotARecordingError,
     RecordingNotFoundError,
@@ -43,9 +48,17 @@ MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 RECOVERED = "recovered"
 """Metadata record :func:`recover` adds: the source file, its corrupt chunks skipped and
 the bytes lost after its last complete record (what the recovered file does not hold)."""
-_CORRUPT_CHUNK = (CRCValidationError, McapError, struct.error, ZstdError,
+_CORRUPT_RECORD = (McapError, struct.error, UnicodeDecodeError, OverflowError)
+"""What mcap's record readers raise on damaged bytes: a field running past the record's
+end (EndOfFile, or a short struct), a string that is not UTF-8, a length of 2**63 or more
+(OverflowError from the read)."""
+_CORRUPT_CHUNK = (*_CORRUPT_RECORD, CRCValidationError, ZstdError,
                   RuntimeError)  # lz4 reports a bad frame as RuntimeError
 _RECORD_HEADER = struct.Struct("<BQ")
+_RECORD_READERS = {Opcode.HEADER: Header.read, Opcode.SCHEMA: Schema.read,
+                   Opcode.CHANNEL: Channel.read, Opcode.METADATA: Metadata.read,
+                   Opcode.FOOTER: Footer.read}
+"""Readers of the records outside chunks the scan uses (messages take their length too)."""
 
 
 @dataclass(frozen=True)
@@ -76,8 +89,17 @@ class RecordedMessage:
     channel_id: int = 0
 
     def decoded(self) -> Any:
-        """The payload parsed as JSON."""
-        return json.loads(self.data)
+        """The payload parsed as JSON.
+
+        Raises
+        ------
+        CorruptMessageError
+            The payload is not JSON (a damaged recording).
+        """
+        try:
+            return json.loads(self.data)
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise CorruptMessageError(self.topic, self.sequence, str(exc)) from exc
 
 
 @dataclass
@@ -101,9 +123,15 @@ class McapScan:
         Why reading stopped early ("" for a complete file).
     corrupt_chunks : int
         Chunks skipped because they failed their CRC or did not decompress; ``damage``
-        says why the last one did.
+        says why the last one (of these or of the corrupt records) did.
+    corrupt_records : int
+        Records outside chunks (header, metadata, schema, channel, message) skipped because
+        they do not decode: what they held is lost.
     orphaned : int
         Messages skipped because their channel was defined in a corrupt chunk.
+
+    Each pass (``for message in scan``) reads the file again from the start and fills the
+    fields afresh.
     """
 
     path: Path
@@ -118,8 +146,10 @@ class McapScan:
     corrupt_chunks: int = 0
     damage: str = ""
     orphaned: int = 0
+    corrupt_records: int = 0
 
     def __iter__(self) -> Iterator[RecordedMessage]:
+        self._reset()  # a second pass stopped at once: `complete` was still True
         if not self.path.is_file():
             raise RecordingNotFoundError(self.path)
         with open(self.path, "rb") as stream:
@@ -135,49 +165,81 @@ class McapScan:
                 if self.complete:
                     break
 
+    def _reset(self) -> None:
+        """Forget what an earlier pass found."""
+        self.header = None
+        self.schemas, self.channels, self.metadata = {}, {}, {}
+        self.chunks = self.corrupt_chunks = self.corrupt_records = self.orphaned = 0
+        self.end_offset = 0
+        self.complete = False
+        self.problem = self.damage = ""
+
     def _records(self, stream: io.BufferedReader) -> Iterator[tuple[int, bytes]]:
+        size = os.fstat(stream.fileno()).st_size
         while True:
             head = stream.read(_RECORD_HEADER.size)
             if len(head) < _RECORD_HEADER.size:
                 self.problem = "file ends without a footer" if not head else "cut inside a record"
                 return
             opcode, length = _RECORD_HEADER.unpack(head)
+            if length > size - stream.tell():  # the file may have grown (being written)
+                size = os.fstat(stream.fileno()).st_size
+            left = size - stream.tell()
+            if length > left:  # not read: a damaged length would ask for exabytes
+                self.problem = (f"cut inside a {_opcode_name(opcode)} record ({left} of "
+                                f"its {length} bytes; or a damaged length)")
+                return
             body = stream.read(length)
-            if len(body) < length:
+            if len(body) < length:  # shrank since
                 self.problem = f"cut inside a {_opcode_name(opcode)} record"
                 return
             yield opcode, body
             self.end_offset += _RECORD_HEADER.size + length
 
     def _handle(self, opcode: int, body: bytes) -> Iterator[RecordedMessage]:
-        stream = ReadDataStream(io.BytesIO(body))
-        if opcode == Opcode.HEADER:
-            self.header = Header.read(stream)
-        elif opcode == Opcode.SCHEMA:
-            self._define(Schema.read(stream))
-        elif opcode == Opcode.CHANNEL:
-            self._define(Channel.read(stream))
-        elif opcode == Opcode.METADATA:
-            record = Metadata.read(stream)
+        if opcode == Opcode.CHUNK:
+            yield from self._chunk(body)
+            return
+        try:
+            record = self._decode(opcode, body)
+        except _CORRUPT_RECORD as exc:  # skip it: its length was whole, so the next is found
+            self.corrupt_records += 1
+            self.damage = f"{type(exc).__name__} in a {_opcode_name(opcode)} record: {exc}"
+            return
+        if isinstance(record, Header):
+            self.header = record
+        elif isinstance(record, Metadata):
             self.metadata[record.name] = dict(record.metadata)
-        elif opcode == Opcode.MESSAGE:
-            yield from self._message(Message.read(stream, len(body)))
-        elif opcode == Opcode.CHUNK:
-            try:
-                records = breakup_chunk(Chunk.read(stream), validate_crc=True)
-            except _CORRUPT_CHUNK as exc:  # skip it: the records after it are intact
-                self.corrupt_chunks += 1
-                self.damage = f"{type(exc).__name__}: {exc}"
-                return
-            self.chunks += 1
-            for record in records:
-                if isinstance(record, Message):
-                    yield from self._message(record)
-                else:
-                    self._define(record)
-        elif opcode == Opcode.FOOTER:
-            Footer.read(stream)
+        elif isinstance(record, Message):
+            yield from self._message(record)
+        elif isinstance(record, Footer):
             self.complete = True
+        elif record is not None:
+            self._define(record)
+
+    @staticmethod
+    def _decode(opcode: int, body: bytes) -> Any:
+        """The record of ``opcode`` outside chunks, if the scan uses that kind; else None."""
+        stream = ReadDataStream(io.BytesIO(body))
+        if opcode == Opcode.MESSAGE:
+            return Message.read(stream, len(body))
+        read = _RECORD_READERS.get(opcode)
+        return read(stream) if read else None
+
+    def _chunk(self, body: bytes) -> Iterator[RecordedMessage]:
+        try:
+            chunk = _decompressed(Chunk.read(ReadDataStream(io.BytesIO(body))))
+            records = breakup_chunk(chunk, validate_crc=True)
+        except _CORRUPT_CHUNK as exc:  # skip it: the records after it are intact
+            self.corrupt_chunks += 1
+            self.damage = f"{type(exc).__name__}: {exc}"
+            return
+        self.chunks += 1
+        for record in records:
+            if isinstance(record, Message):
+                yield from self._message(record)
+            else:
+                self._define(record)
 
     def _define(self, record: Any) -> None:
         if isinstance(record, Schema):
@@ -194,6 +256,22 @@ class McapScan:
         yield RecordedMessage(channel.topic, schema.name if schema else "", record.log_time,
                               record.publish_time, record.sequence, record.data,
                               record.channel_id)
+
+
+def _decompressed(chunk: Chunk) -> Chunk:
+    """``chunk`` with its zstd data decompressed (other compressions as they are).
+
+    mcap's reader asks zstd for an output of the size the chunk states, so a damaged size
+    asked for exabytes (MemoryError, OverflowError); a streaming decompressor needs none.
+    The CRC is checked after, on what came out.
+    """
+    if chunk.compression != "zstd":
+        return chunk
+    decompressor = ZstdDecompressor().decompressobj()
+    data = decompressor.decompress(chunk.data)
+    if not decompressor.eof:  # the one-shot decompressor refuses a cut frame too
+        raise ZstdError("the chunk's zstd frame is incomplete")
+    return dataclasses.replace(chunk, compression="", data=data)
 
 
 def resolve_parts(path: str | Path) -> list[Path]:
@@ -262,11 +340,21 @@ def open_recording(path: str | Path, *, require_complete: bool = False) -> Recor
 
 
 def damaged(scans: list[McapScan]) -> dict[Path, str]:
-    """What each part with corrupt chunks lost, in words."""
-    return {s.path: f"{s.corrupt_chunks} corrupt chunk(s) skipped, their messages lost"
-                    + (f", and {s.orphaned} later messages of the channels defined there"
-                       if s.orphaned else "") + f" ({s.damage})"
-            for s in scans if s.corrupt_chunks or s.orphaned}
+    """What each part with corrupt chunks or records lost, in words."""
+    return {s.path: _damage(s) for s in scans
+            if s.corrupt_chunks or s.orphaned or s.corrupt_records}
+
+
+def _damage(scan: McapScan) -> str:
+    losses = []
+    if scan.corrupt_chunks or scan.orphaned:
+        losses.append(f"{scan.corrupt_chunks} corrupt chunk(s) skipped, their messages lost"
+                      + (f", and {scan.orphaned} later messages of the channels defined there"
+                         if scan.orphaned else ""))
+    if scan.corrupt_records:
+        losses.append(f"{scan.corrupt_records} corrupt record(s) outside chunks skipped "
+                      "(header, metadata, schema, channel or message), what they held lost")
+    return "; ".join(losses) + f" ({scan.damage})"
 
 
 @dataclass(frozen=True)
@@ -281,12 +369,14 @@ class RecoveryReport:
     lost_bytes: int
     problem: str
     corrupt_chunks: int = 0
+    corrupt_records: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         return {"source": str(self.source), "output": str(self.output),
                 "messages": self.messages, "chunks": self.chunks,
                 "was_complete": self.was_complete, "lost_bytes": self.lost_bytes,
-                "problem": self.problem, "corrupt_chunks": self.corrupt_chunks}
+                "problem": self.problem, "corrupt_chunks": self.corrupt_chunks,
+                "corrupt_records": self.corrupt_records}
 
 
 def lost_in_recovery(metadata: dict[str, dict[str, str]]) -> str | None:
@@ -296,14 +386,17 @@ def lost_in_recovery(metadata: dict[str, dict[str, str]]) -> str | None:
     if not info:
         return None
     corrupt, lost = int(info.get("corrupt_chunks", 0) or 0), int(info.get("lost_bytes", 0) or 0)
-    if not corrupt and not lost:
+    records = int(info.get("corrupt_records", 0) or 0)
+    if not corrupt and not lost and not records:
         return None
     parts = ([f"{corrupt} corrupt chunk(s) skipped"] if corrupt else []) + (
+        [f"{records} corrupt record(s) outside chunks skipped"] if records else []) + (
         [f"{lost} bytes after the last complete record dropped"] if lost else [])
     return f"recovered from {info.get('from', '?')}: {' and '.join(parts)}"
 
 
-def recover(source: str | Path, output: str | Path | None = None) -> RecoveryReport:
+def recover(source: str | Path, output: str | Path | None = None, *,
+            overwrite: bool = False) -> RecoveryReport:
     """Copy every complete chunk of ``source`` into a finished MCAP file.
 
     Parameters
@@ -312,6 +405,15 @@ def recover(source: str | Path, output: str | Path | None = None) -> RecoveryRep
         A file, usually one without footer.
     output : path, optional
         Defaults to ``<stem>.recovered<suffix>`` beside the source.
+    overwrite : bool
+        Replace an existing ``output``. By default it is refused: recovering into a complete
+        recording (or an earlier recovery) would replace it with what was salvaged. The
+        source itself is refused either way.
+
+    Raises
+    ------
+    InvalidRecordingOptionError
+        ``output`` is the source, or exists and ``overwrite`` is False.
     """
     source = Path(source)
     output = Path(output) if output else source.with_name(
@@ -320,6 +422,11 @@ def recover(source: str | Path, output: str | Path | None = None) -> RecoveryRep
         raise InvalidRecordingOptionError(
             f"the output {output} is the recording itself: recover writes a new file "
             "(give another -o, then replace the original if you want)")
+    if output.exists() and not overwrite:
+        raise InvalidRecordingOptionError(
+            f"{output} exists: recover would replace it with what it salvages; move it, "
+            "choose another output or allow replacing it ('sensorimotor recordings recover "
+            "--overwrite', overwrite=True)")
     partial = output.with_name(f".{output.name}.partial")
     try:
         report = _copy_readable(source, partial, output)
@@ -340,6 +447,7 @@ def _copy_readable(source: Path, path: Path, output: Path) -> RecoveryReport:
     scan = McapScan(source)
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
+    written: dict[str, dict[str, str]] = {}
     count = 0
     with open(path, "wb") as stream:
         writer = Writer(stream, compression=CompressionType.ZSTD)
@@ -348,8 +456,7 @@ def _copy_readable(source: Path, path: Path, output: Path) -> RecoveryReport:
             if not started:
                 writer.start(profile=scan.header.profile if scan.header else "",
                              library=scan.header.library if scan.header else "")
-                for name, data in scan.metadata.items():
-                    writer.add_metadata(name, data)
+                _copy_metadata(writer, scan, written)
                 started = True
             channel_ids.setdefault(message.channel_id, _copy_channel(
                 writer, scan, message.channel_id, schema_ids))
@@ -359,15 +466,33 @@ def _copy_readable(source: Path, path: Path, output: Path) -> RecoveryReport:
             count += 1
         if not started:
             writer.start(library=scan.header.library if scan.header else "")
-            for name, data in scan.metadata.items():
-                writer.add_metadata(name, data)
+        # and what came after the first message, e.g. the models' content hashes, which the
+        # recorder adds once the models are loaded (they were lost)
+        _copy_metadata(writer, scan, written)
         lost = 0 if scan.complete else source.stat().st_size - scan.end_offset
-        writer.add_metadata(RECOVERED, {
-            "from": source.name, "corrupt_chunks": str(scan.corrupt_chunks),
-            "lost_bytes": str(lost), "problem": scan.problem or ""})
+        writer.add_metadata(RECOVERED, _recovered_record(source, scan, lost))
         writer.finish()
     return RecoveryReport(source, output, count, scan.chunks, scan.complete, lost,
-                          scan.problem, scan.corrupt_chunks)
+                          scan.problem, scan.corrupt_chunks, scan.corrupt_records)
+
+
+def _copy_metadata(writer: Writer, scan: McapScan, written: dict[str, dict[str, str]]) -> None:
+    """Write each metadata record the scan holds that ``written`` does not (new, or with a
+    newer value), so the recovered file reads as its source does: the last record of a
+    name wins, as in :func:`open_recording`."""
+    for name, data in scan.metadata.items():
+        if written.get(name) != data:
+            writer.add_metadata(name, data)
+            written[name] = data
+
+
+def _recovered_record(source: Path, scan: McapScan, lost: int) -> dict[str, str]:
+    """The ``recovered`` metadata: what the recovered file does not hold."""
+    record = {"from": source.name, "corrupt_chunks": str(scan.corrupt_chunks),
+              "lost_bytes": str(lost), "problem": scan.problem or ""}
+    if scan.corrupt_records:  # only then: the record of a clean recovery is as it was
+        record["corrupt_records"] = str(scan.corrupt_records)
+    return record
 
 
 def _copy_channel(writer: Writer, scan: McapScan, channel_id: int,

@@ -20,7 +20,10 @@ per topic across files, so a gap would show.
 from __future__ import annotations
 
 import base64
+import contextlib
+import glob
 import json
+import numbers
 import os
 import re
 import time
@@ -34,10 +37,17 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from sensorimotor import __version__, strict_json
-from sensorimotor.recording.errors import InvalidRecordingOptionError, WriterClosedError
+from sensorimotor.recording.errors import (
+    InvalidMessageError,
+    InvalidMetadataError,
+    InvalidRecordingOptionError,
+    WriterClosedError,
+)
 from sensorimotor.recording.schemas import ANY_OBJECT, RAW_PAYLOAD, MessageSchema, SchemaResolver
 
 LIBRARY = f"sensorimotor/{__version__}; {LIBRARY_IDENTIFIER}"
+STAMP_LIMIT = 2**64
+"""MCAP time stamps are unsigned 64-bit nanoseconds: [0, 2**64)."""
 
 
 class Compression(Enum):
@@ -122,8 +132,9 @@ def rotated_parts(path: Path) -> list[Path]:
     later have five or more digits)."""
     suffix = path.suffix or ".mcap"
     pattern = re.compile(rf"{re.escape(path.stem)}_(\d{{4,}}){re.escape(suffix)}")
-    found = [(int(m.group(1)), p) for p in path.parent.glob(f"{path.stem}_*{suffix}")
-             if (m := pattern.fullmatch(p.name))]
+    # escaped: a name holding [, * or ? is a name, not a pattern (run[1] found no parts)
+    candidates = path.parent.glob(f"{glob.escape(path.stem)}_*{glob.escape(suffix)}")
+    found = [(int(m.group(1)), p) for p in candidates if (m := pattern.fullmatch(p.name))]
     return [p for _, p in sorted(found)]
 
 
@@ -157,10 +168,14 @@ class _File:
     def __init__(self, path: Path, options: WriterOptions) -> None:
         self.path = path
         path.parent.mkdir(parents=True, exist_ok=True)
-        self.stream: IO[bytes] = open(path, "wb")  # closed in finish()
-        self.writer = Writer(self.stream, chunk_size=options.chunk_size,
-                             compression=options.compression.value)
-        self.writer.start(profile="", library=LIBRARY)
+        self.stream: IO[bytes] = open(path, "wb")  # closed in finish() or discard()
+        try:
+            self.writer = Writer(self.stream, chunk_size=options.chunk_size,
+                                 compression=options.compression.value)
+            self.writer.start(profile="", library=LIBRARY)
+        except BaseException:
+            self.discard()
+            raise
         self.schema_ids: dict[str, int] = {}
         self.channel_ids: dict[tuple[str, str], int] = {}
         self.first_log_time: int | None = None
@@ -201,6 +216,14 @@ class _File:
         self.writer.finish()
         self.stream.close()
 
+    def discard(self) -> None:
+        """Close the stream without finishing the file, and remove the file (a failed start
+        must leave no footer-less file that the retry would refuse to overwrite)."""
+        with contextlib.suppress(OSError):  # the error being handled is the one to report
+            self.stream.close()
+        with contextlib.suppress(OSError):
+            self.path.unlink(missing_ok=True)
+
 
 class RecordingWriter:
     """Append messages to an MCAP recording (one writer thread; not thread-safe).
@@ -218,7 +241,18 @@ class RecordingWriter:
         Monotonic clock (s) deciding when to flush; injectable for tests.
     publish_time_of : callable, optional
         ``(topic, message) -> ns | None``: the publish time a message states (used when
-        :meth:`write` is given none), e.g. an exchange's reply time.
+        :meth:`write` is given none), e.g. an exchange's reply time. A stated time that is
+        no valid time stamp (not an integer in [0, 2**64)) counts as none: the log time.
+
+    Raises
+    ------
+    InvalidMetadataError
+        A metadata value is not JSON-serialisable (or not UTF-8 text); checked before any
+        file is made.
+    InvalidRecordingOptionError
+        The file (or rotated parts of the name) exists; see :class:`WriterOptions`.
+
+    A constructor that fails leaves no file behind (nor an open one).
     """
 
     def __init__(self, path: str | Path, *, schemas: SchemaResolver | None = None,
@@ -227,6 +261,7 @@ class RecordingWriter:
                  clock: Callable[[], float] = time.monotonic,
                  publish_time_of: Callable[[str, dict], int | None] | None = None) -> None:
         self.path = Path(path)
+        records = {name: _metadata_record(name, data) for name, data in (metadata or {}).items()}
         self._publish_time_of = publish_time_of
         self.options = options or WriterOptions()
         self._schemas = schemas or (lambda topic: None)
@@ -246,9 +281,13 @@ class RecordingWriter:
                 f"{self.path} exists: a new recording would overwrite it; move it, choose "
                 "another name or allow overwriting ('sensorimotor record --overwrite', "
                 "'sensorimotor up --record-overwrite')")
-        self._open_next()
-        for name, data in (metadata or {}).items():
-            self.add_metadata(name, data)
+        try:
+            self._open_next()
+            for name, record in records.items():
+                self._add_record(name, record)
+        except BaseException:
+            self._discard()
+            raise
 
     # -- writing ------------------------------------------------------------------
     def write(self, topic: str, payload: bytes, *, log_time: int,
@@ -267,24 +306,24 @@ class RecordingWriter:
             ``publish_time_of`` finds in the message, else to ``log_time``.
         encoding : str
             The payload's Zenoh encoding, kept for wrapped payloads.
+
+        Raises
+        ------
+        InvalidMessageError
+            A time stamp is not an integer in [0, 2**64), the topic is not UTF-8 text or the
+            payload is not bytes. Nothing was written (the writer stays usable).
         """
         file = self._writable()
-        schema = self._schemas(topic) or ANY_OBJECT
-        document = _json_object(payload)
-        if document is not None and publish_time is None and self._publish_time_of:
-            publish_time = self._publish_time_of(topic, document)
-        if document is None:
-            payload = json.dumps({"encoding": encoding,
-                                  "data": base64.b64encode(payload).decode()}).encode()
-            schema = RAW_PAYLOAD
+        log_time, publish_time = self._checked(topic, payload, log_time, publish_time)
+        payload, schema, publish_time = self._prepared(topic, payload, encoding, publish_time)
         if self._should_rotate(file, log_time, len(payload)):
             file = self._rotate()
         seq = self._sequence.get(topic, 0)
-        self._sequence[topic] = seq + 1
         before = file.stream.tell()
         file.writer.add_message(file.channel(topic, schema), log_time=log_time, data=payload,
                                 publish_time=log_time if publish_time is None else publish_time,
                                 sequence=seq)
+        self._sequence[topic] = seq + 1  # only once it is written: a failed write leaves no gap
         if file.stream.tell() != before:  # the writer closed a full chunk by itself
             file.chunk_written(self._pending)
             self._pending = 0
@@ -295,6 +334,35 @@ class RecordingWriter:
         self._pending += len(payload) + 64
         self.poll()
 
+    def _checked(self, topic: str, payload: bytes, log_time: int,
+                 publish_time: int | None) -> tuple[int, int | None]:
+        """The time stamps as ints, once the arguments are known to make a valid record
+        (mcap fails half-way through packing a bad one, and leaves the writer broken)."""
+        log_time = _stamp("log_time", log_time)
+        if publish_time is not None:
+            publish_time = _stamp("publish_time", publish_time)
+        if not isinstance(topic, str) or topic not in self._sequence:  # known ones are good
+            _check_topic(topic)
+        if not isinstance(payload, (bytes, bytearray)):
+            raise InvalidMessageError(
+                f"payload of {type(payload).__name__} on {topic!r}: must be bytes (encode "
+                "text first, or use write_json for a mapping)")
+        return log_time, publish_time
+
+    def _prepared(self, topic: str, payload: bytes, encoding: str,
+                  publish_time: int | None) -> tuple[bytes, MessageSchema, int | None]:
+        """The payload to store (raw payloads wrapped), its schema and its publish time (the
+        one given, else the one the message states, else None for the log time)."""
+        schema = self._schemas(topic) or ANY_OBJECT
+        document = _json_object(payload)
+        if document is not None and publish_time is None and self._publish_time_of:
+            publish_time = _stated_stamp(self._publish_time_of(topic, document))
+        if document is None:
+            payload = json.dumps({"encoding": encoding,
+                                  "data": base64.b64encode(payload).decode()}).encode()
+            schema = RAW_PAYLOAD
+        return payload, schema, publish_time
+
     def write_json(self, topic: str, message: Mapping[str, Any], *, log_time: int,
                    publish_time: int | None = None) -> None:
         """Append a message given as a JSON-serialisable mapping."""
@@ -302,13 +370,19 @@ class RecordingWriter:
                    log_time=log_time, publish_time=publish_time)
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
-        """Write a metadata record now and repeat it at the start of every later part."""
-        record = {str(k): v if isinstance(v, str) else json.dumps(v, sort_keys=True)
-                  for k, v in data.items()}
-        self._metadata[name] = record
-        file = self._writable()
-        file.writer.add_metadata(name, record)
-        file.stream.flush()
+        """Write a metadata record now and repeat it at the start of every later part.
+
+        Values that are not strings are stored as JSON.
+
+        Raises
+        ------
+        InvalidMetadataError
+            A value is not JSON-serialisable, or the name or a key or value is not UTF-8
+            text. Nothing was written.
+        """
+        record = _metadata_record(name, data)
+        self._writable()
+        self._add_record(name, record)
 
     # -- durability -----------------------------------------------------------------
     def poll(self) -> bool:
@@ -349,6 +423,19 @@ class RecordingWriter:
             raise WriterClosedError(self.path)
         return self._file
 
+    def _add_record(self, name: str, record: dict[str, str]) -> None:
+        self._metadata[name] = record
+        file = self._writable()
+        file.writer.add_metadata(name, record)
+        file.stream.flush()
+
+    def _discard(self) -> None:
+        """Give up a writer whose construction failed: close and remove the file it made."""
+        self._closed = True
+        if self._file is not None:
+            self._file.discard()
+            self._file = None
+
     def _open_next(self) -> _File:
         rotation = self.options.rotation
         path = rotated_path(self.path, self._index) if rotation else self.path
@@ -381,6 +468,95 @@ class RecordingWriter:
         self._ratio = self._file.ratio(self._ratio)  # the next part's first guess
         self._file.finish()
         return self._open_next()
+
+
+def _stamp(name: str, value: object) -> int:
+    """``value`` as an MCAP time stamp (numpy integers included, bools not).
+
+    Raises
+    ------
+    InvalidMessageError
+        It is not an integer in [0, 2**64): mcap would fail half-way through packing the
+        record and leave the writer broken (a float from ``time.time() * 1e9`` is one).
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise InvalidMessageError(
+            f"{name}={value!r} ({type(value).__name__}): a time stamp must be an integer "
+            "number of nanoseconds since the epoch, e.g. time.time_ns()")
+    stamp = int(value)
+    if not 0 <= stamp < STAMP_LIMIT:
+        raise InvalidMessageError(
+            f"{name}={stamp}: a time stamp must be in [0, 2**64) nanoseconds since the epoch")
+    return stamp
+
+
+def _stated_stamp(value: object) -> int | None:
+    """What ``publish_time_of`` found, if it is a valid time stamp; else None.
+
+    A stated time is what the message itself says (e.g. an exchange's ``reply_time``, from
+    another process), not an argument the caller could correct: refusing the write would
+    drop a message the recorder was asked to keep. So an invalid one falls back to the log
+    time, as for a message that states none, and the record stays valid.
+    """
+    try:
+        return None if value is None else _stamp("publish_time", value)
+    except InvalidMessageError:
+        return None
+
+
+def _check_topic(topic: object) -> None:
+    """Raise :class:`InvalidMessageError` unless ``topic`` is text MCAP can store (UTF-8)."""
+    if not isinstance(topic, str):
+        raise InvalidMessageError(
+            f"topic {topic!r} ({type(topic).__name__}): must be a str (a key expression)")
+    if not _is_utf8(topic):
+        raise InvalidMessageError(
+            f"topic {topic!r} cannot be encoded as UTF-8 (it holds a lone surrogate, e.g. "
+            "from bytes decoded with errors='surrogateescape'); decode it properly first")
+
+
+def _is_utf8(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def _metadata_record(name: object, data: object) -> dict[str, str]:
+    """A metadata record as MCAP stores it: string keys, strings kept, other values as JSON.
+
+    Raises
+    ------
+    InvalidMetadataError
+        ``data`` is no mapping, a value is not JSON-serialisable, or the name, a key or a
+        value is not UTF-8 text.
+    """
+    if not isinstance(name, str) or not _is_utf8(name):
+        raise InvalidMetadataError(f"metadata record name {name!r}: must be UTF-8 text")
+    if not isinstance(data, Mapping):
+        raise InvalidMetadataError(
+            f"metadata record {name!r}: must be a mapping of keys to values, got "
+            f"{type(data).__name__}")
+    record = {str(key): _metadata_value(name, str(key), value) for key, value in data.items()}
+    for key in record:
+        if not _is_utf8(key):
+            raise InvalidMetadataError(f"metadata record {name!r}: key {key!r} is not UTF-8 text")
+    return record
+
+
+def _metadata_value(name: str, key: str, value: object) -> str:
+    if isinstance(value, str):
+        if not _is_utf8(value):
+            raise InvalidMetadataError(
+                f"metadata record {name!r}, key {key!r}: the value is not UTF-8 text")
+        return value
+    try:
+        return json.dumps(value, sort_keys=True)
+    except (TypeError, ValueError, RecursionError) as exc:
+        raise InvalidMetadataError(
+            f"metadata record {name!r}, key {key!r}: the value is not JSON-serialisable "
+            f"({exc}); pass strings, numbers, lists and dicts") from None
 
 
 def _json_object(payload: bytes) -> dict | None:

@@ -1,4 +1,5 @@
-"""The gateway when the PSOM server stops, hangs and comes back; tokens; persistence."""
+"""The gateway when the PSOM server stops, hangs and comes back; tokens; persistence; and
+``recordings recover``, which never replaces an existing output unless told to."""
 
 from __future__ import annotations
 
@@ -128,3 +129,40 @@ def test_504_when_the_psom_server_is_too_slow(guarded):
     # still time out (no event tells the test when it has caught up)
     wait_until(lambda: http.post("/v1/models/puma-ik/complete", json=QUERY).status_code == 200,
                30, "served again after SIGCONT", interval=0.02)
+
+
+# -- recordings recover: an existing output ---------------------------------------------
+def _cut_recording(path):
+    """A recording of 50 messages that lost its footer (as after SIGKILL)."""
+    from sensorimotor.recording import RecordingWriter, WriterOptions
+
+    with RecordingWriter(path, options=WriterOptions(chunk_size=1024)) as writer:
+        for i in range(50):
+            writer.write_json("ns/topic", {"i": i, "pad": "x" * 20}, log_time=i + 1)
+    path.write_bytes(path.read_bytes()[:-300])
+    return path
+
+
+def test_recover_refuses_an_existing_output_unless_overwrite(tmp_path, capsys):
+    """`recordings recover broken.mcap -o yesterday.mcap` replaced a complete recording."""
+    from sensorimotor_services.cli import main as cli
+
+    source = _cut_recording(tmp_path / "cut.mcap")
+    output = tmp_path / "yesterday.mcap"
+    output.write_bytes(b"a recording worth keeping")
+    assert cli.main(["recordings", "recover", str(source), "-o", str(output)]) == 2
+    err = capsys.readouterr().err
+    assert f"sensorimotor: error: {output} exists" in err and "--overwrite" in err
+    assert output.read_bytes() == b"a recording worth keeping"
+    assert cli.main(["recordings", "recover", str(source), "-o", str(output),
+                     "--overwrite"]) == 0
+    assert "wrote" in capsys.readouterr().out and output.read_bytes().startswith(b"\x89MCAP")
+    # the default output too: a second recovery does not replace the first silently
+    assert cli.main(["recordings", "recover", str(source)]) == 0
+    assert cli.main(["recordings", "recover", str(source)]) == 2
+    assert "cut.recovered.mcap exists" in capsys.readouterr().err
+    assert cli.main(["recordings", "recover", str(source), "--overwrite"]) == 0
+    # and never over the recording itself, whatever the flag
+    assert cli.main(["recordings", "recover", str(source), "-o", str(source),
+                     "--overwrite"]) == 2
+    assert "the recording itself" in capsys.readouterr().err

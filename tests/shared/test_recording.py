@@ -5,8 +5,12 @@ replies compare within tolerance."""
 from __future__ import annotations
 
 import base64
+import collections
+import errno
 import json
 import math
+import random
+import struct
 from pathlib import Path
 
 import jsonschema
@@ -16,11 +20,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
+from sensorimotor.errors import InvalidInputError
 from sensorimotor.recording import (
     AmbiguousRecordingError,
+    InvalidMessageError,
+    InvalidMetadataError,
     McapScan,
     MessageSchema,
     NotARecordingError,
+    RecordingError,
     RecordingNotFoundError,
     RecordingWriter,
     Rotation,
@@ -33,6 +41,7 @@ from sensorimotor.recording import (
     resolve_parts,
     time_msg,
 )
+from sensorimotor.recording import writer as writer_module
 from sensorimotor.recording.compare import Tolerance, compare
 from sensorimotor.recording.errors import InvalidRecordingOptionError
 from sensorimotor.recording.info import format_info, summarize
@@ -406,3 +415,294 @@ def test_rotated_parts_come_out_near_the_size_asked(tmp_path):
     sizes = [p.stat().st_size for p in writer.paths]
     assert len(sizes) > 5 and max(sizes) <= 1.02 * max_bytes, sizes
     assert min(sizes[2:-1]) >= 0.8 * max_bytes, sizes
+
+
+# -- a bad write, a bad constructor: refused, and nothing broken ------------------------
+BAD_WRITES = {
+    "negative log_time": {"log_time": -1},
+    "log_time 2**64": {"log_time": 2**64},
+    "float log_time": {"log_time": float(T0)},  # time.time() * 1e9
+    "bool log_time": {"log_time": True},
+    "str log_time": {"log_time": "1"},
+    "negative publish_time": {"publish_time": -1},
+    "publish_time 2**64": {"publish_time": 2**64},
+    "float publish_time": {"publish_time": 1.0},
+    "surrogate topic": {"topic": "cam\udcff"},
+    "bytes topic": {"topic": b"ns/points/a"},
+    "str payload": {"payload": "{}"},
+}
+
+
+@pytest.mark.parametrize("bad", BAD_WRITES.values(), ids=BAD_WRITES.keys())
+def test_a_bad_write_is_refused_and_the_recording_stays_whole(tmp_path, bad) -> None:
+    """mcap packs a record half-way before it fails: a bad publish time garbled the next 10
+    messages, a bad log time or topic made every close() fail and lost the open chunk."""
+    path = tmp_path / "r.mcap"
+    writer = RecordingWriter(path, schemas=SCHEMAS)
+    write_points(writer, 5)  # in the open chunk: what a broken writer lost
+    call = {"topic": "ns/points/a", "payload": b'{"x": 0, "y": 0, "stamp": {}}',
+            "log_time": T0, **bad}
+    with pytest.raises(InvalidMessageError) as refused:
+        writer.write(call.pop("topic"), call.pop("payload"), **call)
+    assert isinstance(refused.value, InvalidInputError)
+    write_points(writer, 10, start=5)
+    writer.close()
+    recording = open_recording(path, require_complete=True)
+    assert not recording.damaged and recording.topics() == ["ns/points/a"]
+    assert [json.loads(m.data)["x"] for m in recording.messages] == [i * 0.5 for i in range(15)]
+    assert [m.sequence for m in recording.messages] == list(range(15))  # no gap either
+    assert len(mcap_messages(path)) == 15
+
+
+def test_numpy_integer_time_stamps_are_time_stamps(tmp_path) -> None:
+    path = tmp_path / "np.mcap"
+    with RecordingWriter(path) as writer:
+        writer.write("ns/a", b"{}", log_time=np.int64(T0), publish_time=np.uint64(T0 - 1))
+        writer.write_json("ns/a", {}, log_time=np.uint64(2**64 - 1))
+    assert [(m.log_time, m.publish_time) for m in open_recording(path).messages] == [
+        (T0, T0 - 1), (2**64 - 1, 2**64 - 1)]
+
+
+@pytest.mark.parametrize("stated", [-1, 2**64, 1.5e18, True, "soon"])
+def test_a_stated_publish_time_that_is_no_time_stamp_falls_back_to_the_log_time(
+        tmp_path, stated) -> None:
+    """An exchange's reply_time {"sec": -1, ...} became a publish time mcap could not pack.
+    The message is kept (the recorder must not drop it for what it says); its publish time
+    is the log time, as for a message that states none."""
+    path = tmp_path / "stated.mcap"
+    with RecordingWriter(path, publish_time_of=lambda topic, doc: doc.get("t")) as writer:
+        writer.write_json("ns/ex", {"t": stated}, log_time=T0)
+        writer.write_json("ns/ex", {"t": T0 - 5}, log_time=T0 + 1)
+        writer.write_json("ns/ex", {}, log_time=T0 + 2)
+    got = [(m.publish_time, m.sequence, m.decoded()) for m in open_recording(path).messages]
+    assert got == [(T0, 0, {"t": stated}), (T0 - 5, 1, {"t": T0 - 5}), (T0 + 2, 2, {})]
+
+
+def circular() -> list:
+    loop: list = []
+    loop.append(loop)
+    return loop
+
+
+@pytest.mark.parametrize("metadata", [
+    {"run": {"started": object()}}, {"run": {"loop": circular()}},
+    {"run": {"note": "bad \udcff"}}, {"run": "not a mapping"}, {1: {"k": "v"}}],
+    ids=["not JSON", "circular", "surrogate", "not a mapping", "name not a str"])
+def test_metadata_that_cannot_be_written_is_refused_before_any_file_is_made(
+        tmp_path, metadata) -> None:
+    """A bare TypeError left an open handle and a footer-less file, so the corrected retry
+    was refused ("exists")."""
+    path = tmp_path / "m.mcap"
+    with pytest.raises(InvalidMetadataError) as refused:
+        RecordingWriter(path, metadata=metadata)
+    assert isinstance(refused.value, InvalidInputError)
+    assert not path.exists()
+    with RecordingWriter(path, metadata={"run": {"started": "now"}}) as writer:  # the retry
+        with pytest.raises(InvalidMetadataError):
+            writer.add_metadata(*next(iter(metadata.items())))
+        writer.write_json("ns/a", {"v": 1}, log_time=T0)
+    recording = open_recording(path, require_complete=True)
+    assert recording.metadata == {"run": {"started": "now"}} and len(recording.messages) == 1
+
+
+def test_a_constructor_that_fails_closes_and_removes_its_file(tmp_path, monkeypatch) -> None:
+    made: list = []
+
+    class Spy(writer_module._File):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            made.append(self)
+
+    def disk_full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(writer_module, "_File", Spy)
+    monkeypatch.setattr(writer_module.Writer, "add_metadata", disk_full)
+    path = tmp_path / "full.mcap"
+    with pytest.raises(OSError, match="No space"):
+        RecordingWriter(path, metadata={"run": {"k": "v"}})
+    assert len(made) == 1 and made[0].stream.closed and not path.exists()
+    monkeypatch.undo()
+    RecordingWriter(path, metadata={"run": {"k": "v"}}).close()  # the retry is not refused
+
+
+# -- names with glob characters ------------------------------------------------------------
+@pytest.mark.parametrize("stem", ["run[1]", "take[*]?"])
+def test_rotated_names_holding_glob_characters_are_found_and_guarded(tmp_path, stem) -> None:
+    """The stem went to Path.glob unescaped: run[1]_0000.mcap was not found by its name, and a
+    second recording of the name overwrote it."""
+    path = tmp_path / f"{stem}.mcap"
+    rotating = WriterOptions(rotation=Rotation(max_duration=1.0))
+    with RecordingWriter(path, options=rotating) as writer:
+        for i in range(5):
+            writer.write_json("ns/x", {"i": i}, log_time=T0 + i * 500_000_000)
+    assert len(writer.paths) == 3 and resolve_parts(path) == writer.paths
+    assert [m.decoded()["i"] for m in open_recording(path).messages] == list(range(5))
+    before = {p: p.read_bytes() for p in writer.paths}
+    with pytest.raises(InvalidRecordingOptionError, match="already holds parts"):
+        RecordingWriter(path, options=rotating)
+    with pytest.raises(InvalidRecordingOptionError, match="would hide them"):
+        RecordingWriter(path)
+    assert {p: p.read_bytes() for p in sorted(tmp_path.iterdir())} == before
+
+
+# -- recover: metadata, an existing output --------------------------------------------------
+def killed_copy(writer: RecordingWriter, path: Path) -> Path:
+    """What a SIGKILL would leave of ``writer``'s file now (flushed, no footer)."""
+    writer.flush()
+    path.write_bytes(writer.paths[-1].read_bytes())
+    return path
+
+
+def test_recover_keeps_the_metadata_written_after_the_first_message(tmp_path) -> None:
+    """The recorder adds the models' content hashes once they are loaded; recover copied
+    only the metadata seen before the first message, and replay's model check was skipped."""
+    writer = RecordingWriter(tmp_path / "run.mcap", metadata={"sensorimotor": {"v": "1"},
+                                                              "models": {"a": "sha256:0"}})
+    write_points(writer, 3)
+    writer.flush()
+    writer.add_metadata("models", {"a": "sha256:1"})  # a newer value of a name: it wins
+    write_points(writer, 3, start=3)
+    writer.flush()
+    writer.add_metadata("late", {"k": "v"})
+    source = killed_copy(writer, tmp_path / "killed.mcap")
+    writer.close()
+    expected = open_recording(source).metadata
+    assert expected["models"] == {"a": "sha256:1"} and "late" in expected
+    report = recover(source, tmp_path / "fixed.mcap")
+    assert report.messages == 6
+    recovered = open_recording(tmp_path / "fixed.mcap", require_complete=True).metadata
+    assert recovered.pop("recovered")["from"] == "killed.mcap"
+    assert recovered == expected
+
+
+def test_recover_refuses_an_existing_output_unless_told_to_overwrite(tmp_path) -> None:
+    """recover(broken, "yesterday.mcap") replaced a complete recording with what it
+    salvaged; so did a second recovery of a file."""
+    yesterday = tmp_path / "yesterday.mcap"
+    with RecordingWriter(yesterday, schemas=SCHEMAS) as writer:
+        write_points(writer, 100)
+    kept = yesterday.read_bytes()
+    broken = tmp_path / "broken.mcap"
+    chunked_points(broken, 20)
+    broken.write_bytes(broken.read_bytes()[:-300])
+    with pytest.raises(InvalidRecordingOptionError, match="exists"):
+        recover(broken, yesterday)
+    assert yesterday.read_bytes() == kept
+    first = recover(broken)
+    assert first.output == tmp_path / "broken.recovered.mcap"
+    with pytest.raises(InvalidRecordingOptionError, match="overwrite"):
+        recover(broken)  # the default output, made by the first recovery
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "broken.mcap", "broken.recovered.mcap", "yesterday.mcap"]  # no partial left
+    assert recover(broken, yesterday, overwrite=True).messages == first.messages
+    assert len(open_recording(yesterday).messages) == first.messages
+    with pytest.raises(InvalidRecordingOptionError, match="the recording itself"):
+        recover(broken, broken, overwrite=True)
+
+
+# -- reading: twice, and damaged files -----------------------------------------------------
+def test_a_scan_read_twice_gives_the_same_messages_and_counts(tmp_path) -> None:
+    """The second pass stopped at once (``complete`` was still True) and yielded nothing."""
+    path = tmp_path / "full.mcap"
+    chunks = chunked_points(path)
+    data = bytearray(path.read_bytes())
+    data[chunks[1].chunk_start_offset + 9 + 8 + 8 + 8] ^= 0xFF  # one CRC: a corrupt chunk
+    path.write_bytes(bytes(data))
+    scan = McapScan(path)
+    first = list(scan)
+    counts = (scan.chunks, scan.corrupt_chunks, scan.complete, scan.end_offset, scan.damage,
+              len(scan.channels), scan.metadata)
+    assert first and scan.corrupt_chunks == 1
+    assert list(scan) == first
+    assert (scan.chunks, scan.corrupt_chunks, scan.complete, scan.end_offset, scan.damage,
+            len(scan.channels), scan.metadata) == counts
+
+
+def record_offsets(data: bytes) -> dict[int, int]:
+    """Offset of the first record of each opcode in an MCAP file."""
+    offsets: dict[int, int] = {}
+    offset = 8
+    while offset + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, offset)
+        offsets.setdefault(opcode, offset)
+        offset += 9 + length
+    return offsets
+
+
+def small_recording(path: Path) -> bytes:
+    with RecordingWriter(path, options=WriterOptions(chunk_size=1024),
+                         metadata={"run": {"note": "hello"}}) as writer:
+        for i in range(60):
+            writer.write_json("t/a", {"i": i, "pad": "x" * 20}, log_time=1 + i)
+            if i == 30:
+                writer.add_metadata("models", {"m": "sha256:ab"})
+    return path.read_bytes()
+
+
+def test_a_damaged_record_length_reads_as_a_cut_not_as_a_crash(tmp_path) -> None:
+    """A flipped bit in a chunk's 64-bit length asked for petabytes: MemoryError."""
+    data = bytearray(small_recording(tmp_path / "a.mcap"))
+    data[record_offsets(bytes(data))[0x06] + 8] ^= 0x01  # the length's top byte
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    recording = open_recording(damaged)
+    assert not recording.complete and recording.messages == []
+    assert "or a damaged length" in recording.problems[damaged]
+    with pytest.raises(TruncatedRecordingError):
+        open_recording(damaged, require_complete=True)
+    assert recover(damaged, tmp_path / "saved.mcap").messages == 0
+
+
+def test_a_record_outside_chunks_that_does_not_decode_is_counted_as_damage(tmp_path) -> None:
+    """A flipped bit in a metadata string gave a UnicodeDecodeError."""
+    data = bytearray(small_recording(tmp_path / "a.mcap"))
+    data[data.index(b"hello")] ^= 0x80
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    recording = open_recording(damaged)
+    assert recording.complete and len(recording.messages) == 60
+    assert "run" not in recording.metadata and "models" in recording.metadata
+    assert "1 corrupt record(s) outside chunks" in recording.damaged[damaged]
+    assert "UnicodeDecodeError in a metadata record" in recording.damaged[damaged]
+    assert "damaged:   YES" in format_info(summarize(damaged))
+    report = recover(damaged, tmp_path / "saved.mcap")
+    assert (report.messages, report.corrupt_records) == (60, 1)
+    assert lost_in_recovery(open_recording(tmp_path / "saved.mcap").metadata) == (
+        "recovered from damaged.mcap: 1 corrupt record(s) outside chunks skipped")
+
+
+def test_a_chunk_whose_uncompressed_size_is_damaged_is_read_not_a_crash(tmp_path) -> None:
+    """zstd was asked for an output of the stated size: MemoryError or OverflowError."""
+    clean = small_recording(tmp_path / "a.mcap")
+    data = bytearray(clean)
+    start = record_offsets(clean)[0x06]
+    data[start + 9 + 8 + 8 + 7] ^= 0x80  # uncompressed_size's top bit: 2**63 bytes more
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    assert open_recording(damaged).messages == open_recording(tmp_path / "a.mcap").messages
+
+
+def test_single_bit_flips_read_or_raise_a_recording_error(tmp_path) -> None:
+    """Fuzz: 200 seeded single-bit flips of a small recording. Each reads (whole or as a
+    damaged or cut file) or raises a RecordingError, never anything else (it gave
+    MemoryError, OverflowError, UnicodeDecodeError and mcap's EndOfFile)."""
+    data = small_recording(tmp_path / "a.mcap")
+    rng = random.Random(1)
+    damaged = tmp_path / "damaged.mcap"
+    outcomes: collections.Counter[str] = collections.Counter()
+    for trial in range(200):
+        flipped = bytearray(data)
+        flipped[rng.randrange(8, len(data))] ^= 1 << rng.randrange(8)
+        damaged.write_bytes(bytes(flipped))
+        try:
+            recording = open_recording(damaged)
+            for message in recording.messages:
+                message.decoded()
+            if trial % 4 == 0:
+                recover(damaged, tmp_path / "saved.mcap", overwrite=True)
+        except RecordingError as exc:
+            outcomes[type(exc).__name__] += 1
+        else:
+            outcomes["read"] += 1
+    assert outcomes["read"] > 150, outcomes
