@@ -321,10 +321,23 @@ class LLMRegressor:
 
     # ------------------------------------------------------------------ parameters
     @classmethod
+    def _param_defaults(cls) -> dict:
+        """The constructor's arguments and their defaults, in order; a subclass's own
+        ``__init__`` adds arguments and may change defaults (the classifier's n_nodes)."""
+        defaults = {}
+        for klass in reversed(cls.__mro__):
+            init = klass.__dict__.get("__init__")
+            if klass is object or init is None:
+                continue
+            for p in inspect.signature(init).parameters.values():
+                if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+                    defaults[p.name] = p.default
+        return defaults
+
+    @classmethod
     def _param_names(cls) -> list[str]:
         """The constructor's argument names, in order."""
-        sig = inspect.signature(cls.__init__)
-        return [p.name for p in sig.parameters.values() if p.name != "self"]
+        return list(cls._param_defaults())
 
     def get_params(self, deep: bool = True) -> dict:
         """Every constructor argument, as given (scikit-learn's estimator protocol).
@@ -364,8 +377,7 @@ class LLMRegressor:
         return self
 
     def __repr__(self) -> str:
-        defaults = {p.name: p.default
-                    for p in inspect.signature(type(self).__init__).parameters.values()}
+        defaults = self._param_defaults()
         args = [f"{k}={v!r}" for k, v in self.get_params().items()
                 if not _is_default(v, defaults[k])]
         return f"{type(self).__name__}({', '.join(args)})"
@@ -459,32 +471,8 @@ class LLMClassifier(LLMRegressor):
 
     _estimator_type = "classifier"
 
-    def __init__(
-        self,
-        n_nodes: int = 20,
-        beta_train: float = 2.0,
-        beta_recall: float | None = None,
-        placement: str = "kmeans",
-        fit_method: str = "lstsq",
-        ridge: float = 1e-3,
-        lstsq_mode: str = "auto",
-        activity_weighted: bool = False,
-        schedule: AdaptiveSchedule | None = None,
-        standardize: bool = True,
-        normalize_distance: bool = True,
-        som_topology=None,
-        progress: bool = False,
-        random_state=0,
-        *,
-        stratified: bool = True,
-    ) -> None:
-        super().__init__(
-            n_nodes=n_nodes, beta_train=beta_train, beta_recall=beta_recall,
-            placement=placement, fit_method=fit_method, ridge=ridge, lstsq_mode=lstsq_mode,
-            activity_weighted=activity_weighted, schedule=schedule, standardize=standardize,
-            normalize_distance=normalize_distance, som_topology=som_topology,
-            progress=progress, random_state=random_state,
-        )
+    def __init__(self, n_nodes: int = 20, *, stratified: bool = True, **kwargs) -> None:
+        super().__init__(n_nodes=n_nodes, **kwargs)
         self.stratified = stratified
 
     def _json_params(self) -> dict:

@@ -591,7 +591,9 @@ def test_load_refuses_a_target_ndim_the_model_cannot_have(tmp_path, saved_model,
 
 # ---------------------------------------------------------------- scikit-learn's protocol
 def _constructor_args(cls) -> list[str]:
-    return [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+    """The regressor's constructor arguments; the classifier takes them and stratified."""
+    names = [p for p in inspect.signature(LLMRegressor.__init__).parameters if p != "self"]
+    return names + (["stratified"] if cls is LLMClassifier else [])
 
 
 @pytest.mark.parametrize("cls", [LLMRegressor, LLMClassifier])
@@ -607,11 +609,12 @@ def test_get_params_gives_every_constructor_argument_as_given(cls):
     assert cls(**cls(random_state=7).get_params()).random_state == 7
 
 
-def test_the_classifier_takes_the_regressors_defaults_but_n_nodes():
-    reg = inspect.signature(LLMRegressor.__init__).parameters
-    clf = inspect.signature(LLMClassifier.__init__).parameters
-    assert {k: p.default for k, p in clf.items() if k not in ("n_nodes", "stratified")} == \
-        {k: p.default for k, p in reg.items() if k != "n_nodes"}
+def test_the_classifier_takes_the_regressors_parameters_with_its_own_n_nodes():
+    reg, clf = LLMRegressor().get_params(), LLMClassifier().get_params()
+    assert list(clf) == [*reg, "stratified"]
+    assert clf == {**reg, "n_nodes": 20, "stratified": True}
+    assert repr(LLMClassifier()) == "LLMClassifier()"
+    assert repr(LLMClassifier(n_nodes=10, ridge=0.5)) == "LLMClassifier(n_nodes=10, ridge=0.5)"
 
 
 def test_set_params_sets_known_names_and_refuses_unknown_ones():
