@@ -8,6 +8,7 @@ from pathlib import Path
 from sensorimotor.recording import McapScan, NotARecordingError, recover, resolve_parts
 from sensorimotor.recording.errors import InvalidRecordingOptionError
 from sensorimotor.recording.info import format_info, summarize
+from sensorimotor.recording.reader import damaged
 from sensorimotor_services.recorder.golden import SETS, make_golden
 
 
@@ -91,12 +92,11 @@ def _recover(args) -> int:
 
 
 def _needs_recovery(part: Path) -> bool:
-    """Whether a part lacks its footer or holds corrupt chunks or records (read through to
-    know)."""
+    """Whether a part lacks its footer or is damaged (read through to know)."""
     scan = McapScan(part)
     for _ in scan:
         pass
-    return not scan.complete or scan.corrupt_chunks > 0 or scan.corrupt_records > 0
+    return not scan.complete or bool(damaged([scan]))
 
 
 def _recover_one(path: Path, output: str | None, overwrite: bool) -> None:
@@ -106,8 +106,16 @@ def _recover_one(path: Path, output: str | None, overwrite: bool) -> None:
         "complete record dropped)")
     if report.corrupt_chunks:
         state += f"; {report.corrupt_chunks} corrupt chunk(s) skipped, their messages lost"
+    if report.unaccounted_chunks:
+        state += f"; {report.unaccounted_chunks} chunk(s) its summary lists not found"
+    if report.unaccounted_messages:
+        state += (f"; {report.unaccounted_messages} message(s) more or fewer than its "
+                  "summary counts")
     if report.corrupt_records:
         state += f"; {report.corrupt_records} corrupt record(s) outside chunks skipped"
+    if report.hidden_chunks:
+        state += (f"; {report.hidden_chunks} chunk(s) with a damaged opcode found by its "
+                  "chunk index and copied")
     print(f"{report.source} {state}: wrote {report.messages} messages from "
           f"{report.chunks} chunks to {report.output}")
 

@@ -124,7 +124,8 @@ def format_info(info: RecordingInfo) -> str:
     for path, problem in info.problems.items():
         lines.append(f"  {path}: {problem}")
     if info.damaged:
-        lines.append("damaged:   YES (the messages of corrupt chunks are lost)")
+        lines.append("damaged:   YES (what each part lost or hides below; "
+                     "'sensorimotor recordings recover' writes a sound copy)")
     for path, text in info.damaged.items():
         lines.append(f"  {path}: {text}")
     lines.append("channels:")

@@ -10,6 +10,18 @@ reading goes on with the next record; so is a record outside chunks that does no
 whose length runs past the end of the file ends the reading there, as a cut would.
 :func:`recover` writes the readable records into a new, properly finished file.
 
+A flipped bit in a record's opcode is silent to a reader that goes by opcodes: the MCAP
+spec skips unknown opcodes, so a chunk would vanish with its messages. A complete file
+states what it holds in its summary section, so a scan of one reads that first (it lies
+before the footer, checked by the footer's CRC) and holds the data section to it: a record
+at an offset the chunk indexes give is read as the chunk it is, whatever its opcode
+(``hidden_chunks``); chunks or messages the summary states and the scan did not find are
+counted (``unaccounted_chunks``, ``unaccounted_messages``); a summary that fails its CRC or
+message indexes it lists that are missing say the file's indexes are damaged
+(``index_damage``). Every one of these makes the file damaged. A file without a summary
+(cut, or recovered from one) is read by its opcodes alone, and a footer not followed by the
+closing magic is a damaged record, not the end.
+
 Rotated recordings (``<stem>_0000.mcap``, ``<stem>_0001.mcap``, ...) read as one
 stream through :func:`resolve_parts` / :func:`open_recording`.
 """
@@ -21,7 +33,8 @@ import io
 import json
 import os
 import struct
-from collections.abc import Iterator
+import zlib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,7 +42,15 @@ from typing import Any
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
+from mcap.records import (
+    Channel,
+    Chunk,
+    Header,
+    Message,
+    Metadata,
+    Schema,
+    Statistics,
+)
 from mcap.stream_reader import MAGIC_SIZE, CRCValidationError, breakup_chunk
 from mcap.writer import CompressionType, Writer
 from zstandard import ZstdDecompressor, ZstdError
@@ -56,9 +77,18 @@ _CORRUPT_CHUNK = (*_CORRUPT_RECORD, CRCValidationError, ZstdError,
                   RuntimeError)  # lz4 reports a bad frame as RuntimeError
 _RECORD_HEADER = struct.Struct("<BQ")
 _RECORD_READERS = {Opcode.HEADER: Header.read, Opcode.SCHEMA: Schema.read,
-                   Opcode.CHANNEL: Channel.read, Opcode.METADATA: Metadata.read,
-                   Opcode.FOOTER: Footer.read}
-"""Readers of the records outside chunks the scan uses (messages take their length too)."""
+                   Opcode.CHANNEL: Channel.read, Opcode.METADATA: Metadata.read}
+"""Readers of the records outside chunks the scan uses (messages take their length too;
+the footer ends the scan)."""
+_FOOTER = struct.Struct("<BQQQI")
+"""A footer record: opcode, length, summary start, summary offset start, summary CRC."""
+_SUMMARY_BLOCK = 1 << 20
+"""Bytes read at a time for the summary's CRC."""
+_CHUNK_INDEX_HEAD = struct.Struct("<16xQ8xI")
+"""What the scan takes from a chunk index record (decoding it whole took ~10 us each): its
+chunk's offset and the byte length of its message index offsets (10 bytes each), which the
+message index length, the compression's length and two sizes follow."""
+_CHUNK_INDEX_REST = 8 + 4 + 8 + 8
 
 
 @dataclass(frozen=True)
@@ -103,6 +133,30 @@ class RecordedMessage:
 
 
 @dataclass
+class _Found:
+    """What a scan counts to hold to the summary."""
+
+    indexed_chunks: int = 0
+    """Records read at an offset a chunk index gives."""
+    message_indexes: int = 0
+    messages: int = 0
+    """Messages read (orphaned ones too)."""
+
+
+@dataclass(frozen=True)
+class _Summary:
+    """What a complete file's summary section states about its data section; empty for a
+    file without one (or whose summary this reader cannot decode)."""
+
+    chunk_offsets: frozenset[int] = frozenset()
+    message_indexes: int = 0
+    """Message index records the chunk indexes list."""
+    statistics: Statistics | None = None
+    damage: str = ""
+    """Why the summary cannot be trusted ("" if it can): it is not used then."""
+
+
+@dataclass
 class McapScan:
     """Sequential reader of one file; iterate it for messages, then read its fields.
 
@@ -116,7 +170,8 @@ class McapScan:
     chunks : int
         Complete chunks read.
     complete : bool
-        True when the footer and closing magic were read.
+        True when the footer was read (a footer that the closing magic does not follow is
+        a damaged record, counted in ``corrupt_records``).
     end_offset : int
         Byte offset after the last complete record.
     problem : str
@@ -129,9 +184,24 @@ class McapScan:
         they do not decode: what they held is lost.
     orphaned : int
         Messages skipped because their channel was defined in a corrupt chunk.
+    hidden_chunks : int
+        Chunks whose opcode is damaged, read at the offset the summary's chunk index gives
+        (in ``chunks``): nothing of theirs is lost here, but a reader that goes by opcodes
+        skips them.
+    unaccounted_chunks : int
+        Chunks the summary lists (by chunk index, or in its statistics' count) that were
+        neither read nor found corrupt: lost with their messages.
+    unaccounted_messages : int
+        How many messages more or fewer than the summary's statistics count were found, when
+        no lost chunk explains it (a message record lost, or another record read as one).
+    index_damage : str
+        Why the file's own indexes are damaged ("" if sound or absent): its summary fails
+        its CRC, or message indexes its chunk indexes list are missing. What was read does
+        not depend on them; readers that seek by them (Foxglove, the mcap CLI) do.
 
-    Each pass (``for message in scan``) reads the file again from the start and fills the
-    fields afresh.
+    The last four are known only for a complete file with a summary (and the last three
+    once the footer was read). Each pass (``for message in scan``) reads the file again from
+    the start and fills the fields afresh.
     """
 
     path: Path
@@ -147,6 +217,13 @@ class McapScan:
     damage: str = ""
     orphaned: int = 0
     corrupt_records: int = 0
+    hidden_chunks: int = 0
+    unaccounted_chunks: int = 0
+    unaccounted_messages: int = 0
+    index_damage: str = ""
+    _summary: _Summary = field(default_factory=_Summary, init=False, repr=False,
+                               compare=False)
+    _found: _Found = field(default_factory=_Found, init=False, repr=False, compare=False)
 
     def __iter__(self) -> Iterator[RecordedMessage]:
         self._reset()  # a second pass stopped at once: `complete` was still True
@@ -159,22 +236,29 @@ class McapScan:
                     self.problem = "file ends inside the magic bytes"
                     return
                 raise NotARecordingError(self.path, "bad magic bytes")
+            self._summary = _read_summary(stream)
+            stream.seek(MAGIC_SIZE)
             self.end_offset = MAGIC_SIZE
-            for opcode, body in self._records(stream):
-                yield from self._handle(opcode, body)
-                if self.complete:
+            for offset, opcode, body in self._records(stream):
+                if opcode == Opcode.FOOTER and _closes(stream):
+                    self.complete = True
+                    self._check_summary()
                     break
+                yield from self._handle(offset, opcode, body)
 
     def _reset(self) -> None:
         """Forget what an earlier pass found."""
         self.header = None
         self.schemas, self.channels, self.metadata = {}, {}, {}
         self.chunks = self.corrupt_chunks = self.corrupt_records = self.orphaned = 0
+        self.hidden_chunks = self.unaccounted_chunks = self.unaccounted_messages = 0
         self.end_offset = 0
         self.complete = False
-        self.problem = self.damage = ""
+        self.problem = self.damage = self.index_damage = ""
+        self._summary, self._found = _Summary(), _Found()
 
-    def _records(self, stream: io.BufferedReader) -> Iterator[tuple[int, bytes]]:
+    def _records(self, stream: io.BufferedReader) -> Iterator[tuple[int, int, bytes]]:
+        """(offset, opcode, body) of each whole record from the stream's position on."""
         size = os.fstat(stream.fileno()).st_size
         while True:
             head = stream.read(_RECORD_HEADER.size)
@@ -193,18 +277,27 @@ class McapScan:
             if len(body) < length:  # shrank since
                 self.problem = f"cut inside a {_opcode_name(opcode)} record"
                 return
-            yield opcode, body
+            yield self.end_offset, opcode, body
             self.end_offset += _RECORD_HEADER.size + length
 
-    def _handle(self, opcode: int, body: bytes) -> Iterator[RecordedMessage]:
+    def _handle(self, offset: int, opcode: int, body: bytes) -> Iterator[RecordedMessage]:
+        if offset in self._summary.chunk_offsets:  # a chunk, whatever its opcode says
+            self._found.indexed_chunks += 1
+            yield from self._chunk(body, opcode, offset)
+            return
         if opcode == Opcode.CHUNK:
-            yield from self._chunk(body)
+            yield from self._chunk(body, opcode, offset)
+            return
+        if opcode == Opcode.MESSAGE_INDEX:
+            self._found.message_indexes += 1
+            return
+        if opcode == Opcode.FOOTER:  # not the file's own, which the closing magic follows
+            self._lose_record("a footer record before the end of the file (a damaged opcode?)")
             return
         try:
             record = self._decode(opcode, body)
         except _CORRUPT_RECORD as exc:  # skip it: its length was whole, so the next is found
-            self.corrupt_records += 1
-            self.damage = f"{type(exc).__name__} in a {_opcode_name(opcode)} record: {exc}"
+            self._lose_record(f"{type(exc).__name__} in a {_opcode_name(opcode)} record: {exc}")
             return
         if isinstance(record, Header):
             self.header = record
@@ -212,10 +305,13 @@ class McapScan:
             self.metadata[record.name] = dict(record.metadata)
         elif isinstance(record, Message):
             yield from self._message(record)
-        elif isinstance(record, Footer):
-            self.complete = True
         elif record is not None:
             self._define(record)
+
+    def _lose_record(self, damage: str) -> None:
+        """Count a record outside chunks skipped as damaged; ``damage`` says why."""
+        self.corrupt_records += 1
+        self.damage = damage
 
     @staticmethod
     def _decode(opcode: int, body: bytes) -> Any:
@@ -226,15 +322,20 @@ class McapScan:
         read = _RECORD_READERS.get(opcode)
         return read(stream) if read else None
 
-    def _chunk(self, body: bytes) -> Iterator[RecordedMessage]:
+    def _chunk(self, body: bytes, opcode: int, offset: int) -> Iterator[RecordedMessage]:
+        hidden = "" if opcode == Opcode.CHUNK else (
+            f"the chunk at byte {offset} has the opcode {opcode:#04x}")
         try:
             chunk = _decompressed(Chunk.read(ReadDataStream(io.BytesIO(body))))
             records = breakup_chunk(chunk, validate_crc=True)
         except _CORRUPT_CHUNK as exc:  # skip it: the records after it are intact
             self.corrupt_chunks += 1
-            self.damage = f"{type(exc).__name__}: {exc}"
+            self.damage = f"{type(exc).__name__}: {exc}" + (f"; {hidden}" if hidden else "")
             return
         self.chunks += 1
+        if hidden:
+            self.hidden_chunks += 1
+            self.damage = hidden
         for record in records:
             if isinstance(record, Message):
                 yield from self._message(record)
@@ -248,6 +349,7 @@ class McapScan:
             self.channels[record.id] = record
 
     def _message(self, record: Message) -> Iterator[RecordedMessage]:
+        self._found.messages += 1
         channel = self.channels.get(record.channel_id)
         if channel is None:  # its channel record was in a corrupt chunk: lost with it
             self.orphaned += 1
@@ -256,6 +358,121 @@ class McapScan:
         yield RecordedMessage(channel.topic, schema.name if schema else "", record.log_time,
                               record.publish_time, record.sequence, record.data,
                               record.channel_id)
+
+    def _check_summary(self) -> None:
+        """Hold what the scan found to what the summary states (at the footer)."""
+        summary, found = self._summary, self._found
+        self.index_damage = summary.damage
+        stated = summary.statistics
+        self.unaccounted_chunks = max(
+            len(summary.chunk_offsets) - found.indexed_chunks,
+            (stated.chunk_count if stated else 0) - self.chunks - self.corrupt_chunks, 0)
+        if stated and not (self.corrupt_chunks or self.unaccounted_chunks or self.orphaned):
+            self.unaccounted_messages = abs(stated.message_count - found.messages)
+        if self.unaccounted_chunks or self.unaccounted_messages:
+            listed = (f"{stated.chunk_count} chunk(s) and {stated.message_count} message(s)"
+                      if stated else f"{len(summary.chunk_offsets)} chunk(s)")
+            self.damage = (f"the summary states {listed}; {self.chunks + self.corrupt_chunks}"
+                           f" chunk(s) and {found.messages} message(s) were found")
+        missing = summary.message_indexes - found.message_indexes
+        if missing > 0 and not self.index_damage:
+            self.index_damage = (f"{missing} of the {summary.message_indexes} message indexes "
+                                 "the summary's chunk indexes list are missing")
+
+
+def _read_summary(stream: io.BufferedReader) -> _Summary:
+    """The summary of the file ``stream`` reads, found by the footer before the closing
+    magic."""
+    footer_at = os.fstat(stream.fileno()).st_size - _FOOTER.size - MAGIC_SIZE
+    if footer_at < MAGIC_SIZE:
+        return _Summary()
+    stream.seek(footer_at)
+    tail = stream.read(_FOOTER.size + MAGIC_SIZE)
+    opcode, length, start, _, crc = _FOOTER.unpack_from(tail)
+    if (tail[_FOOTER.size:] != MAGIC or opcode != Opcode.FOOTER
+            or length != _FOOTER.size - _RECORD_HEADER.size or not start):
+        return _Summary()  # cut, a footer of another kind, or written without a summary
+    if not MAGIC_SIZE <= start <= footer_at:
+        return _Summary(damage=f"the footer puts the summary at byte {start}, outside the "
+                               f"{footer_at} bytes before it")
+    if crc and _summary_crc(stream, start, footer_at, tail[:_FOOTER.size - 4]) != crc:
+        return _Summary(damage="the summary section fails its CRC")
+    try:
+        return _summary_of(_summary_records(stream, start, footer_at))
+    except _CORRUPT_RECORD:  # records this reader does not know (its CRC, if any, holds)
+        return _Summary()
+
+
+def _summary_crc(stream: io.BufferedReader, start: int, end: int, footer_head: bytes) -> int:
+    """CRC-32 of the bytes from ``start`` to ``end`` and then ``footer_head``: what the
+    footer's summary CRC covers."""
+    stream.seek(start)
+    crc = 0
+    for _ in range(start, end, _SUMMARY_BLOCK):
+        crc = zlib.crc32(stream.read(min(_SUMMARY_BLOCK, end - stream.tell())), crc)
+    return zlib.crc32(footer_head, crc)
+
+
+def _summary_records(stream: io.BufferedReader, start: int,
+                     end: int) -> Iterator[tuple[int, bytes]]:
+    """(opcode, body) of the chunk index and statistics records between ``start`` and
+    ``end``.
+
+    Raises
+    ------
+    McapError
+        A record runs past ``end``.
+    """
+    stream.seek(start)
+    position = start
+    while position < end:
+        head = stream.read(_RECORD_HEADER.size)
+        opcode, length = _RECORD_HEADER.unpack(head)  # a short head: struct.error
+        position += _RECORD_HEADER.size + length
+        if position > end:
+            raise McapError(f"a {_opcode_name(opcode)} record runs past the footer")
+        if opcode in (Opcode.CHUNK_INDEX, Opcode.STATISTICS):
+            yield opcode, stream.read(length)
+        else:
+            stream.seek(position)
+
+
+def _summary_of(records: Iterable[tuple[int, bytes]]) -> _Summary:
+    """What the chunk index and statistics ``records`` state."""
+    offsets: set[int] = set()
+    message_indexes = 0
+    statistics = None
+    for opcode, body in records:
+        if opcode == Opcode.STATISTICS:
+            statistics = Statistics.read(ReadDataStream(io.BytesIO(body)))
+            continue
+        offset, indexes = _chunk_index(body)
+        offsets.add(offset)
+        message_indexes += indexes
+    return _Summary(frozenset(offsets), message_indexes, statistics)
+
+
+def _chunk_index(body: bytes) -> tuple[int, int]:
+    """The chunk's offset and the number of message indexes a chunk index record states.
+
+    Raises
+    ------
+    McapError or struct.error
+        The record is shorter than what it states.
+    """
+    offset, index_bytes = _CHUNK_INDEX_HEAD.unpack_from(body)
+    if index_bytes % 10 or len(body) < _CHUNK_INDEX_HEAD.size + index_bytes + _CHUNK_INDEX_REST:
+        raise McapError("a chunk index's message index offsets run past its end")
+    return offset, index_bytes // 10
+
+
+def _closes(stream: io.BufferedReader) -> bool:
+    """Whether a footer record just read is the file's own: the closing magic follows it,
+    or at most as many bytes as the magic has (the magic cut or damaged). Elsewhere it is a
+    damaged record (a chunk's opcode with a bit flipped reads as one)."""
+    after = stream.read(MAGIC_SIZE + 1)
+    stream.seek(-len(after), io.SEEK_CUR)
+    return after.startswith(MAGIC) or len(after) <= MAGIC_SIZE
 
 
 def _decompressed(chunk: Chunk) -> Chunk:
@@ -298,7 +515,8 @@ class Recording:
     complete: bool
     problems: dict[Path, str]
     damaged: dict[Path, str] = field(default_factory=dict)
-    """Parts with corrupt chunks (their messages are lost): what was skipped and why."""
+    """Damaged parts (corrupt chunks or records, or what the summary states and was not
+    found, as :func:`damaged` tells): what was skipped and why."""
 
     def topics(self) -> list[str]:
         return sorted({m.topic for m in self.messages})
@@ -340,9 +558,10 @@ def open_recording(path: str | Path, *, require_complete: bool = False) -> Recor
 
 
 def damaged(scans: list[McapScan]) -> dict[Path, str]:
-    """What each part with corrupt chunks or records lost, in words."""
+    """What each damaged part lost (or hid from other readers), in words."""
     return {s.path: _damage(s) for s in scans
-            if s.corrupt_chunks or s.orphaned or s.corrupt_records}
+            if s.corrupt_chunks or s.orphaned or s.corrupt_records or s.hidden_chunks
+            or s.unaccounted_chunks or s.unaccounted_messages or s.index_damage}
 
 
 def _damage(scan: McapScan) -> str:
@@ -351,10 +570,22 @@ def _damage(scan: McapScan) -> str:
         losses.append(f"{scan.corrupt_chunks} corrupt chunk(s) skipped, their messages lost"
                       + (f", and {scan.orphaned} later messages of the channels defined there"
                          if scan.orphaned else ""))
+    if scan.unaccounted_chunks:
+        losses.append(f"{scan.unaccounted_chunks} chunk(s) the summary lists not found, "
+                      "their messages lost")
+    if scan.unaccounted_messages:
+        losses.append(f"{scan.unaccounted_messages} message(s) more or fewer found than the "
+                      "summary counts (a record lost, or read as a message)")
     if scan.corrupt_records:
         losses.append(f"{scan.corrupt_records} corrupt record(s) outside chunks skipped "
                       "(header, metadata, schema, channel or message), what they held lost")
-    return "; ".join(losses) + f" ({scan.damage})"
+    if scan.hidden_chunks:
+        losses.append(f"{scan.hidden_chunks} chunk(s) with a damaged opcode, read by the "
+                      "summary's chunk index (readers that go by opcodes skip them)")
+    if scan.index_damage:
+        losses.append(f"the file's indexes are damaged: {scan.index_damage} (readers that "
+                      "seek by them may miss messages or refuse the file)")
+    return "; ".join(losses) + (f" ({scan.damage})" if scan.damage else "")
 
 
 @dataclass(frozen=True)
@@ -370,13 +601,21 @@ class RecoveryReport:
     problem: str
     corrupt_chunks: int = 0
     corrupt_records: int = 0
+    unaccounted_chunks: int = 0
+    """Chunks the source's summary lists that were not found (lost)."""
+    unaccounted_messages: int = 0
+    hidden_chunks: int = 0
+    """Chunks with a damaged opcode, found by the source's chunk index and copied."""
 
     def as_dict(self) -> dict[str, Any]:
         return {"source": str(self.source), "output": str(self.output),
                 "messages": self.messages, "chunks": self.chunks,
                 "was_complete": self.was_complete, "lost_bytes": self.lost_bytes,
                 "problem": self.problem, "corrupt_chunks": self.corrupt_chunks,
-                "corrupt_records": self.corrupt_records}
+                "corrupt_records": self.corrupt_records,
+                "unaccounted_chunks": self.unaccounted_chunks,
+                "unaccounted_messages": self.unaccounted_messages,
+                "hidden_chunks": self.hidden_chunks}
 
 
 def lost_in_recovery(metadata: dict[str, dict[str, str]]) -> str | None:
@@ -385,14 +624,19 @@ def lost_in_recovery(metadata: dict[str, dict[str, str]]) -> str | None:
     info = metadata.get(RECOVERED)
     if not info:
         return None
-    corrupt, lost = int(info.get("corrupt_chunks", 0) or 0), int(info.get("lost_bytes", 0) or 0)
-    records = int(info.get("corrupt_records", 0) or 0)
-    if not corrupt and not lost and not records:
+    counts = {key: int(info.get(key, 0) or 0) for key in _LOSSES}
+    parts = [text.format(counts[key]) for key, text in _LOSSES.items() if counts[key]]
+    if not parts:
         return None
-    parts = ([f"{corrupt} corrupt chunk(s) skipped"] if corrupt else []) + (
-        [f"{records} corrupt record(s) outside chunks skipped"] if records else []) + (
-        [f"{lost} bytes after the last complete record dropped"] if lost else [])
     return f"recovered from {info.get('from', '?')}: {' and '.join(parts)}"
+
+
+_LOSSES = {"corrupt_chunks": "{} corrupt chunk(s) skipped",
+           "unaccounted_chunks": "{} chunk(s) its summary lists not found",
+           "unaccounted_messages": "{} message(s) more or fewer than its summary counts",
+           "corrupt_records": "{} corrupt record(s) outside chunks skipped",
+           "lost_bytes": "{} bytes after the last complete record dropped"}
+"""What the ``recovered`` metadata counts that the recovered file does not hold, in words."""
 
 
 def recover(source: str | Path, output: str | Path | None = None, *,
@@ -473,7 +717,9 @@ def _copy_readable(source: Path, path: Path, output: Path) -> RecoveryReport:
         writer.add_metadata(RECOVERED, _recovered_record(source, scan, lost))
         writer.finish()
     return RecoveryReport(source, output, count, scan.chunks, scan.complete, lost,
-                          scan.problem, scan.corrupt_chunks, scan.corrupt_records)
+                          scan.problem, scan.corrupt_chunks, scan.corrupt_records,
+                          scan.unaccounted_chunks, scan.unaccounted_messages,
+                          scan.hidden_chunks)
 
 
 def _copy_metadata(writer: Writer, scan: McapScan, written: dict[str, dict[str, str]]) -> None:
@@ -490,8 +736,9 @@ def _recovered_record(source: Path, scan: McapScan, lost: int) -> dict[str, str]
     """The ``recovered`` metadata: what the recovered file does not hold."""
     record = {"from": source.name, "corrupt_chunks": str(scan.corrupt_chunks),
               "lost_bytes": str(lost), "problem": scan.problem or ""}
-    if scan.corrupt_records:  # only then: the record of a clean recovery is as it was
-        record["corrupt_records"] = str(scan.corrupt_records)
+    for key in ("corrupt_records", "unaccounted_chunks", "unaccounted_messages"):
+        if getattr(scan, key):  # only then: the record of a clean recovery is as it was
+            record[key] = str(getattr(scan, key))
     return record
 
 

@@ -19,6 +19,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
+from mcap.writer import IndexType, Writer
 
 from sensorimotor.errors import InvalidInputError
 from sensorimotor.recording import (
@@ -45,6 +46,7 @@ from sensorimotor.recording import writer as writer_module
 from sensorimotor.recording.compare import Tolerance, compare
 from sensorimotor.recording.errors import InvalidRecordingOptionError
 from sensorimotor.recording.info import format_info, summarize
+from sensorimotor.recording.reader import damaged as damaged_parts
 from sensorimotor.recording.reader import lost_in_recovery
 from sensorimotor.recording.writer import rotated_parts
 
@@ -706,3 +708,200 @@ def test_single_bit_flips_read_or_raise_a_recording_error(tmp_path) -> None:
         else:
             outcomes["read"] += 1
     assert outcomes["read"] > 150, outcomes
+
+
+# -- what a complete file's summary states ------------------------------------------------
+def records_of(data: bytes) -> list[tuple[int, int]]:
+    """(offset, opcode) of every record outside chunks, in file order."""
+    found = []
+    offset = 8
+    while offset + 9 <= len(data) - 8:
+        opcode, length = struct.unpack_from("<BQ", data, offset)
+        found.append((offset, opcode))
+        offset += 9 + length
+    return found
+
+
+def flip(path: Path, offset: int, bit: int, name: str = "damaged.mcap") -> Path:
+    """A copy of ``path`` beside it with one bit flipped."""
+    data = bytearray(path.read_bytes())
+    data[offset] ^= 1 << bit
+    damaged = path.with_name(name)
+    damaged.write_bytes(bytes(data))
+    return damaged
+
+
+def info_output(path: Path, capsys) -> str:
+    from sensorimotor_services.cli import main as cli
+
+    assert cli.main(["recordings", "info", str(path)]) == 0
+    return capsys.readouterr().out
+
+
+@pytest.mark.parametrize("bit", range(8))
+def test_a_chunk_whose_opcode_has_a_bit_flipped_is_read_by_its_index_and_called_damaged(
+        tmp_path, bit, capsys) -> None:
+    """The chunk read as an unknown record (skipped, as the spec says), a message index, a
+    channel or a footer (which ended the scan: a complete file of 50 messages): its messages
+    vanished and the file read as whole and sound."""
+    path = tmp_path / "full.mcap"
+    chunks = chunked_points(path)
+    expected = [m.decoded()["x"] for m in McapScan(path)]
+    damaged = flip(path, chunks[2].chunk_start_offset, bit)
+    scan = McapScan(damaged)
+    assert [m.decoded()["x"] for m in scan] == expected  # in order: read where it lies
+    assert scan.complete and (scan.chunks, scan.hidden_chunks) == (len(chunks), 1)
+    assert (scan.corrupt_chunks, scan.corrupt_records, scan.unaccounted_chunks,
+            scan.unaccounted_messages, scan.index_damage) == (0, 0, 0, 0, "")
+    text = open_recording(damaged).damaged[damaged]
+    assert "1 chunk(s) with a damaged opcode" in text
+    assert f"at byte {chunks[2].chunk_start_offset} has the opcode" in text
+    assert "damaged:   YES" in info_output(damaged, capsys)
+    assert "damaged" not in info_output(path, capsys)
+    # recover writes the chunk back under its own opcode: a sound file that lost nothing
+    report = recover(damaged, tmp_path / "saved.mcap")
+    assert (report.messages, report.hidden_chunks, report.corrupt_chunks) == (200, 1, 0)
+    assert len(mcap_messages(tmp_path / "saved.mcap")) == 200
+    saved = open_recording(tmp_path / "saved.mcap")
+    assert not saved.damaged and lost_in_recovery(saved.metadata) is None
+
+
+def test_a_footer_that_the_closing_magic_does_not_follow_is_a_damaged_record(tmp_path) -> None:
+    """In a cut file (no summary to go by) a chunk whose opcode turned into a footer's ended
+    the scan as a complete file: the chunks after it were lost, silently."""
+    path = tmp_path / "full.mcap"
+    chunks = chunked_points(path)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:chunks[-1].chunk_start_offset])
+    clean = McapScan(cut)
+    whole = len(list(clean))
+    damaged = flip(cut, chunks[2].chunk_start_offset, 2)  # 0x06 -> 0x02
+    scan = McapScan(damaged)
+    xs = [m.decoded()["x"] for m in scan]
+    assert not scan.complete and scan.problem == clean.problem
+    assert (scan.corrupt_records, scan.chunks) == (1, clean.chunks - 1)
+    assert 0 < len(xs) < whole and xs[-1] == (whole - 1) * 0.5  # the chunks after it are read
+    assert "a footer record before the end of the file" in open_recording(damaged).damaged[
+        damaged]
+
+
+def unindexed_points(path: Path, **options) -> None:
+    """200 points written by the mcap writer itself, with ``options`` (no indexes, ...)."""
+    with open(path, "wb") as stream:
+        writer = Writer(stream, chunk_size=1024, **options)
+        writer.start()
+        channel = writer.register_channel("t/a", "json", 0)
+        for i in range(200):
+            writer.add_message(channel, log_time=i, publish_time=i,
+                               data=json.dumps({"i": i}).encode())
+        writer.finish()
+
+
+def test_without_chunk_indexes_the_statistics_count_a_vanished_chunk(tmp_path) -> None:
+    path = tmp_path / "full.mcap"
+    unindexed_points(path, index_types=IndexType.NONE)
+    chunk = [offset for offset, opcode in records_of(path.read_bytes()) if opcode == 0x06][2]
+    damaged = flip(path, chunk, 7)  # 0x86: an unknown record, skipped
+    scan = McapScan(damaged)
+    assert len(list(scan)) < 200 and scan.complete
+    assert (scan.unaccounted_chunks, scan.hidden_chunks, scan.corrupt_chunks) == (1, 0, 0)
+    text = open_recording(damaged).damaged[damaged]
+    assert "1 chunk(s) the summary lists not found, their messages lost" in text
+    report = recover(damaged, tmp_path / "saved.mcap")
+    assert report.unaccounted_chunks == 1
+    assert lost_in_recovery(open_recording(tmp_path / "saved.mcap").metadata) == (
+        "recovered from damaged.mcap: 1 chunk(s) its summary lists not found")
+
+
+def test_a_message_outside_chunks_lost_to_a_flipped_opcode_is_counted(tmp_path) -> None:
+    path = tmp_path / "full.mcap"
+    unindexed_points(path, use_chunking=False)
+    message = [offset for offset, opcode in records_of(path.read_bytes()) if opcode == 0x05][9]
+    damaged = flip(path, message, 7)
+    scan = McapScan(damaged)
+    assert len(list(scan)) == 199 and scan.unaccounted_messages == 1
+    assert "1 message(s) more or fewer found than the summary counts" in open_recording(
+        damaged).damaged[damaged]
+    assert not open_recording(path).damaged
+
+
+@pytest.mark.parametrize("bit", range(8))
+def test_a_message_index_whose_opcode_has_a_bit_flipped_makes_the_file_damaged(
+        tmp_path, bit) -> None:
+    """Read as an unknown record or a data end, the index vanished silently (readers that
+    seek by it miss messages); read as a message, it added one that is none."""
+    path = tmp_path / "full.mcap"
+    chunks = chunked_points(path)
+    index = min(chunks[2].message_index_offsets.values())
+    damaged = flip(path, index, bit)
+    recording = open_recording(damaged)
+    assert recording.complete and recording.damaged
+    scan = McapScan(damaged)
+    xs = [m.decoded()["x"] for m in scan if m.data.startswith(b"{")]  # not the index's
+    assert xs == [i * 0.5 for i in range(200)]
+    assert scan.index_damage == (f"1 of the {len(chunks)} message indexes the summary's "
+                                 "chunk indexes list are missing")
+    assert scan.unaccounted_messages == (1 if bit == 1 else 0)  # 0x05: read as a message
+
+
+@pytest.mark.parametrize("where", ["chunk index", "statistics", "summary start"])
+def test_a_damaged_summary_is_index_damage_not_a_loss_of_messages(tmp_path, where) -> None:
+    """A summary that fails its CRC is not held against the data: nothing is called lost."""
+    path = tmp_path / "full.mcap"
+    chunks = chunked_points(path)
+    data = path.read_bytes()
+    opcode = {"chunk index": 0x08, "statistics": 0x0B}.get(where)
+    offset = (len(data) - 8 - 29 + 9 + 7 if opcode is None  # the start's top byte
+              else next(o for o, op in records_of(data) if op == opcode) + 9 + 16)
+    damaged = flip(path, offset, 6)
+    scan = McapScan(damaged)
+    assert [m.decoded()["x"] for m in scan] == [i * 0.5 for i in range(200)]
+    assert (scan.hidden_chunks, scan.unaccounted_chunks, scan.unaccounted_messages,
+            scan.chunks) == (0, 0, 0, len(chunks))
+    assert scan.index_damage.startswith("the footer puts the summary at byte"
+                                        if opcode is None else "the summary section fails")
+    assert "the file's indexes are damaged" in open_recording(damaged).damaged[damaged]
+    assert not open_recording(recover(damaged, tmp_path / "saved.mcap").output).damaged
+
+
+def test_a_summary_that_does_not_decode_and_has_no_crc_is_no_damage(tmp_path) -> None:
+    """Without a CRC a summary this reader cannot decode may be of another writer: it is not
+    held against the data (nor does it crash the scan)."""
+    path = tmp_path / "full.mcap"
+    unindexed_points(path, enable_crcs=False)
+    data = bytearray(path.read_bytes())
+    index = next(o for o, op in records_of(bytes(data)) if op == 0x08)
+    data[index + 9 + 32 + 3] = 0x7F  # its message index offsets' length: far past its end
+    path.write_bytes(bytes(data))
+    scan = McapScan(path)
+    assert len(list(scan)) == 200 and not open_recording(path).damaged
+
+
+def test_intact_recordings_agree_with_their_summaries(tmp_path) -> None:
+    paths = sorted((Path(__file__).parents[2] / "recordings").glob("*.mcap"))
+    chunked_points(tmp_path / "full.mcap")
+    unindexed_points(tmp_path / "plain.mcap", use_chunking=False)
+    recover(tmp_path / "full.mcap", tmp_path / "saved.mcap")
+    paths += sorted(tmp_path.glob("*.mcap"))
+    for path in paths:
+        scan = McapScan(path)
+        list(scan)
+        assert scan.complete and scan._summary.statistics is not None, path
+        assert not damaged_parts([scan]), path
+
+
+def test_recover_takes_the_parts_with_a_hidden_chunk(tmp_path, capsys) -> None:
+    from sensorimotor_services.cli import main as cli
+
+    options = WriterOptions(rotation=Rotation(max_bytes=4096), chunk_size=1024)
+    with RecordingWriter(tmp_path / "rot.mcap", options=options) as writer:
+        for i in range(300):
+            writer.write_json("ns/topic", {"i": i, "pad": "x" * 40}, log_time=i + 1)
+    parts = sorted(tmp_path.glob("rot_*.mcap"))
+    data = parts[1].read_bytes()
+    chunk = next(o for o, op in records_of(data) if op == 0x06)
+    flip(parts[1], chunk, 7, parts[1].name)
+    assert cli.main(["recordings", "recover", str(tmp_path / "rot.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert out.count("wrote") == 1 and parts[1].name in out
+    assert "1 chunk(s) with a damaged opcode found by its chunk index and copied" in out
