@@ -564,24 +564,28 @@ def damaged(scans: list[McapScan]) -> dict[Path, str]:
             or s.unaccounted_chunks or s.unaccounted_messages or s.index_damage}
 
 
+_SCAN_LOSSES = (
+    ("unaccounted_chunks", "chunk(s) the summary lists not found, their messages lost"),
+    ("unaccounted_messages", "message(s) more or fewer found than the summary counts (a "
+                             "record lost, or read as a message)"),
+    ("corrupt_records", "corrupt record(s) outside chunks skipped (header, metadata, schema, "
+                        "channel or message), what they held lost"),
+    ("hidden_chunks", "chunk(s) with a damaged opcode, read by the summary's chunk index "
+                      "(readers that go by opcodes skip them)"),
+)
+"""The counted damage of a scan beside the corrupt chunks, in the words :func:`damaged`
+uses."""
+
+
 def _damage(scan: McapScan) -> str:
     losses = []
     if scan.corrupt_chunks or scan.orphaned:
         losses.append(f"{scan.corrupt_chunks} corrupt chunk(s) skipped, their messages lost"
                       + (f", and {scan.orphaned} later messages of the channels defined there"
                          if scan.orphaned else ""))
-    if scan.unaccounted_chunks:
-        losses.append(f"{scan.unaccounted_chunks} chunk(s) the summary lists not found, "
-                      "their messages lost")
-    if scan.unaccounted_messages:
-        losses.append(f"{scan.unaccounted_messages} message(s) more or fewer found than the "
-                      "summary counts (a record lost, or read as a message)")
-    if scan.corrupt_records:
-        losses.append(f"{scan.corrupt_records} corrupt record(s) outside chunks skipped "
-                      "(header, metadata, schema, channel or message), what they held lost")
-    if scan.hidden_chunks:
-        losses.append(f"{scan.hidden_chunks} chunk(s) with a damaged opcode, read by the "
-                      "summary's chunk index (readers that go by opcodes skip them)")
+    for count, text in _SCAN_LOSSES:
+        if getattr(scan, count):
+            losses.append(f"{getattr(scan, count)} {text}")
     if scan.index_damage:
         losses.append(f"the file's indexes are damaged: {scan.index_damage} (readers that "
                       "seek by them may miss messages or refuse the file)")
