@@ -44,6 +44,7 @@ import zenoh
 
 from sensorimotor.errors import SensorimotorError
 from sensorimotor.service import messages
+from sensorimotor.service.client import AliveServices
 from sensorimotor.service.config import ZenohSettings, open_session
 from sensorimotor.service.errors import (
     InternalServiceError,
@@ -61,8 +62,7 @@ LOOK_AROUND_S = 3.0
 silently; an operator would not see it)."""
 ALONE_CHECK_S = 2.0
 """Longest wait, at start, for the answer whether another instance serves the namespace
-(the answer comes at once when none does; 0.5 s missed the other instance once in a full
-test run on a busy 2-core machine)."""
+(the answer comes at once when none does)."""
 FAST, SLOW = "fast", "slow"
 
 
@@ -325,13 +325,16 @@ class Service:
             self._lanes[lane] = _Lane(_Workers(workers, f"{self.name}-{lane}", self.log),
                                       self.options.max_pending)
         self._session = open_session(self.zenoh_settings)
+        others = self._watch_for_others()
         try:
             self.setup()
-            self._warn_if_not_alone()
+            self._warn_if_not_alone(others)
             self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
         except BaseException:
+            _stop_watching(others)
             self._close()
             raise
+        _stop_watching(others)
         s = self.zenoh_settings
         self.log.info("%s started (pid %d): namespace %s, %s mode, connect %s, listen %s, "
                       "%d queryables%s", self.name, os.getpid(), s.namespace, s.mode,
@@ -341,18 +344,37 @@ class Service:
         self._look_around.daemon = True
         self._look_around.start()
 
-    def _warn_if_not_alone(self) -> None:
+    def _watch_for_others(self) -> AliveServices | None:
+        """A liveliness subscriber (with history) for the other instances of this service,
+        declared before :meth:`setup` so that its answer has the set-up's time to come."""
+        if not self.one_per_namespace:
+            return None
+        try:
+            return AliveServices(self.session, self.keys)
+        except (zenoh.ZError, RuntimeError) as exc:  # the query after the set-up still looks
+            self.log.debug("could not watch for other instances: %s", exc)
+            return None
+
+    def _warn_if_not_alone(self, others: AliveServices | None) -> None:
         """Before its own token: warn when another instance of this service already serves
-        the namespace (tokens of one key are answered as one, so it must ask first)."""
+        the namespace (tokens of one key are answered as one, so it must ask first).
+
+        Two looks, either suffices: the subscriber declared before the set-up, and one
+        liveliness query now. A query alone missed the other instance in full test runs
+        on a busy 2-core machine (twice, with 0.5 s and with 2 s to answer); the replay's
+        own check had missed a running service the same way.
+        """
         if not self.one_per_namespace:
             return
         try:
-            others = list(self.session.liveliness().get(self.keys.alive(self.name),
-                                                        timeout=ALONE_CHECK_S))
+            seen = others is not None and others.is_alive(self.name)
+            if not seen:
+                seen = bool(list(self.session.liveliness().get(self.keys.alive(self.name),
+                                                               timeout=ALONE_CHECK_S)))
         except (zenoh.ZError, RuntimeError) as exc:
             self.log.debug("could not look for other instances: %s", exc)
             return
-        if others:
+        if seen:
             self.log.warning("another %s service already serves namespace %s: queries go to "
                              "either, and state (uploads, arm targets) may reach only one; "
                              "stop one or give it another --namespace", self.name,
@@ -638,3 +660,14 @@ def _dump_reply(reply: Any) -> bytes:
 def _as_json_text(raw: bytes) -> bytes:
     """A payload that was not JSON, for the exchange: null when empty, else a JSON string."""
     return messages.dumps(raw.decode("utf-8", "replace")) if raw else b"null"
+
+
+def _stop_watching(others: AliveServices | None) -> None:
+    """Undeclare the start's watch for other instances (quietly: it only ever warned)."""
+    if others is None:
+        return
+    try:
+        others.close()
+    except (zenoh.ZError, RuntimeError) as exc:
+        logging.getLogger(__name__).debug("could not stop watching for other instances: %s",
+                                          exc)
