@@ -21,6 +21,7 @@ of an ideal top view measures.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,10 +29,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from sensorimotor.checks import is_integer, is_real
 from sensorimotor.scenes.footprint import label_centre
 from sensorimotor.scenes.projection import backproject_to_plane, camera_pose, plane_slopes
 from sensorimotor.scenes.toys import Frame
-from sensorimotor.vision.errors import ClassifierNotTrainedError, ImageFormatError
+from sensorimotor.vision.config_io import read_json
+from sensorimotor.vision.errors import (
+    ClassifierNotTrainedError,
+    ImageFormatError,
+    PipelineFileError,
+)
 from sensorimotor.vision.pipeline import (
     PipelineConfig,
     RecognitionPipeline,
@@ -202,14 +209,36 @@ class TabletopVision:
 
     @classmethod
     def load(cls, directory: str | Path) -> TabletopVision:
-        """Read what :meth:`save` wrote."""
+        """Read what :meth:`save` wrote.
+
+        Raises
+        ------
+        PipelineFileError
+            if ``tabletop.json`` or ``config.json`` is missing, unreadable, not JSON or not
+            what :meth:`save` writes; the message names the file and the fault.
+        """
         path = Path(directory)
-        state = json.loads((path / STATE_FILE).read_text())
+        close_px, heights = _read_state(path / STATE_FILE)
         vision = cls.__new__(cls)
         vision.pipeline = RecognitionPipeline.load(path)
-        vision.close_px = int(state["close_px"])
-        vision.heights_ = {str(k): float(v) for k, v in state["heights"].items()}
+        vision.close_px = close_px
+        vision.heights_ = heights
         return vision
+
+
+def _read_state(file: Path) -> tuple[int, dict[str, float]]:
+    """``close_px`` and the class heights (m) in ``tabletop.json``; KeyError, TypeError or
+    ValueError of a damaged file became builtin exceptions before."""
+    state = read_json(file, "the tabletop vision state")
+    close_px = state.get("close_px") if isinstance(state, dict) else None
+    heights = state.get("heights") if isinstance(state, dict) else None
+    if not (is_integer(close_px) and close_px >= 0):
+        raise PipelineFileError(f"{file}: 'close_px' must be an integer >= 0, got {close_px!r}")
+    if not (isinstance(heights, dict) and all(is_real(v) and math.isfinite(v)
+                                              for v in heights.values())):
+        raise PipelineFileError(f"{file}: 'heights' must map class names to heights in "
+                                f"metres, got {heights!r}")
+    return int(close_px), {str(k): float(v) for k, v in heights.items()}
 
 
 def _calibration_samples(frame: Frame, matched: Sequence[tuple[Blob, object]]

@@ -8,7 +8,11 @@ import pytest
 from sensorimotor.scenes.footprint import label_centre
 from sensorimotor.scenes.layout import Region, balanced_layouts, render_layouts
 from sensorimotor.scenes.projection import camera_pose
-from sensorimotor.vision.errors import ClassifierNotTrainedError, ImageFormatError
+from sensorimotor.vision.errors import (
+    ClassifierNotTrainedError,
+    ImageFormatError,
+    PipelineFileError,
+)
 from sensorimotor.vision.tabletop import CalibrationSample, TabletopVision, fit_heights
 
 TRAIN = Region((0.5, 0.0), (0.16, 0.22))
@@ -96,3 +100,22 @@ def test_errors_say_what_is_wrong(trained, test_frames):
         TabletopVision().save("/nonexistent")
     assert trained.detect(np.zeros((120, 160, 3), np.uint8), frame.camera.intrinsics, rotation,
                           position, 0.6) == []
+
+
+@pytest.mark.parametrize("state, match", [
+    (None, "cannot read"),  # the file is missing
+    ("{not json", "not valid JSON"),
+    ('{"heights": {}}', "close_px"),  # KeyError before
+    ('{"close_px": 2, "heights": {"duck": "tall"}}', "heights"),  # ValueError before
+    ('[1, 2]', "close_px"),  # TypeError before
+])
+def test_a_damaged_state_file_names_itself(trained, tmp_path, state, match):
+    trained.save(tmp_path / "vision")
+    state_file = tmp_path / "vision" / "tabletop.json"
+    if state is None:
+        state_file.unlink()
+    else:
+        state_file.write_text(state)
+    with pytest.raises(PipelineFileError, match=match) as caught:
+        TabletopVision.load(tmp_path / "vision")
+    assert "tabletop" in str(caught.value)
