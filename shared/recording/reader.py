@@ -612,14 +612,8 @@ class RecoveryReport:
     """Chunks with a damaged opcode, found by the source's chunk index and copied."""
 
     def as_dict(self) -> dict[str, Any]:
-        return {"source": str(self.source), "output": str(self.output),
-                "messages": self.messages, "chunks": self.chunks,
-                "was_complete": self.was_complete, "lost_bytes": self.lost_bytes,
-                "problem": self.problem, "corrupt_chunks": self.corrupt_chunks,
-                "corrupt_records": self.corrupt_records,
-                "unaccounted_chunks": self.unaccounted_chunks,
-                "unaccounted_messages": self.unaccounted_messages,
-                "hidden_chunks": self.hidden_chunks}
+        return {**dataclasses.asdict(self), "source": str(self.source),
+                "output": str(self.output)}
 
 
 def lost_in_recovery(metadata: dict[str, dict[str, str]]) -> str | None:

@@ -331,10 +331,10 @@ class Service:
             self._warn_if_not_alone(others)
             self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
         except BaseException:
-            _stop_watching(others)
+            self._stop_watching(others)
             self._close()
             raise
-        _stop_watching(others)
+        self._stop_watching(others)
         s = self.zenoh_settings
         self.log.info("%s started (pid %d): namespace %s, %s mode, connect %s, listen %s, "
                       "%d queryables%s", self.name, os.getpid(), s.namespace, s.mode,
@@ -354,6 +354,15 @@ class Service:
         except (zenoh.ZError, RuntimeError) as exc:  # the query after the set-up still looks
             self.log.debug("could not watch for other instances: %s", exc)
             return None
+
+    def _stop_watching(self, others: AliveServices | None) -> None:
+        """Undeclare the start's watch for other instances (quietly: it only ever warned)."""
+        if others is None:
+            return
+        try:
+            others.close()
+        except (zenoh.ZError, RuntimeError) as exc:
+            self.log.debug("could not stop watching for other instances: %s", exc)
 
     def _warn_if_not_alone(self, others: AliveServices | None) -> None:
         """Before its own token: warn when another instance of this service already serves
@@ -660,14 +669,3 @@ def _dump_reply(reply: Any) -> bytes:
 def _as_json_text(raw: bytes) -> bytes:
     """A payload that was not JSON, for the exchange: null when empty, else a JSON string."""
     return messages.dumps(raw.decode("utf-8", "replace")) if raw else b"null"
-
-
-def _stop_watching(others: AliveServices | None) -> None:
-    """Undeclare the start's watch for other instances (quietly: it only ever warned)."""
-    if others is None:
-        return
-    try:
-        others.close()
-    except (zenoh.ZError, RuntimeError) as exc:
-        logging.getLogger(__name__).debug("could not stop watching for other instances: %s",
-                                          exc)
