@@ -7,7 +7,9 @@ cannot be met.
 
 1. A 3x4x5 cartesian grid of targets (:data:`GRID_AXES`, all reachable with joint variance 0,
    checked like the circle's), soft constraint ``joint_variance = 0`` at weight 0.01 as in the
-   paper: max error (Fig. 8a) and where the constraint is met.
+   paper: max error (Fig. 8a) and where the constraint is met. Our nodes are inset from the
+   joint box (:data:`~sensorimotor.models.builtin.REDUNDANT_ARM_INSET`); the same grid is also
+   run on the paper's equidistant 5^4 nodes, shown beside (the goals are judged on ours).
 2. A circle in the ground plane z = 0 (:data:`CIRCLE`) traversed three times, once per
    constraint (joint variance 0; middle link horizontal; distal link vertical), at weight
    :data:`CIRCLE_WEIGHT` and at the paper's 0.01: max error and the fraction of path points
@@ -181,14 +183,15 @@ def run(*, seed: int = 0, progress: bool = True, n_starts: int = N_STARTS,
     naive_err = np.linalg.norm(ra.fk(q_naive) - grid, axis=1)
     outside = np.any((q_naive < ra.RANGES[:, 0] - 1e-9) | (q_naive > ra.RANGES[:, 1] + 1e-9), 1)
     grid_feasible = feasible(grid, "joint_variance", seed)  # measured, not assumed
-    results.append({"run": "grid", "constraint": "joint_variance", "weight": GRID_WEIGHT,
-                    "targets": len(grid),
+    results.append({"run": "grid", "spacing": "inset", "constraint": "joint_variance",
+                    "weight": GRID_WEIGHT, "targets": len(grid),
                     **_score(q, grid, "joint_variance", grid_feasible),
                     "gross_failures_before": int(np.sum(naive_err > GROSS_ERROR)),
                     "max_error_before": float(naive_err.max()),
                     "outside_joint_box_before": int(outside.sum()),
                     "seconds_per_query": per_query})
     figure["grid_q"] = q.tolist()
+    results.append(_paper_nodes_grid_row(grid, grid_feasible, n_starts))
 
     feasible_by = {c: feasible(circle, c, seed) for c in
                    tqdm(CONSTRAINTS, desc="feasibility", disable=not progress, leave=False)}
@@ -198,8 +201,8 @@ def run(*, seed: int = 0, progress: bool = True, n_starts: int = N_STARTS,
             q, per_query = _query(psom, circle, constraint, weight, n_starts)
             q_naive, _ = _query(naive, circle, constraint, weight, 1)
             naive_err = np.linalg.norm(ra.fk(q_naive) - circle, axis=1)
-            results.append({"run": "circle", "constraint": constraint, "weight": weight,
-                            "targets": len(circle),
+            results.append({"run": "circle", "spacing": "inset", "constraint": constraint,
+                            "weight": weight, "targets": len(circle),
                             **_score(q, circle, constraint, feasible_by[constraint]),
                             "gross_failures_before": int(np.sum(naive_err > GROSS_ERROR)),
                             "max_error_before": float(naive_err.max()),
@@ -224,8 +227,19 @@ def run(*, seed: int = 0, progress: bool = True, n_starts: int = N_STARTS,
     }
 
 
+def _paper_nodes_grid_row(grid: np.ndarray, can: np.ndarray, n_starts: int) -> dict:
+    """The grid run on the paper's own nodes (equidistant over the joint box), shown beside
+    ours; the goals are judged on the inset nodes."""
+    psom = redundant_arm_psom(spacing="equidistant", n_starts=n_starts)
+    q, per_query = _query(psom, grid, "joint_variance", GRID_WEIGHT, n_starts)
+    return {"run": "grid", "spacing": "equidistant", "constraint": "joint_variance",
+            "weight": GRID_WEIGHT, "targets": len(grid),
+            **_score(q, grid, "joint_variance", can), "seconds_per_query": per_query}
+
+
 def _goals(results: list[dict], peers: list[dict], circle_weight: float) -> list[dict]:
-    main = [r for r in results if r["run"] == "grid" or r["weight"] == circle_weight]
+    main = [r for r in results if r["spacing"] == "inset"
+            and (r["run"] == "grid" or r["weight"] == circle_weight)]
     worst = max(r["max_error"] for r in main)
     # Every run counts, the grid too; a row without a feasibility check counts every target
     # (a missing figure must not pass as 1.0), and a run with no feasible target has nothing
@@ -249,7 +263,8 @@ def _goals(results: list[dict], peers: list[dict], circle_weight: float) -> list
     return goals
 
 
-COLUMNS = [("run", "run", "s"), ("constraint", "constraint", "s"), ("weight", "weight", "g"),
+COLUMNS = [("run", "run", "s"), ("spacing", "nodes", "s"), ("constraint", "constraint", "s"),
+           ("weight", "weight", "g"),
            ("targets", "targets", "d"), ("max_error", "max_error", ".5f"),
            ("mean_error", "mean_error", ".5f"), ("met_fraction", "met<=1deg", ".2f"),
            ("feasible_fraction", "feasible", ".2f"), ("max_deviation_deg", "max_dev_deg", ".1f"),

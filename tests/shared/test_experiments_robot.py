@@ -95,6 +95,11 @@ def test_redundant_arm_small_run(tmp_path):
     q = np.asarray(result["figure"]["grid_q"])
     err = np.linalg.norm(ra.fk(q) - redundant_arm.grid_targets(), axis=1)
     assert grid["max_error"] == pytest.approx(err.max(), rel=1e-9)
+    # The paper's equidistant nodes are measured beside ours, on the same grid.
+    paper_nodes = [r for r in result["results"] if r["spacing"] == "equidistant"]
+    assert [(r["run"], r["targets"]) for r in paper_nodes] == [("grid", 60)]
+    assert paper_nodes[0]["max_error"] != grid["max_error"]
+    assert result["goals"][2]["measured"] == grid["max_error"]  # judged on ours
     circles = [r for r in result["results"] if r["run"] == "circle"]
     assert [r["constraint"] for r in circles] == list(redundant_arm.CONSTRAINTS)
     for r in circles:
