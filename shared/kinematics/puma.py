@@ -7,7 +7,8 @@ The DH table is the one of issue 3 (Corke's ``puma560`` model without tool offse
 last DH frame, which coincides with the wrist centre (``a4 = a5 = a6 = d5 = d6 = 0``), so it
 depends on ``theta1..theta3`` only.
 
-The paper's nominal home pose is ``q = (0, pi/4, pi, 0, pi/4, 0)``; joint 3 is limited to
+The home pose is issue 3's ``q = (0, pi/4, pi, 0, pi/4, 0)`` (the paper centres its nodes on
+a "home position" ``theta*`` without giving its values); joint 3 is limited to
 ``[-225 deg, 45 deg]``, so we use the equivalent ``-pi`` and the training box
 ``HOME +- 45 deg`` lies inside every joint limit.
 """
