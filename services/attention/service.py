@@ -29,6 +29,7 @@ with ``no_hand`` (422; on the stream: counted as failed) instead of given guesse
 from __future__ import annotations
 
 import re
+import threading
 import time
 from typing import Any
 
@@ -110,6 +111,10 @@ class AttentionService(FrameStreamService):
             "attention", s.recipe(), lambda: training.train(s), training.save, training.load,
             s.model_dir)
         self.stream = FrameStream(self._process, name="attention-frames", on_frame=self._begin)
+        # The posture model's dimensions, looked up by the first caller; the lock makes
+        # callers arriving during the look-up wait for its answer (frames and queries run on
+        # several threads).
+        self._dims_lock = threading.Lock()
         self._dims: list[str] | None = None
         self._dims_error = ""
         self._dims_checked = -1e9
@@ -173,28 +178,34 @@ class AttentionService(FrameStreamService):
     def _posture(self, tips: np.ndarray) -> dict[str, Any]:
         """The posture fields: by the PSOM server, or null with the reason."""
         model = self.settings.posture_model
-        dims = self._model_dims()
+        dims, why_not = self._model_dims()
         if dims is None:
-            return {"model": model, "posture": None, "residual": None,
-                    "reason": self._dims_error}
+            return {"model": model, "posture": None, "residual": None, "reason": why_not}
         try:
             reply = query(self.session, self.keys.psom_complete(model),
                           posture_query(dims, tips), timeout=self.settings.posture_timeout_s)
         except ServiceError as exc:
             if isinstance(exc, NotFoundError):
-                self._dims = None  # the model went away; look again later
-                self._dims_checked = time.monotonic()
-                self._dims_error = f"the PSOM server does not serve {model!r}"
+                with self._dims_lock:  # the model went away; look again later
+                    self._dims = None
+                    self._dims_checked = time.monotonic()
+                    self._dims_error = f"the PSOM server does not serve {model!r}"
             return {"model": model, "posture": None, "residual": None,
                     "reason": f"{exc.code}: {exc.message}"}
         values = reply["values"]
         return {"model": model, "residual": reply["residual"],
                 "posture": {n: values[n] for n in POSTURE_NAMES if n in values}}
 
-    def _model_dims(self) -> list[str] | None:
-        """The posture model's dimension names (asked once, again every few s while absent)."""
-        if self._dims is not None or time.monotonic() - self._dims_checked < MODEL_RETRY_S:
-            return self._dims
+    def _model_dims(self) -> tuple[list[str] | None, str]:
+        """The posture model's dimension names, or None and why not (asked once, again every
+        few s while absent)."""
+        with self._dims_lock:
+            if self._dims is None and time.monotonic() - self._dims_checked >= MODEL_RETRY_S:
+                self._look_up_dims()
+            return self._dims, self._dims_error
+
+    def _look_up_dims(self) -> None:
+        """Ask the PSOM server for the posture model's dimensions (holding ``_dims_lock``)."""
         self._dims_checked = time.monotonic()
         model = self.settings.posture_model
         try:
@@ -205,7 +216,6 @@ class AttentionService(FrameStreamService):
                                 "fingertips only" if exc.status == 404 else
                                 f"the PSOM server did not answer ({exc.code}); fingertips only")
             self.log.warning("no hand posture: %s", self._dims_error)
-        return self._dims
 
     # -- queryables -------------------------------------------------------------------------
     def locate(self, request: Request) -> dict[str, Any]:

@@ -4,6 +4,7 @@ reason), locate and latest, its HTTP routes."""
 
 from __future__ import annotations
 
+import threading
 import time
 
 import httpx
@@ -156,3 +157,38 @@ def test_posture_query_uses_the_models_fingertip_dimensions():
                                                    "little_u": 8.0, "little_v": 9.0}}
     with pytest.raises(InvalidMessageError):
         posture_query(["a", "b"], tips)
+
+
+def test_a_caller_during_the_posture_model_look_up_waits_for_its_answer(monkeypatch):
+    """Frames and locate queries run on several threads; the second caller used to get
+    "posture": null with an empty reason while the first one was still asking."""
+    import sensorimotor_services.attention.service as attention
+    from sensorimotor.hand import FINGERS
+    from sensorimotor.service.config import ZenohSettings
+
+    dims = [f"{f}_{c}" for f in FINGERS for c in "uv"] + ["open", "fist", "grip", "roll",
+                                                          "pitch"]
+    asked, answer = threading.Event(), threading.Event()
+
+    def psom(session, key, body=None, timeout=10.0, **kw):
+        if key.endswith("/info"):
+            asked.set()
+            assert answer.wait(10)
+            return {"dims": dims}
+        return {"values": {n: 0.1 for n in dims}, "residual": 0.0}
+
+    monkeypatch.setattr(attention, "query", psom)
+    service = attention.AttentionService(ZenohSettings(connect=()))
+    monkeypatch.setattr(type(service), "session", property(lambda self: None))
+    tips = np.full((5, 2), 40.0)
+    out = {}
+    first = threading.Thread(target=lambda: out.setdefault(1, service._posture(tips)))
+    second = threading.Thread(target=lambda: out.setdefault(2, service._posture(tips)))
+    first.start()
+    assert asked.wait(10)
+    second.start()
+    second.join(0.5)  # it must wait for the look-up, not answer without it
+    answer.set()
+    first.join(10)
+    second.join(10)
+    assert out[1]["posture"] is not None and out[2]["posture"] is not None
