@@ -69,8 +69,13 @@ class NewestFrames:
 
     def start(self, paused: bool = False) -> None:
         """Start the worker; while paused (e.g. untrained) frames wait in their slots, the
-        newest replacing the older (dropped), and are processed once resumed."""
-        self._paused = paused
+        newest replacing the older (dropped), and are processed once resumed.
+
+        The worker is created paused; ``paused=True`` keeps it so, and never undoes a
+        :meth:`resume` that came first (a model loaded from the cache while the subscribers
+        were still being declared)."""
+        if not paused:
+            self.resume()
         self._thread.start()
 
     def resume(self) -> None:

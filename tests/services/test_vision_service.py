@@ -159,6 +159,18 @@ def test_newest_frames_drop_what_waits_and_count_everything():
     assert frames.counters() == {"received": 8, "processed": 2, "dropped": 5, "failed": 1}
 
 
+def test_a_resume_before_the_start_is_kept():
+    # a model loaded from the cache on the first frame can be ready while the stream is still
+    # declaring its subscribers: start(paused=True) used to undo that resume for good
+    done = threading.Event()
+    frames = NewestFrames(lambda frame: done.set() or True)
+    frames.resume()
+    frames.start(paused=True)
+    frames.offer(Frame("a", b"0", 0))
+    assert done.wait(10), "the frame waits for a resume that already came"
+    frames.stop()
+
+
 def test_training_time_counts_from_the_start_not_from_construction(tmp_path, monkeypatch):
     # the attention service starts training on its first frame, maybe minutes after it
     # began: the 503 once said "122 s so far" for a model that took 11 s
