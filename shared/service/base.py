@@ -36,7 +36,7 @@ import queue
 import signal
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -421,24 +421,32 @@ class Service:
                       self.name, time.monotonic() - self._started_at, self.answered, self.failed)
 
     def _close(self) -> None:
-        for entity in reversed(self._declared):
-            try:
-                entity.undeclare()
-            except RuntimeError as exc:
-                # The binding refuses ("Already borrowed") while another thread still holds
-                # the entity, e.g. a handler replying as we stop (seen in CI); closing the
-                # session below undeclares it all the same.
-                self.log.debug("undeclare deferred to session close: %s", exc)
+        # No new queries; those already taken finish, and their exchanges are still published
+        # (the exchange publishers go only after the lanes are done: a recording kept them).
+        self._undeclare(reversed(self._declared))
         self._declared.clear()
         for lane in self._lanes.values():
             lane.executor.shutdown(wait=True)
         self._lanes.clear()
+        with self._publishers_lock:
+            self._undeclare(self._publishers.values())
+            self._publishers.clear()
         try:
             self.teardown()
         finally:
             session, self._session = self._session, None
             if session is not None:
                 session.close()
+
+    def _undeclare(self, entities: Iterable[Any]) -> None:
+        for entity in entities:
+            try:
+                entity.undeclare()
+            except RuntimeError as exc:
+                # The binding refuses ("Already borrowed") while another thread still holds
+                # the entity, e.g. a handler replying as we stop (seen in CI); closing the
+                # session undeclares it all the same.
+                self.log.debug("undeclare deferred to session close: %s", exc)
 
     def run(self, stop: threading.Event | None = None) -> int:
         """Start, serve until SIGINT/SIGTERM (or ``stop`` is set), stop; return 0."""
@@ -604,8 +612,7 @@ class Service:
                 publisher = self.session.declare_publisher(
                     key, encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK,
                     reliability=zenoh.Reliability.RELIABLE)
-                self._publishers[key] = publisher
-                self._declared.append(publisher)
+                self._publishers[key] = publisher  # undeclared last, by _close
             return publisher
 
     def _deliver(self, lane: _Lane, callback: Callable[[str, Any], None], schema: str | None,

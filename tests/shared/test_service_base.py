@@ -191,6 +191,39 @@ def test_stop_withdraws_liveliness_and_answers_what_is_in_flight(bus):
         client.query(session, f"{service.keys.namespace}/echo/x", {"x": [1.0]}, timeout=2)
 
 
+def test_the_exchange_of_a_query_answered_during_stop_is_still_published(bus):
+    # The exchange publishers used to be undeclared before the lanes finished: the caller got
+    # its reply, the recording lost the exchange.
+    service, session, _ = bus
+    key = f"{service.keys.namespace}/block"
+    seen = []
+    exchanges = threading.Semaphore(0)
+
+    def keep(sample):
+        seen.append(messages.loads(sample.payload.to_bytes())["operation"])
+        exchanges.release()
+
+    subscriber = session.declare_subscriber(service.keys.exchange_any(), keep)
+    try:
+        service.release.set()  # a first query declares the operation's exchange publisher
+        assert client.query(session, key, None, timeout=10) == {"done": True}
+        assert exchanges.acquire(timeout=10)
+        service.release.clear()
+        with ThreadPoolExecutor(1) as pool:
+            future = pool.submit(client.query, session, key, None, timeout=20)
+            assert service.entered.acquire(timeout=10)  # (the first query's entry)
+            assert service.entered.acquire(timeout=10)
+            stopper = threading.Thread(target=service.stop)
+            stopper.start()
+            service.release.set()
+            assert future.result(timeout=10) == {"done": True}
+            stopper.join(10)
+        assert exchanges.acquire(timeout=10), "the in-flight query's exchange was lost"
+    finally:
+        subscriber.undeclare()
+    assert seen == ["block", "block"]
+
+
 @pytest.mark.timeout(30)
 def test_a_signal_sets_stop_even_when_it_finds_stop_locked():
     """A handler runs on the main thread between two bytecodes, possibly while that thread
