@@ -117,6 +117,10 @@ class Recorder(Service):
         self._quit_models = threading.Event()
         self._last_sample = time.monotonic()
         self._stop_ns: int | None = None  # wall clock of the stop; later samples are left out
+        # Callbacks still running on Zenoh's threads: undeclaring the subscriber does not wait
+        # for them, so the stop does before it closes the sink.
+        self._in_callbacks = 0
+        self._callbacks_done = threading.Condition()
         self._run_stop: threading.Event | None = None
         self.paths: list[Path] = []
 
@@ -153,6 +157,9 @@ class Recorder(Service):
         if self._subscriber is not None:
             self._subscriber.undeclare()
             self._subscriber = None
+        with self._callbacks_done:
+            if not self._callbacks_done.wait_for(lambda: self._in_callbacks == 0, 5.0):
+                self.log.warning("a sample still being received at the stop is not recorded")
         if self._models_thread is not None:
             self._models_thread.join(5.0)
         if self.sink is not None:
@@ -180,6 +187,17 @@ class Recorder(Service):
 
     # -- on Zenoh's thread: copy out and queue, nothing else -------------------------------
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        with self._callbacks_done:
+            self._in_callbacks += 1
+        try:
+            self._receive(sample)
+        finally:
+            with self._callbacks_done:
+                self._in_callbacks -= 1
+                if self._in_callbacks == 0:
+                    self._callbacks_done.notify_all()
+
+    def _receive(self, sample: zenoh.Sample) -> None:
         now = time.time_ns()
         stamp = sample.timestamp
         stamp_ns = stamp.get_time_as_ntp64().as_nanos() if stamp is not None else None
@@ -187,10 +205,11 @@ class Recorder(Service):
         if stop is not None and stamp_ns is not None and stamp_ns > stop:
             return  # published after the stop: neither recorded nor a reason to drain on
         self._last_sample = time.monotonic()
-        if sample.kind != zenoh.SampleKind.PUT:
+        sink = self.sink
+        if sample.kind != zenoh.SampleKind.PUT or sink is None:
             return
-        self.sink.put(Received(str(sample.key_expr), sample.payload.to_bytes(),
-                               str(sample.encoding), now, stamp_ns))
+        sink.put(Received(str(sample.key_expr), sample.payload.to_bytes(),
+                          str(sample.encoding), now, stamp_ns))
 
     # -- metadata ---------------------------------------------------------------------------
     def _metadata(self) -> dict[str, dict[str, Any]]:

@@ -225,3 +225,55 @@ def test_every_published_stream_is_recorded_with_its_own_schema():
     assert {key: resolve(key).name for key in expected} == {
         key: f"sensorimotor.{name}" for key, name in expected.items()}
     assert resolve(Keys("other").arm_state("puma")) is None  # another namespace's key
+
+
+def test_a_sample_still_in_its_callback_at_the_stop_is_recorded(tmp_path, monkeypatch):
+    """Undeclaring a subscriber does not wait for a callback that is running: the stop used to
+    close the file under it, and the sample (published before the stop) was lost."""
+    import sensorimotor_services.recorder.service as recorder
+    from sensorimotor.service.config import ZenohSettings
+    from sensorimotor_services.recorder.sink import RecordingSink
+    from sensorimotor_services.recorder.topics import topic_schemas
+
+    settings = recorder.RecorderSettings(path=tmp_path / "r.mcap", models_wait=0,
+                                         drain_quiet=0.05, drain_limit=1)
+    rec = recorder.Recorder(ZenohSettings(connect=()), settings)
+    rec.sink = RecordingSink(RecordingWriter(settings.path, schemas=topic_schemas(rec.keys),
+                                             options=settings.writer_options()))
+    rec._subscriber = type("Subscriber", (), {"undeclare": lambda self: None})()
+
+    class Sample:  # what Zenoh hands the callback, published now
+        kind, encoding, key_expr = zenoh.SampleKind.PUT, "application/json", "ns/demo/x"
+
+        def __init__(self, i):
+            self.i, self.payload, self.timestamp, self.ns = i, self, self, time.time_ns()
+
+        def to_bytes(self):
+            return json.dumps({"i": self.i}).encode()
+
+        def get_time_as_ntp64(self):
+            return self
+
+        def as_nanos(self):
+            return self.ns
+
+    receiving, go_on = threading.Event(), threading.Event()
+    received = recorder.Received
+
+    def slow(*args):  # the callback loses the CPU while copying the sample out
+        receiving.set()
+        assert go_on.wait(10)
+        return received(*args)
+
+    rec._on_sample(Sample(0))
+    monkeypatch.setattr(recorder, "Received", slow)
+    late = threading.Thread(target=rec._on_sample, args=(Sample(1),))
+    late.start()
+    assert receiving.wait(10)
+    stopper = threading.Thread(target=rec.teardown)
+    stopper.start()
+    stopper.join(0.5)  # the stop must wait for the callback, not close the file under it
+    go_on.set()
+    late.join(10)
+    stopper.join(10)
+    assert [m.decoded()["i"] for m in McapScan(settings.path)] == [0, 1]
