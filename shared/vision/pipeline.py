@@ -8,12 +8,14 @@ the fixation point, and an LLM network classifying the jets.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Sequence
+import threading
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import ThreadpoolController
+from threadpoolctl import OpenBLASController, ThreadpoolController
 
 from sensorimotor.llm import LLMClassifier
 from sensorimotor.llm import load as load_llm
@@ -30,20 +32,46 @@ from sensorimotor.vision.gabor import GaborBank, GaborBankConfig, lattice_points
 from sensorimotor.vision.preprocess import check_255_scale, preprocess, to_grey
 from sensorimotor.vision.segmentation import Blob, SegmentationConfig, find_blobs
 
-_THREADS: list[ThreadpoolController] = []
+_BLAS_LOCK = threading.Lock()
+_BLAS: dict = {"controller": None, "users": 0}  # under _BLAS_LOCK; see single_blas_thread
 CONFIG_FILE, CLASSIFIER_FILE = "config.json", "classifier.npz"
 _FLAGS = ("use_colour", "log_transform", "laplacian")
 
 
-def single_blas_thread():
+@contextmanager
+def single_blas_thread() -> Iterator[None]:
     """Context limiting BLAS to one thread (10 us; kept controller).
 
     A frame's matrix products are small; BLAS threads only add overhead there and
     oversubscribe a busy machine (measured 3x slower at load 6 on two cores).
+
+    The limit is process-wide, so overlapping contexts (detections on several threads) share
+    it: the first one in sets it, the last one out restores what was there before, whichever
+    threads they are. (threadpoolctl >= 3.6 lets only one "controlling" thread change a
+    pthreads OpenBLAS and silently ignores the others; under our lock we take that role.)
     """
-    if not _THREADS:
-        _THREADS.append(ThreadpoolController())
-    return _THREADS[0].limit(limits=1, user_api="blas")
+    with _BLAS_LOCK:
+        if _BLAS["users"] == 0:
+            if _BLAS["controller"] is None:
+                _BLAS["controller"] = ThreadpoolController()
+            _take_blas_control()
+            _BLAS["limiter"] = _BLAS["controller"].limit(limits=1, user_api="blas")
+        _BLAS["users"] += 1
+    try:
+        yield
+    finally:
+        with _BLAS_LOCK:
+            _BLAS["users"] -= 1
+            if _BLAS["users"] == 0:
+                _take_blas_control()
+                _BLAS.pop("limiter").restore_original_limits()
+
+
+def _take_blas_control() -> None:
+    """Let this thread set OpenBLAS's thread count (threadpoolctl >= 3.6; older: no-op)."""
+    clear = getattr(OpenBLASController, "clear_controlling_thread", None)
+    if clear is not None:
+        clear(force=True)
 
 
 def default_features() -> JetFeatureConfig:

@@ -593,3 +593,43 @@ def test_optimise_bank_finds_the_discriminating_wavelength():
     res = optimise_bank(features, np.array(labels), base, n_starts=1, max_evals=25)
     assert res.criterion > 2 * res.start_criterion
     assert 5.0 < res.config.wavelengths[0] < 25.0  # the criterion plateaus from 6 to 18
+
+
+def test_overlapping_single_blas_thread_contexts_hold_the_limit_and_then_restore_it():
+    # Detections run on several threads; each context used to restore what it found on
+    # entry, so the first one out lifted the other's limit, and the last left 1 for good.
+    import threading
+
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from sensorimotor.vision.pipeline import single_blas_thread
+
+    def blas() -> set[int]:
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        if blas() != {2}:
+            pytest.skip("this BLAS cannot run 2 threads")
+        a_in, b_in, a_out = threading.Event(), threading.Event(), threading.Event()
+        inside = {}
+
+        def first():
+            with single_blas_thread():
+                a_in.set()
+                assert b_in.wait(10)
+            a_out.set()
+
+        def second():
+            assert a_in.wait(10)
+            with single_blas_thread():
+                b_in.set()
+                assert a_out.wait(10)
+                inside["second, after the first left"] = blas()
+
+        threads = [threading.Thread(target=first), threading.Thread(target=second)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(10)
+        assert inside == {"second, after the first left": {1}}
+        assert blas() == {2}
