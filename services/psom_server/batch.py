@@ -161,6 +161,7 @@ class BatchProcesses:
         self._all: list[_Process] = []
         self._closed = threading.Event()
         self._lock = threading.Lock()
+        self._spawn_lock = threading.Lock()
         for _ in range(count):
             self._add()
 
@@ -172,9 +173,7 @@ class BatchProcesses:
 
     def run(self, model: ServedModel, raw: bytes) -> BatchOutcome:
         """Answer one batch request (raw JSON) on ``model``; raise its error if it failed."""
-        if self._closed.is_set():
-            raise ServiceUnavailableError("the PSOM server is stopping")
-        process = self._idle.get()
+        process = self._borrow()
         try:
             status, body, parsed = process.run(model, raw, self.validate_replies)
         except (EOFError, OSError, BrokenPipeError) as exc:
@@ -190,13 +189,40 @@ class BatchProcesses:
         error.parsed = parsed  # type: ignore[attr-defined]
         raise error
 
+    def _borrow(self) -> _Process:
+        """An idle process; a new one if none is left (a restart failed); never waits past
+        a :meth:`close`."""
+        while True:
+            if self._closed.is_set():
+                raise ServiceUnavailableError("the PSOM server is stopping")
+            self._refill()
+            try:
+                return self._idle.get(timeout=0.1)
+            except queue.Empty:
+                continue
+
+    def _refill(self) -> None:
+        """Start a process if the pool is empty; ServiceUnavailableError if that fails."""
+        with self._spawn_lock:
+            with self._lock:
+                if self._all:
+                    return
+            try:
+                self._add()
+            except (OSError, EOFError) as exc:
+                raise ServiceUnavailableError(f"no batch process could be started ({exc}); "
+                                              "retry later") from exc
+
     def _replace(self, dead: _Process) -> None:
         with self._lock:
             if dead in self._all:
                 self._all.remove(dead)
         dead.close()
         if not self._closed.is_set():
-            self._add()
+            try:
+                self._add()
+            except (OSError, EOFError):
+                pass  # the pool is short now: the next batch tries again (_refill)
 
     def close(self) -> None:
         """Stop every process now (a batch in flight fails with 'stopping')."""

@@ -69,3 +69,48 @@ def test_an_overlong_batch_is_refused_quickly(one_process):
     raw = b'{"queries":[' + b'{"x":[0.1]},' * 200_000 + b'{"x":[0.1]}]}'
     with pytest.raises(InvalidMessageError, match="200001 items, more than 10000"):
         one_process.run(line(0.1), raw)
+
+
+def test_a_failed_restart_of_a_dead_process_is_retried_not_waited_on(one_process, monkeypatch):
+    """A batch process killed (out of memory) whose restart failed left the pool empty: every
+    later batch, and the server's stop, waited for good."""
+    import signal
+    import threading
+
+    import sensorimotor_services.psom_server.batch as batch
+    from sensorimotor.service.errors import ServiceUnavailableError
+
+    model = line(0.1)
+    assert answer(one_process, model)  # the process is up
+    dead = one_process._all[0]
+    real = batch._Process
+
+    def refused(*args, **kwargs):
+        raise OSError(12, "Cannot allocate memory")
+
+    monkeypatch.setattr(batch, "_Process", refused)
+    dead.process.send_signal(signal.SIGKILL)
+    dead.process.wait(10)
+    with pytest.raises(InternalServiceError, match="died during the batch"):
+        one_process.run(model, BATCH)
+    assert one_process.stats()["processes"] == 0
+    with pytest.raises(ServiceUnavailableError, match="no batch process could be started"):
+        one_process.run(model, BATCH)  # said at once, not waited on
+    monkeypatch.setattr(batch, "_Process", real)
+    assert answer(one_process, model)  # started again for this batch
+    # and a batch waiting for a busy process gives up when the pool closes
+    one_process._idle.get()  # the only process is taken
+    outcome = []
+    waiter = threading.Thread(target=lambda: outcome.append(_error_of(one_process, model)))
+    waiter.start()
+    one_process.close()
+    waiter.join(10)
+    assert outcome == [ServiceUnavailableError]
+
+
+def _error_of(batches: BatchProcesses, model: ServedModel) -> type | None:
+    try:
+        batches.run(model, BATCH)
+    except Exception as exc:  # noqa: BLE001 - the test reports which one
+        return type(exc)
+    return None
