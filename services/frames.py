@@ -99,6 +99,10 @@ class NewestFrames:
             return {"received": self.received, "processed": self.processed,
                     "dropped": self.dropped, "failed": self.failed}
 
+    @property
+    def stopping(self) -> bool:
+        return self._stop
+
     def stop(self, timeout: float = 5.0) -> None:
         with self._cond:
             self._stop = True
@@ -170,7 +174,12 @@ class FrameStream:
         return counters
 
     def publish(self, key: str, document: dict[str, Any]) -> None:
-        """Put ``document`` as JSON on ``key`` (reliable, blocking; declared on first use)."""
+        """Put ``document`` as JSON on ``key`` (reliable, blocking; declared on first use).
+
+        Nothing once the stream stops: a frame still being processed then (attention's can
+        take seconds) would otherwise publish on a closed session."""
+        if self.frames.stopping:
+            return
         publisher = self._outputs.get(key)
         if publisher is None:
             if self._session is None:

@@ -171,6 +171,16 @@ def test_a_resume_before_the_start_is_kept():
     frames.stop()
 
 
+def test_a_frame_finished_after_the_stop_publishes_nothing():
+    from sensorimotor_services.frames import FrameStream
+
+    stream = FrameStream(lambda frame: True, name="frames")
+    with pytest.raises(RuntimeError, match="before start"):
+        stream.publish("ns/x", {})
+    stream.stop()
+    stream.publish("ns/x", {})  # quietly nothing: the session is closing
+
+
 def test_training_time_counts_from_the_start_not_from_construction(tmp_path, monkeypatch):
     # the attention service starts training on its first frame, maybe minutes after it
     # began: the 503 once said "122 s so far" for a model that took 11 s
