@@ -47,13 +47,16 @@ def test_redundant_arm_constraint_goal_counts_the_grid_run():
     # The grid's soft constraint missed at 10 % of its (feasible) targets: the goal "each
     # constraint met wherever it can be met" must not pass because the grid row has no
     # separate feasibility figure.
-    grid = {"run": "grid", "constraint": "joint_variance", "weight": 0.01, "max_error": 0.002,
-            "met_fraction": 0.9}
-    circle = {"run": "circle", "constraint": "joint_variance", "weight": 0.001,
-              "max_error": 0.002, "met_fraction": 1.0, "met_where_feasible": 1.0}
-    goals = redundant_arm._goals([grid, circle], [], 0.001)
+    grid = {"run": "grid", "spacing": "inset", "constraint": "joint_variance", "weight": 0.01,
+            "max_error": 0.002, "met_fraction": 0.9}
+    circle = {"run": "circle", "spacing": "inset", "constraint": "joint_variance",
+              "weight": 0.001, "max_error": 0.002, "met_fraction": 1.0, "met_where_feasible": 1.0}
+    paper_nodes = {**grid, "spacing": "equidistant", "max_error": 0.007, "met_fraction": 0.5}
+    goals = redundant_arm._goals([grid, paper_nodes, circle], [], 0.001)
     held = next(g for g in goals if g["goal"].startswith("each constraint"))
     assert held["measured"] == 0.9 and not held["met"]
+    # the paper's nodes are shown beside, not judged
+    assert max(g["measured"] for g in goals if g["goal"].startswith("max error")) == 0.002
 
 
 def test_redundant_arm_grid_is_feasible_with_joint_variance_zero():
@@ -62,10 +65,10 @@ def test_redundant_arm_grid_is_feasible_with_joint_variance_zero():
 
 
 def test_redundant_arm_constraint_goal_skips_runs_with_nothing_feasible():
-    circle = {"run": "circle", "constraint": "distal_from_vertical", "weight": 0.001,
-              "max_error": 0.002, "met_fraction": 0.0, "met_where_feasible": None}
-    grid = {"run": "grid", "constraint": "joint_variance", "weight": 0.01, "max_error": 0.002,
-            "met_fraction": 1.0, "met_where_feasible": 1.0}
+    circle = {"run": "circle", "spacing": "inset", "constraint": "distal_from_vertical",
+              "weight": 0.001, "max_error": 0.002, "met_fraction": 0.0, "met_where_feasible": None}
+    grid = {"run": "grid", "spacing": "inset", "constraint": "joint_variance", "weight": 0.01,
+            "max_error": 0.002, "met_fraction": 1.0, "met_where_feasible": 1.0}
     held = next(g for g in redundant_arm._goals([grid, circle], [], 0.001)
                 if g["goal"].startswith("each constraint"))
     assert held["met"] and np.isclose(held["measured"], 1.0)
