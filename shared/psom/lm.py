@@ -118,12 +118,14 @@ def _evaluate(x, c, s, coef, dcoef, centre, half_span, shape, Wa, val, der, w, j
 
 
 @njit(cache=True, nogil=True)
-def _leave_flat_point(x, c, s, lower, upper, frozen, A, cost, coef, dcoef, centre, half_span,
-                      shape, Wa, val, der, w_new, jt_new, s_new):  # pragma: no cover
+def _leave_flat_point(x, c, s, lower, upper, frozen, A, cost, halvings, coef, dcoef, centre,
+                      half_span, shape, Wa, val, der, w_new, jt_new, s_new):  # pragma: no cover
     """At a point where the gradient vanishes but a residual is left, probe every free axis
     along which the residual does not change to first order (a start on the flank of a
-    parabola, a saddle): ``s +- h`` with ``h`` a tenth of the grid's half span. Returns
-    True with ``s_new`` the lowest point found if it is lower than ``cost``.
+    parabola, a saddle): ``s +- h`` with ``h`` a tenth of the grid's half span, halved up
+    to ``halvings`` times while neither side is lower: for a small target the step
+    overshoots (``u^2 = 0.001`` from ``u = 0``: ``h^2 = 0.01`` lands further off than the
+    start). Returns True with ``s_new`` the lowest point found if it is lower than ``cost``.
 
     Gauss-Newton's curvature ``A`` is blind there (0 along that axis), so without this
     the search stopped at once and called a local maximum "converged". At a regular
@@ -135,21 +137,27 @@ def _leave_flat_point(x, c, s, lower, upper, frozen, A, cost, coef, dcoef, centr
         h = 0.1 * half_span[i]
         if frozen[i] or A[i, i] * h * h > 1e-9 * cost:
             continue
-        for sign in (-1.0, 1.0):
-            s_new[:] = s
-            s_new[i] = min(max(s[i] + sign * h, lower[i]), upper[i])
-            if s_new[i] == s[i]:
-                continue
-            axis_factors(s_new, coef, dcoef, centre, half_span, shape, val, der)
-            manifold(Wa, shape, val, der, False, w_new, jt_new)
-            probe = 0.0
-            for m in range(Da):
-                probe += c[m] * (x[m] - w_new[m]) ** 2
-            room = upper[i] - s[i] if sign > 0 else s[i] - lower[i]
-            tie = abs(probe - best) <= 1e-12 * cost
-            # lower wins; of two alike (a symmetric flank), the side with more room to descend
-            if (probe < best and not tie) or (tie and best_axis >= 0 and room > best_room):
-                best, best_room, best_axis, best_value = probe, room, i, s_new[i]
+        for _ in range(halvings + 1):
+            lower_here = False
+            for sign in (-1.0, 1.0):
+                s_new[:] = s
+                s_new[i] = min(max(s[i] + sign * h, lower[i]), upper[i])
+                if s_new[i] == s[i]:
+                    continue
+                axis_factors(s_new, coef, dcoef, centre, half_span, shape, val, der)
+                manifold(Wa, shape, val, der, False, w_new, jt_new)
+                probe = 0.0
+                for m in range(Da):
+                    probe += c[m] * (x[m] - w_new[m]) ** 2
+                lower_here = lower_here or probe < cost
+                room = upper[i] - s[i] if sign > 0 else s[i] - lower[i]
+                tie = abs(probe - best) <= 1e-12 * cost
+                # lower wins; of two alike (a symmetric flank), the side with more room
+                if (probe < best and not tie) or (tie and best_axis >= 0 and room > best_room):
+                    best, best_room, best_axis, best_value = probe, room, i, s_new[i]
+            if lower_here:
+                break
+            h *= 0.5
     s_new[:] = s
     if best_axis < 0:
         return False
@@ -179,6 +187,10 @@ def _search(x, c, s, lower, upper, opts, coef, dcoef, centre, half_span, shape,
     cost = _evaluate(x, c, s, coef, dcoef, centre, half_span, shape, Wa, val, der, w, jt, r, A,
                      g)
     floor = 1e-30 * (1.0 + _weighted_sq(c, x))
+    # A flat axis's probe is halved (11 times at most, to 1/2048) only for a residual that
+    # matters: at an exact answer (1e-24 against 1e-30) the halvings would cost 24 manifold
+    # evaluations per underdetermined axis and buy nothing.
+    significant = 1e-16 * (1.0 + _weighted_sq(c, x))
     scale = 1e-300
     for i in range(d):
         scale = max(scale, A[i, i])
@@ -193,9 +205,10 @@ def _search(x, c, s, lower, upper, opts, coef, dcoef, centre, half_span, shape,
                 g_max = max(g_max, abs(g[i]))
         if g_max <= gtol or stalled:  # a minimum, unless an axis is flat (a saddle)
             stalled = False
+            halvings = 11 if cost > significant else 0
             if cost > floor and _leave_flat_point(x, c, s, lower, upper, frozen, A, cost,
-                                                  coef, dcoef, centre, half_span, shape, Wa,
-                                                  val, der, w_new, jt_new, s_new):
+                                                  halvings, coef, dcoef, centre, half_span,
+                                                  shape, Wa, val, der, w_new, jt_new, s_new):
                 iterations += 1
                 s[:] = s_new
                 cost = _evaluate(x, c, s, coef, dcoef, centre, half_span, shape, Wa, val, der,

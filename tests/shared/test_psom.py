@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from scipy.optimize import least_squares
 
 from sensorimotor import strict_json
+from sensorimotor.checks import MAX_ABS
 from sensorimotor.errors import SensorimotorError
 from sensorimotor.psom import (
     PSOM,
@@ -543,3 +544,216 @@ def test_open_bounds_are_saved_as_strict_json(tmp_path):
     back = PSOM.load(path)
     assert back.content_hash() == psom.content_hash()
     np.testing.assert_array_equal(back.lower_, psom.lower_)
+
+
+# -- pinned by mutation testing -----------------------------------------------------------------
+def test_bounds_with_an_empty_interval_are_refused():
+    nodes = [equidistant_nodes(0, 1, 3)]
+    for pair in ((0.5, 0.5), (0.6, 0.4)):
+        with pytest.raises(QueryError, match="low must be below high"):
+            PSOM(nodes, bounds=[pair])
+
+
+def test_prototypes_in_grid_shape_fit_as_their_flat_rows():
+    """fit takes (n_1, ..., n_d, D) as well as (N, D), in C order of the grid."""
+    nodes = [equidistant_nodes(0, 1, 3), equidistant_nodes(-1, 1, 4)]
+    G = grid_points(nodes)
+    W = np.c_[G, np.sin(G[:, 0] * G[:, 1])]
+    flat = PSOM(nodes).fit(W)
+    shaped = PSOM(nodes).fit(W.reshape(3, 4, 3))
+    np.testing.assert_array_equal(shaped.prototypes_, flat.prototypes_)
+    assert shaped.content_hash() == flat.content_hash()
+
+
+def test_prototypes_up_to_max_abs_are_accepted():
+    """Only values *beyond* MAX_ABS are refused."""
+    W = np.array([[0.0], [MAX_ABS], [-MAX_ABS]])
+    PSOM([[0.0, 0.5, 1.0]]).fit(W)
+    with pytest.raises(PrototypeError, match="beyond"):
+        PSOM([[0.0, 0.5, 1.0]]).fit(np.nextafter(W, np.inf))
+
+
+def test_node_positions_cover_every_node_index(psom3):
+    n = psom3.prototypes_.shape[0]
+    np.testing.assert_array_equal(psom3.node_positions(np.arange(n)), grid_points(psom3.nodes))
+    for bad in (np.array([-1]), np.array([n]), np.array([0.0])):
+        with pytest.raises(QueryError, match="node indices"):
+            psom3.node_positions(bad)
+
+
+def test_multistart_sums_iterations_over_the_k_best_nodes_and_keeps_the_best():
+    """n_starts = k searches from the k best nodes (capped at the node count, however many
+    dimensions the model has): iterations add up, the lowest residual wins; a given s0 takes
+    the place of the first start."""
+    nodes = [equidistant_nodes(-1, 1, 5)]
+    G = grid_points(nodes)
+    psom = PSOM(nodes).fit(np.c_[G, G**2])  # D = 2 < N = 5
+    x, c = [0.7, 0.64], [1e-4, 1.0]
+    index = psom.best_nodes(np.array([x]), np.array([c]), k=5)[0]
+    single = [psom.complete(x, c, s0=psom.node_positions(i), n_starts=1) for i in index]
+    for k in range(1, 8):
+        many = psom.complete(x, c, n_starts=k)
+        used = single[:k]
+        assert many.iterations == sum(o.iterations for o in used)
+        assert many.residual == min(o.residual for o in used)
+    s0 = [0.05]
+    from_s0 = psom.complete(x, c, s0=s0, n_starts=1)
+    both = psom.complete(x, c, s0=s0, n_starts=3)
+    assert both.iterations == from_s0.iterations + single[1].iterations + single[2].iterations
+
+
+def test_exactly_d_weights_are_not_underdetermined(psom3):
+    assert not psom3.complete([0.2, None, 0.5]).underdetermined  # 2 weights, d = 2
+    assert psom3.complete([None, None, 0.5]).underdetermined  # 1 weight
+    line = PSOM([equidistant_nodes(0, 1, 3)]).fit([[0.0, 0.0], [0.5, 0.25], [1.0, 1.0]])
+    assert not line.complete([None, 0.25]).underdetermined
+
+
+def test_booleans_are_refused_in_a_float_query_list_too(psom3):
+    """[True, 0.2, None] went through the object path; a list without None must as well."""
+    with pytest.raises(QueryError, match="numbers or null"):
+        psom3.complete([True, 0.2, 0.3])
+    with pytest.raises(QueryError, match="numbers or null"):
+        psom3.complete([0.1, 0.2, 0.3], c=[True, 1, 1])
+
+
+def test_a_start_point_must_be_finite(psom3):
+    for s0 in ([np.nan, 0.5], [0.5, np.inf]):
+        with pytest.raises(QueryError, match="s0 must be finite"):
+            psom3.complete([0.1, 0.2, None], s0=s0)
+
+
+def test_named_queries_need_dimension_names():
+    nodes = [equidistant_nodes(0, 1, 3)]
+    psom = PSOM(nodes).fit(np.c_[grid_points(nodes), grid_points(nodes) ** 2])
+    with pytest.raises(QueryError, match="no dimension names"):
+        psom.named_query(given={"a": 1.0})
+
+
+def test_a_two_dimensional_node_axis_is_a_grid_error():
+    with pytest.raises(GridError, match="1-D list"):
+        PSOM([[[0.0, 1.0], [2.0, 3.0]]])
+    with pytest.raises(GridError, match="1-D list"):
+        PSOM([[0.0, 1.0], np.zeros((2, 2))])
+
+
+def test_best_nodes_break_ties_by_the_lower_index():
+    """Nodes at the same weighted distance come in index order (documented), so the start of
+    the search does not depend on the order the kernel happens to visit them."""
+    psom = PSOM([equidistant_nodes(0, 1, 4)]).fit([[0.0], [1.0], [0.0], [0.0]])
+    X, C = np.zeros((1, 1)), np.ones((1, 1))
+    np.testing.assert_array_equal(psom.best_nodes(X, C, k=1), [[0]])
+    np.testing.assert_array_equal(psom.best_nodes(X, C, k=2), [[0, 2]])
+    np.testing.assert_array_equal(psom.best_nodes(X, C, k=4), [[0, 2, 3, 1]])
+
+
+def test_the_flat_axis_probe_stays_inside_the_bounds():
+    """w = u^2 + u^3 from the node u = 0, which is flat, at the lower bound 0: the probe a
+    tenth of the span below (u = -0.1, w = 0.009 exactly) is outside the box and must not be
+    taken, however well it fits; the answer inside is u ~ 0.0908."""
+    u = np.array([-1.0, 0.0, 0.5, 1.0])  # 4 nodes: the cubic is represented exactly
+    psom = PSOM([u], bounds=[(0.0, 1.0)]).fit(np.c_[u, u**2 + u**3])
+    out = psom.complete([None, 0.009])
+    assert 0.0 <= out.s[0] <= 1.0
+    assert out.converged and out.residual < 1e-20
+    assert out.s[0] ** 2 + out.s[0] ** 3 == pytest.approx(0.009, abs=1e-12)
+
+
+@pytest.mark.parametrize("bounds, answer", [((-1.0, 0.2), -0.3), ((-0.2, 1.0), 0.3)])
+def test_a_symmetric_flank_is_left_towards_the_side_with_room(bounds, answer):
+    """u -> u^2 from the flat node u = 0: both probes fit alike, and only the side with room
+    to descend holds the answer inside the bounds (the other ends on its bound)."""
+    psom = PSOM([[-1.0, 0.0, 1.0]], bounds=[bounds]).fit([[-1.0, 1.0], [0.0, 0.0], [1.0, 1.0]])
+    out = psom.complete([None, 0.09])
+    assert out.converged and out.residual < 1e-20
+    assert out.s[0] == pytest.approx(answer, abs=1e-9)
+
+
+def test_max_iter_caps_the_iterations_of_each_start():
+    """A search cut off by max_iter did exactly max_iter iterations and is not converged."""
+    nodes = [equidistant_nodes(-1, 1, 4)] * 2
+    G = grid_points(nodes)
+    W = np.c_[G, np.sin(1.3 * G[:, 0] + 0.4 * G[:, 1]), np.cos(G[:, 0] - 0.9 * G[:, 1])]
+    x = [None, None, 0.35, 0.6]
+    free = PSOM(nodes).fit(W).complete(x)
+    assert free.converged and free.iterations > 3
+    for limit in (1, 2, 3):
+        cut = PSOM(nodes, max_iter=limit).fit(W)
+        out = cut.complete(x)
+        assert out.iterations == limit and not out.converged
+        assert cut.complete(x, n_starts=2).iterations <= 2 * limit
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_answers_on_the_box_are_first_order_optimal(seed):
+    """Targets beyond the box are answered on its border: converged, and there the gradient
+    of the residual (from the analytic Jacobian) points out of the box on every bound axis
+    and vanishes on the free ones (KKT)."""
+    rng = np.random.default_rng(seed)
+    psom = smooth_psom(rng, d=2, D=6, n=4)
+    X = psom.value(rng.uniform(-1.6, 1.6, (200, 2)))  # the box is [-1.2, 1.2]^2
+    X[:, :2] = np.nan
+    out = psom.complete_batch(X)
+    assert out.converged.all()
+    lo, hi = psom.lower_, psom.upper_
+    assert np.all((out.s >= lo) & (out.s <= hi))
+    on_lo, on_hi = out.s <= lo + 1e-12, out.s >= hi - 1e-12
+    assert on_lo.any() and on_hi.any()
+    r = np.nan_to_num(X - out.x)[:, 2:]  # (B, 4) residual of the weighted components
+    J = psom.jacobian(out.s)[:, 2:, :]  # (B, 4, 2)
+    descent = np.einsum("bmi,bm->bi", J, r)  # minus half the gradient of the residual
+    scale = np.abs(J).max() * (np.abs(r).max() + 1e-3)
+    free = ~(on_lo | on_hi)
+    assert np.all(np.abs(descent[free]) <= 1e-4 * scale)
+    assert np.all(descent[on_lo] <= 1e-4 * scale) and np.all(descent[on_hi] >= -1e-4 * scale)
+
+
+@pytest.mark.parametrize("t", [1e-3, 1e-4, 1e-6])
+def test_a_flat_start_is_left_for_small_targets_too(t):
+    """The parabola of the test above, asked for u^2 = t below 0.00125 = h^2 / 2 (h = 0.05):
+    the first probe overshoots, and the start node's local maximum used to be answered as
+    converged."""
+    psom = PSOM([[0.0, 0.5, 1.0]]).fit([[0.0, 0.0], [0.5, 0.25], [1.0, 1.0]])
+    out = psom.complete([None, t])
+    assert out.residual < 1e-12 and out.s[0] == pytest.approx(np.sqrt(t), abs=1e-6)
+
+
+def test_a_flat_start_on_a_bound_is_left_for_a_small_target():
+    """The parabola bounded to [0, 1]: its vertex, the start node, is on the bound, so only
+    one side can be probed."""
+    u = np.array([0.0, 0.5, 1.0])
+    psom = PSOM([u], bounds=[(0.0, 1.0)]).fit(np.c_[u, u**2])
+    out = psom.complete([None, 1e-4])
+    assert out.residual < 1e-12 and out.s[0] == pytest.approx(0.01, abs=1e-6)
+
+
+def test_multistart_answers_the_best_of_its_starts():
+    """n_starts = k: k searches from the k best nodes; the completion is the one with the
+    lowest residual (not the first), and iterations add up over the starts."""
+    nodes = [equidistant_nodes(-1, 1, 6)]
+    G = grid_points(nodes)[:, 0]
+    psom = PSOM(nodes).fit(np.c_[G, np.sin(4.0 * G) + 0.3 * G])  # a wiggly curve
+    rng = np.random.default_rng(0)
+    X = np.c_[rng.uniform(-1, 1, 200), rng.uniform(-1.2, 1.4, 200)]
+    C = np.c_[np.full(200, 0.05), np.ones(200)]
+    k = 3
+    index = psom.best_nodes(X, C, k=k)
+    single = [psom.complete_batch(X, C, S0=psom.node_positions(index[:, j]), n_starts=1)
+              for j in range(k)]
+    R = np.stack([o.residual for o in single], axis=1)
+    many = psom.complete_batch(X, C, n_starts=k)
+    np.testing.assert_array_equal(many.residual, R.min(axis=1))
+    np.testing.assert_array_equal(many.iterations, sum(o.iterations for o in single))
+    best = R.argmin(axis=1)
+    np.testing.assert_array_equal(many.s, np.stack([single[j].s[b] for b, j in enumerate(best)]))
+    assert (best > 0).sum() >= 10  # the nearest node is often not where the best answer is
+
+
+def test_a_query_on_a_constant_dimension_only_is_answered():
+    """The values' scale of the weighted dimensions is 0 when they are constant over the
+    nodes: the search then keeps the weights as they are (no scale to divide by)."""
+    nodes = [equidistant_nodes(0, 1, 3)]
+    psom = PSOM(nodes).fit(np.c_[grid_points(nodes), np.full(3, 2.0)])
+    out = psom.complete([None, 3.0])
+    assert out.converged and out.residual == pytest.approx(1.0)
+    assert out.x[1] == pytest.approx(2.0) and 0.0 <= out.s[0] <= 1.0
