@@ -103,3 +103,19 @@ def test_bad_boxes_and_insets_are_refused(ranges, inset, match):
 def test_a_name_that_is_not_a_string_is_an_unknown_model():
     with pytest.raises(InvalidInputError, match="unknown built-in model"):  # TypeError before
         build(["puma-ik"])
+
+
+def test_an_unknown_spacing_is_refused():
+    with pytest.raises(InvalidInputError, match="unknown spacing"):
+        axis_nodes([[0.0, 1.0]], 3, "random")
+
+
+def test_puma_position_insets_by_node_count():
+    """The validated insets for 3 and 5 nodes; any other node count gets 4 % per side."""
+    from sensorimotor.models.builtin import puma_position
+
+    lo, hi = puma.RANGES[0]
+    for n, inset in ((3, 0.12), (5, 0.04), (4, 0.04)):
+        first_axis = puma_position(n).nodes[0]
+        np.testing.assert_allclose(first_axis[[0, -1]],
+                                   [lo + inset * (hi - lo), hi - inset * (hi - lo)])

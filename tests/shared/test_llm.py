@@ -25,6 +25,7 @@ from sensorimotor.llm import (
     NotFittedError,
     ShapeMismatchError,
     load,
+    lstsq,
     network,
 )
 
@@ -373,6 +374,9 @@ def test_random_state_accepts_none_int_and_generator(rand_data):
 @pytest.mark.parametrize("kwargs", [
     {"n_epochs": 1.5}, {"n_epochs": "3"}, {"batch_size": 0}, {"eps_start": (0.1, 0.2)},
     {"eps_start": "abc"}, {"eps_end": (0.0, 0.0, float("nan"))},
+    # the rates must decay within [0, 1]: 0 <= eps_end <= eps_start <= 1
+    {"eps_end": (0.001, 0.6, 0.05)}, {"eps_start": (1.5, 0.5, 0.5)},
+    {"eps_end": (-0.001, 0.005, 0.05)},
 ])
 def test_bad_adaptive_schedule_is_refused(kwargs):
     with pytest.raises(InvalidParameterError):
@@ -658,3 +662,92 @@ def test_repr_shows_the_arguments_that_differ_from_their_defaults():
         "LLMRegressor(n_nodes=8, random_state=7)"
     assert repr(LLMClassifier(10, stratified=False, beta_recall=math.inf)) == \
         "LLMClassifier(n_nodes=10, beta_recall=inf, stratified=False)"
+
+
+# ---------------------------------------------------------------- pinned by mutation testing
+def test_an_unknown_lstsq_mode_is_refused():
+    rng = np.random.default_rng(0)
+    with pytest.raises(InvalidParameterError, match="lstsq_mode"):
+        LLMRegressor(lstsq_mode="dense").fit(rng.normal(size=(20, 2)), np.zeros(20))
+
+
+@pytest.mark.parametrize("standardize", [False, True])
+def test_the_distance_scale_is_the_mean_quantisation_distance(standardize):
+    """scale_ (which makes beta dimensionless) is the mean distance of a training sample to
+    its nearest prototype, in the internal coordinates."""
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(300, 2)) * [1.0, 4.0]
+    net = LLMRegressor(n_nodes=7, standardize=standardize).fit(X, X[:, 0])
+    Z = (X - net.x_mean_) / net.x_std_
+    d = np.linalg.norm(Z[:, None, :] - net.w_in_[None, :, :], axis=2)
+    assert net.scale_ == pytest.approx(d.min(axis=1).mean(), rel=1e-9)
+    assert LLMRegressor(n_nodes=7, normalize_distance=False).fit(X, X[:, 0]).scale_ == 1.0
+
+
+def test_both_ends_with_the_lstsq_optimum_for_the_moved_prototypes():
+    """fit_method="both": lstsq start, adaptive epochs that move the prototypes, then an lstsq
+    polish for the moved prototypes; "adaptive" keeps what the rules learnt."""
+    rng = np.random.default_rng(2)
+    X = rng.uniform(-1, 1, (400, 2))
+    Y = np.c_[np.sin(2 * X[:, 0]) * X[:, 1], X[:, 0] ** 2]
+    kw = dict(n_nodes=6, schedule=AdaptiveSchedule(n_epochs=3), random_state=1)
+    for method, polished in (("both", True), ("adaptive", False)):
+        net = LLMRegressor(fit_method=method, **kw).fit(X, Y)
+        Z = (X - net.x_mean_) / net.x_std_
+        g = network.activities(network.distances(Z, net.w_in_) / net.scale_, net.beta_train)
+        w_out, A = lstsq.fit_outputs(Z, Y, g, net.w_in_, net.ridge, net.lstsq_mode)
+        same = np.allclose(net.w_out_, w_out, atol=1e-9) and np.allclose(net.A_, A, atol=1e-9)
+        assert same == polished, method
+
+
+def test_a_subclass_without_its_own_init_keeps_the_estimator_protocol():
+    class Tuned(LLMRegressor):
+        pass
+
+    net = Tuned(n_nodes=3, ridge=0.5)
+    assert net.get_params()["n_nodes"] == 3 and net.get_params()["ridge"] == 0.5
+    assert repr(net) == "Tuned(n_nodes=3, ridge=0.5)"
+    assert Tuned(**net.get_params()).get_params() == net.get_params()
+
+
+def test_auto_lstsq_mode_solves_node_by_node_beyond_the_joint_size_limit():
+    """"auto" takes the joint fit only up to JOINT_MAX_PARAMS unknowns N (L + 1): beyond, its
+    normal matrix would be too large, and the per-node fit is used."""
+    rng = np.random.default_rng(0)
+    n_in = 3
+    n_nodes = lstsq.JOINT_MAX_PARAMS // (n_in + 1) + 1  # N (L + 1) just above the limit
+    X, w_in = rng.normal(size=(40, n_in)), rng.normal(size=(n_nodes, n_in))
+    Y = rng.normal(size=(40, 2))
+    g = network.activities(network.distances(X, w_in), 1.0)  # dense: no winner-take-all
+    auto = lstsq.fit_outputs(X, Y, g, w_in, 1e-3, "auto")
+    local = lstsq.fit_local(X, Y, g, w_in, 1e-3)
+    np.testing.assert_array_equal(auto[0], local[0])
+    np.testing.assert_array_equal(auto[1], local[1])
+
+
+def test_load_refuses_a_header_that_is_not_a_json_string(tmp_path, saved_model):
+    path, _ = saved_model
+    for header, match in ((None, "no JSON header"), (np.array(5.0), "no JSON header"),
+                          (np.array("{not json"), "not valid JSON")):
+        with np.load(path) as data:
+            content = {k: data[k] for k in data.files if k != "header"}
+        if header is not None:
+            content["header"] = header
+        with open(tmp_path / "bad.npz", "wb") as fh:
+            np.savez(fh, **content)
+        with pytest.raises(ModelFileError, match=match):
+            load(tmp_path / "bad.npz")
+
+
+def test_predict_proba_is_uniform_where_no_output_is_positive():
+    """Rows without a positive output get 1/C for each of the C classes (documented), so every
+    row is a distribution whatever the number of queried samples."""
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(60, 2))
+    labels = np.array(["a", "b", "c"])[np.arange(60) % 3]
+    clf = LLMClassifier(n_nodes=6).fit(X, labels)
+    clf.w_out_ = -np.abs(clf.w_out_) - 1.0  # every output negative everywhere
+    clf.A_ = np.zeros_like(clf.A_)
+    for n in (1, 2, 5):
+        proba = clf.predict_proba(X[:n])
+        np.testing.assert_allclose(proba, np.full((n, 3), 1.0 / 3.0))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -205,3 +207,75 @@ def test_random_state_matters_only_when_the_lattice_has_more_axes_than_the_data(
     assert np.array_equal(a, b)
     a, b = (SOM((2, 2, 2), random_state=s).fit(X).prototypes_ for s in (0, 1))
     assert not np.allclose(a, b)
+
+
+# ---------------------------------------------------------------- pinned by mutation testing
+def test_a_single_node_map_is_the_data_mean():
+    """One node (a (1, q) coordinate array): its neighbourhood is itself, so the batch update
+    puts it on the mean of all the data."""
+    X = np.random.default_rng(0).normal(size=(50, 3))
+    for topology in (np.zeros((1, 2)), (1,)):
+        som = SOM(topology).fit(X)
+        np.testing.assert_allclose(som.prototypes_, X.mean(axis=0, keepdims=True), atol=1e-12)
+
+
+def test_a_lattice_with_a_flat_axis_fits_like_the_chain():
+    """near_square_shape gives (1, n) for a prime n (the LLM's default SOM placement): the
+    flat lattice axis must neither divide by its zero span nor change the map."""
+    rng = np.random.default_rng(1)
+    t = rng.uniform(0, 1, 400)
+    X = np.c_[t, 0.01 * rng.normal(size=400)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no 0/0 on the way (a NaN start once washed out)
+        flat = SOM((1, 7)).fit(X)
+    chain = SOM((7,)).fit(X)
+    assert np.all(np.isfinite(flat.prototypes_))
+    # the same chain, possibly run the other way round
+    order = np.argsort(flat.prototypes_[:, 0]), np.argsort(chain.prototypes_[:, 0])
+    np.testing.assert_allclose(flat.prototypes_[order[0]], chain.prototypes_[order[1]],
+                               atol=1e-9)
+    assert flat.quantization_error(X) == pytest.approx(chain.quantization_error(X), rel=1e-9)
+
+
+def test_the_default_neighbourhood_starts_at_half_the_lattice_extent_but_at_least_one():
+    rng = np.random.default_rng(2)
+    X = rng.uniform(0, 1, (300, 2))
+    for shape, sigma_start in (((10,), 4.5), ((3, 9), 4.0), ((2,), 1.0), ((2, 3), 1.0)):
+        for n_epochs in (1, 30):  # one epoch: the map at sigma_start alone
+            default = SOM(shape, SOMSchedule(n_epochs=n_epochs)).fit(X).prototypes_
+            given = SOM(shape, SOMSchedule(n_epochs=n_epochs, sigma_start=sigma_start)).fit(X)
+            np.testing.assert_array_equal(default, given.prototypes_)
+
+
+@pytest.mark.parametrize("n_epochs", [1, 2])
+def test_a_neighbourhood_wider_than_the_lattice_pulls_every_node_to_the_mean(n_epochs):
+    """sigma decays geometrically from sigma_start to sigma_end; with both huge, every node's
+    neighbourhood weighs all the data alike from the first epoch on."""
+    X = np.random.default_rng(3).normal(size=(100, 2))
+    sched = SOMSchedule(n_epochs=n_epochs, sigma_start=1e6, sigma_end=1e6)
+    som = SOM((3, 4), sched).fit(X)
+    np.testing.assert_allclose(som.prototypes_, np.tile(X.mean(axis=0), (12, 1)), atol=1e-6)
+
+
+def test_the_start_spreads_the_lattice_over_one_std_of_the_principal_plane():
+    """White-box: _pca_init centres the lattice on the data mean and maps each lattice axis's
+    extent onto +-1 standard deviation along the matching principal axis."""
+    from sensorimotor.som import _pca_init
+
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(500, 3)) * [3.0, 1.0, 0.1] + [5.0, -2.0, 1.0]
+    lat = grid_lattice((4, 6))
+    w = _pca_init(X, lat)
+    np.testing.assert_allclose(w.mean(axis=0), X.mean(axis=0), atol=1e-12)
+    _, s, vt = np.linalg.svd(X - X.mean(axis=0), full_matrices=False)
+    std = s / np.sqrt(len(X) - 1)
+    proj = (w - X.mean(axis=0)) @ vt[:2].T  # coordinates along the two principal axes
+    np.testing.assert_allclose(np.abs(proj).max(axis=0), std[:2], rtol=1e-12)
+
+
+def test_data_of_the_wrong_width_is_refused_with_the_expected_shape():
+    som = SOM((2, 2)).fit(np.random.default_rng(5).normal(size=(20, 2)))
+    with pytest.raises(SOMError, match=r"\(n, 2\)"):
+        som.predict(np.zeros((3, 5)))
+    with pytest.raises(SOMError, match=r"\(n, L\)"):
+        SOM((2, 2)).fit(np.zeros(5))
