@@ -1,5 +1,9 @@
 """The manifold point ``w(s)`` and its Jacobian at one location, compiled (numba).
 
+The search kernels of :mod:`sensorimotor.psom.lm` inline these functions, and numba's cache
+checks only their own file: after editing this one, delete the cache
+(``find shared -name '*.nbi' -delete``) or the search keeps the old code.
+
 Why compiled and why not the outer products of :mod:`sensorimotor.psom.basis`: the
 best-match search evaluates the manifold once per Levenberg-Marquardt iteration of every
 query; in numpy a single evaluation is ~25 calls of a few microseconds each, far above
