@@ -225,6 +225,9 @@ class McapScan:
                                compare=False)
     _found: _Found = field(default_factory=_Found, init=False, repr=False, compare=False)
 
+    def __post_init__(self) -> None:
+        self.path = Path(self.path)  # a str as well
+
     def __iter__(self) -> Iterator[RecordedMessage]:
         self._reset()  # a second pass stopped at once: `complete` was still True
         if not self.path.is_file():
@@ -700,8 +703,9 @@ def _copy_readable(source: Path, path: Path, output: Path) -> RecoveryReport:
                              library=scan.header.library if scan.header else "")
                 _copy_metadata(writer, scan, written)
                 started = True
-            channel_ids.setdefault(message.channel_id, _copy_channel(
-                writer, scan, message.channel_id, schema_ids))
+            if message.channel_id not in channel_ids:
+                channel_ids[message.channel_id] = _copy_channel(writer, scan, message.channel_id,
+                                                                schema_ids)
             writer.add_message(channel_ids[message.channel_id], log_time=message.log_time,
                                data=message.data, publish_time=message.publish_time,
                                sequence=message.sequence)

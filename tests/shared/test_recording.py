@@ -10,6 +10,7 @@ import errno
 import json
 import math
 import random
+import re
 import struct
 from pathlib import Path
 
@@ -24,11 +25,13 @@ from mcap.writer import IndexType, Writer
 from sensorimotor.errors import InvalidInputError
 from sensorimotor.recording import (
     AmbiguousRecordingError,
+    CorruptMessageError,
     InvalidMessageError,
     InvalidMetadataError,
     McapScan,
     MessageSchema,
     NotARecordingError,
+    RecordedMessage,
     RecordingError,
     RecordingNotFoundError,
     RecordingWriter,
@@ -218,6 +221,17 @@ def test_recover_never_writes_over_its_source_nor_leaves_a_part_behind(tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap", "junk.mcap"]
 
 
+def test_a_missing_source_is_a_recording_not_found_error(tmp_path) -> None:
+    """Named as such by a scan and by recover (whose partial output is removed), not an
+    OSError of whatever open() met."""
+    for missing in (tmp_path / "none.mcap", tmp_path):  # no file; a folder
+        with pytest.raises(RecordingNotFoundError, match="no recording at"):
+            list(McapScan(missing))
+    with pytest.raises(RecordingNotFoundError):
+        recover(tmp_path / "none.mcap", tmp_path / "out.mcap")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_rotation_by_size_leaves_no_gap(tmp_path: Path) -> None:
     path = tmp_path / "rot.mcap"
     options = WriterOptions(rotation=Rotation(max_bytes=4096), chunk_size=1024)
@@ -240,6 +254,48 @@ def test_rotation_by_size_leaves_no_gap(tmp_path: Path) -> None:
     times = [t for _, _, t in seen]
     assert times == sorted(times)
     assert len(open_recording(path).messages) == 500
+
+
+def test_a_message_larger_than_a_part_fills_one_part_and_leaves_none_empty(tmp_path) -> None:
+    """A part holds at least one message: one too large for any part is the whole of the
+    next one, and the first part is not left empty for it."""
+    rng = np.random.default_rng(1)
+    path = tmp_path / "big.mcap"
+    options = WriterOptions(rotation=Rotation(max_bytes=4096), chunk_size=1024)
+    with RecordingWriter(path, options=options) as writer:
+        for i in range(3):
+            blob = base64.b64encode(rng.bytes(8000)).decode()  # does not compress
+            writer.write_json("ns/big", {"i": i, "blob": blob}, log_time=T0 + i)
+    assert [[json.loads(m.data)["i"] for _, _, m in mcap_messages(p)]
+            for p in writer.paths] == [[0], [1], [2]]
+
+
+def test_the_default_flush_interval_is_one_second(tmp_path) -> None:
+    """What the documentation promises a killed writer loses at most."""
+    clock = FakeClock()
+    writer = RecordingWriter(tmp_path / "d.mcap", clock=clock)
+    assert writer.options.flush_interval == 1.0
+    writer.write_json("ns/a", {"v": 1}, log_time=T0)
+    assert writer.message_count == 1
+    clock.now = 0.999
+    assert not writer.poll()
+    clock.now = 1.0
+    assert writer.poll() and [m.decoded() for m in McapScan(tmp_path / "d.mcap")] == [{"v": 1}]
+    writer.close()
+
+
+@pytest.mark.parametrize("fsync", [True, False])
+def test_fsync_goes_with_every_flush_when_asked_and_only_then(tmp_path, monkeypatch,
+                                                             fsync) -> None:
+    """``fsync=True`` is what survives a power loss: each flush hands the file to the disk."""
+    synced: list[int] = []
+    monkeypatch.setattr(writer_module.os, "fsync", synced.append)
+    with RecordingWriter(tmp_path / "s.mcap", options=WriterOptions(fsync=fsync)) as writer:
+        for i in range(3):
+            writer.write_json("ns/a", {"i": i}, log_time=T0 + i)
+            writer.flush()
+    assert len(synced) == (3 if fsync else 0)
+    assert all(isinstance(fd, int) for fd in synced)
 
 
 def test_rotation_by_duration(tmp_path: Path) -> None:
@@ -272,6 +328,32 @@ def test_info_counts_and_time_range(tmp_path: Path) -> None:
     assert summarize(cut).messages == 12 and not summarize(cut).complete
 
 
+def test_info_states_library_duration_rates_and_what_each_cut_part_lacks(tmp_path) -> None:
+    path = tmp_path / "i.mcap"
+    with RecordingWriter(path, schemas=SCHEMAS) as w:
+        for i in range(11):  # 10 Hz for one second
+            w.write_json("ns/points/a", {"x": i, "y": 0, "stamp": time_msg(T0)},
+                         log_time=T0 + i * 100_000_000)
+        w.write_json("ns/other", {"a": 1}, log_time=T0 + 5)
+    info = summarize(path)
+    assert info.library == writer_module.LIBRARY and info.duration == 1.0
+    assert {c.topic: c.rate_hz() for c in info.channels} == {"ns/other": 0.0,
+                                                             "ns/points/a": pytest.approx(10.0)}
+    assert [c["rate_hz"] for c in info.as_dict()["channels"]] == [0.0, 10.0]
+    assert info.problems == {} and "duration:  1.000s" in format_info(info)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:-40])
+    scan = McapScan(cut)
+    list(scan)
+    assert summarize(cut).problems == {str(cut): scan.problem} and scan.problem
+    empty = tmp_path / "empty.mcap"
+    RecordingWriter(empty).close()
+    nothing = summarize(empty)
+    assert (nothing.messages, nothing.start_time, nothing.end_time, nothing.duration) == (
+        0, None, None, 0.0)
+    assert nothing.library == writer_module.LIBRARY and nothing.channels == []
+
+
 def test_bad_inputs_raise_errors_that_say_what_to_fix(tmp_path: Path) -> None:
     with pytest.raises(RecordingNotFoundError):
         open_recording(tmp_path / "none.mcap")
@@ -282,6 +364,28 @@ def test_bad_inputs_raise_errors_that_say_what_to_fix(tmp_path: Path) -> None:
         Rotation()
     with pytest.raises(InvalidRecordingOptionError):
         WriterOptions(flush_interval=0)
+
+
+@pytest.mark.parametrize("options, refused", [
+    (lambda: Rotation(max_bytes=1024), None), (lambda: Rotation(max_bytes=1023), "1024"),
+    (lambda: Rotation(max_duration=1e-3), None), (lambda: Rotation(max_duration=0), "> 0"),
+    (lambda: Rotation(max_duration=-1.0), "> 0"), (lambda: Rotation(max_duration=math.nan), "> 0"),
+    (lambda: Rotation(max_bytes=4096, max_duration=0), "> 0"),
+    (lambda: WriterOptions(flush_interval=60), None),
+    (lambda: WriterOptions(flush_interval=60.5), "(0, 60]"),
+    (lambda: WriterOptions(flush_interval=-1), "(0, 60]"),
+    (lambda: WriterOptions(flush_interval=0), "(0, 60]"),
+    (lambda: WriterOptions(chunk_size=1024), None),
+    (lambda: WriterOptions(chunk_size=1023), "1024"),
+], ids=["1024 bytes", "1023 bytes", "1 ms", "0 s", "-1 s", "NaN s", "size and 0 s",
+        "flush 60 s", "flush 60.5 s", "flush -1 s", "flush 0 s", "chunk 1024", "chunk 1023"])
+def test_writer_options_are_refused_outside_their_range_and_kept_at_its_ends(
+        options, refused) -> None:
+    if refused is None:
+        options()
+        return
+    with pytest.raises(InvalidRecordingOptionError, match=re.escape(refused)):
+        options()
 
 
 # -- compare ------------------------------------------------------------------------
@@ -337,11 +441,50 @@ def test_compare_rules() -> None:
     assert compare({"n": 2}, {"n": 2.0}) == []  # a number that is whole either way
 
 
+def test_the_default_tolerance_is_the_documented_one() -> None:
+    """rtol 1e-6 and atol 1e-9 (the CLI's --rtol/--atol defaults): a replay that passes or
+    fails must not change with a quiet change of the defaults."""
+    assert compare(1000.0, 1000.0 + 0.5e-3) == []  # half of rtol * |recorded|
+    assert compare(1000.0, 1000.0 + 1.5e-3) != []  # one and a half of it
+    assert compare(0.0, 0.5e-9) == [] and compare(0.0, -0.5e-9) == []  # within atol
+    assert compare(0.0, 1.5e-9) != [] and compare(0.0, -1.5e-9) != []
+
+
+def test_a_number_on_the_tolerance_boundary_matches() -> None:
+    """``|actual - expected| <= atol + rtol * |expected|``, boundary included: a zero
+    tolerance asks for equal numbers, and equal numbers match."""
+    exact = Tolerance(rtol=0.0, atol=0.0)
+    assert compare({"x": [0.1, -2.5, 1e300]}, {"x": [0.1, -2.5, 1e300]}, exact) == []
+    assert [d.path for d in compare({"x": 0.1}, {"x": 0.1 + 2**-56}, exact)] == ["$.x"]
+    assert compare(1.0, 1.5, Tolerance(rtol=0.0, atol=0.5)) == []
+    assert compare(2.0, 3.0, Tolerance(rtol=0.5, atol=0.0)) == []
+    assert compare(2.0, 3.0 + 2**-51, Tolerance(rtol=0.5, atol=0.0)) != []
+
+
+def test_an_infinity_matches_only_the_same_infinity() -> None:
+    assert compare({"x": math.inf}, {"x": math.inf}) == []
+    assert compare([-math.inf], [-math.inf]) == []
+    assert compare(math.inf, -math.inf) != [] and compare(-math.inf, -1e308) != []
+    assert compare(math.inf, math.nan) != [] and compare(math.nan, 1.0) != []
+
+
 def test_a_long_string_difference_shows_where_the_strings_differ() -> None:
     served = "no model named 'nope'; served models: " + ", ".join(f"model-{i}" for i in range(9))
     more = served.replace("model-7,", "model-7, extra,")
     text = str(compare({"message": served}, {"message": more})[0])
     assert "extra" in text and text.count("model-7") == 2
+
+
+def test_a_string_difference_marks_where_its_strings_are_cut() -> None:
+    """Cut strings end (or start) with "...", whole ones do not: the reader must be able to
+    tell a cut from the end of the text."""
+    head = str(compare("A" + "x" * 100, "B" + "x" * 100)[0])
+    assert head.endswith('(recorded "A' + "x" * 49 + '...", replayed "B' + "x" * 49 + '...")')
+    tail = str(compare("x" * 100 + "A", "x" * 100 + "B")[0])
+    assert tail.endswith('(recorded "...' + "x" * 25 + 'A", replayed "...' + "x" * 25 + 'B")')
+    assert str(compare("abc", "abd")[0]) == '$: value differs (recorded "abc", replayed "abd")'
+    fits = str(compare("A" + "x" * 49, "B" + "x" * 49)[0])  # the 50-character window, whole
+    assert fits.endswith('(recorded "A' + "x" * 49 + '", replayed "B' + "x" * 49 + '")')
 
 
 def test_a_rotated_recording_does_not_start_beside_an_earlier_ones_parts(tmp_path) -> None:
@@ -603,7 +746,125 @@ def test_recover_refuses_an_existing_output_unless_told_to_overwrite(tmp_path) -
         recover(broken, broken, overwrite=True)
 
 
+def channel_records(path: Path) -> list[tuple[str, str | None, bytes | None]]:
+    """(topic, schema name, schema data) of each channel a file's summary lists."""
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    schemas = summary.schemas
+    return sorted((c.topic, schemas[c.schema_id].name if c.schema_id else None,
+                   schemas[c.schema_id].data if c.schema_id else None)
+                  for c in summary.channels.values())
+
+
+def test_recover_keeps_the_header_the_schemas_and_says_why_the_source_ended(tmp_path) -> None:
+    """What a reader sees in the recovered file: the source's profile and library, each
+    channel with its own schema, and the ``recovered`` record's counts and problem."""
+    path = tmp_path / "run.mcap"
+    with open(path, "wb") as stream:
+        writer = Writer(stream, chunk_size=1024)
+        writer.start(profile="x-test", library="test-writer/1")
+        point = writer.register_schema("test.Point", "jsonschema", POINT.encoded())
+        other = writer.register_schema("test.Other", "jsonschema", b'{"type":"object"}')
+        channels = [writer.register_channel("ns/points/a", "json", point),
+                    writer.register_channel("ns/other", "json", other),
+                    writer.register_channel("ns/raw", "json", 0)]
+        for i in range(90):
+            writer.add_message(channels[i % 3], log_time=i, publish_time=i, sequence=i // 3,
+                               data=json.dumps({"x": i, "y": 0, "stamp": time_msg(i)}).encode())
+        writer.finish()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:-200])
+    scan = McapScan(cut)
+    kept = len(list(scan))
+    report = recover(cut, tmp_path / "saved.mcap")
+    assert (report.messages, report.lost_bytes) == (kept, cut.stat().st_size - scan.end_offset)
+    assert report.problem == scan.problem != ""
+    with open(tmp_path / "saved.mcap", "rb") as stream:
+        header = make_reader(stream).get_header()
+    assert (header.profile, header.library) == ("x-test", "test-writer/1")
+    assert set(channel_records(tmp_path / "saved.mcap")) == set(channel_records(path))
+    saved = open_recording(tmp_path / "saved.mcap", require_complete=True)
+    assert saved.metadata["recovered"] == {"from": "cut.mcap", "corrupt_chunks": "0",
+                                           "lost_bytes": str(report.lost_bytes),
+                                           "problem": scan.problem}
+    assert lost_in_recovery(saved.metadata) == (
+        f"recovered from cut.mcap: {report.lost_bytes} bytes after the last complete record "
+        "dropped")
+
+
+def test_recover_writes_each_channel_once(tmp_path) -> None:
+    # setdefault evaluated the copy for every message: 200 channel records, 2.3 x the size
+    path = tmp_path / "run.mcap"
+    with RecordingWriter(path, schemas=SCHEMAS) as writer:
+        write_points(writer, 100)
+        write_points(writer, 100, topic="ns/points/b", start=100)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:-100])
+    assert recover(cut, tmp_path / "saved.mcap").messages == 200
+    assert channel_records(tmp_path / "saved.mcap") == channel_records(path)  # two, not 200
+
+
+def test_a_channel_whose_schema_was_lost_is_recovered_without_one(tmp_path) -> None:
+    """Two topics of one schema: its record is in the first chunk only. With that chunk
+    corrupt, the second topic's channel (in a later chunk) goes on without a schema, and the
+    recovered file reads in the mcap library's own reader."""
+    path = tmp_path / "run.mcap"
+    with RecordingWriter(path, schemas=SCHEMAS, options=WriterOptions(chunk_size=1024)) as w:
+        write_points(w, 30)
+        write_points(w, 30, topic="ns/points/b", start=30)
+    with open(path, "rb") as stream:
+        first = make_reader(stream).get_summary().chunk_indexes[0]
+    damaged = flip(path, first.chunk_start_offset + 9 + 8 + 8 + 8, 0)  # its CRC
+    report = recover(damaged, tmp_path / "saved.mcap")
+    assert report.corrupt_chunks == 1 and report.messages > 0
+    assert {c[:2] for c in channel_records(tmp_path / "saved.mcap")} == {("ns/points/b", None)}
+    triples = mcap_messages(tmp_path / "saved.mcap")
+    assert len(triples) == report.messages and all(s is None for s, _, _ in triples)
+    assert {m.schema_name for m in open_recording(tmp_path / "saved.mcap").messages} == {""}
+
+
+def test_recover_into_a_missing_folder_names_the_output_given(tmp_path) -> None:
+    path = tmp_path / "cut.mcap"
+    chunked_points(path)
+    path.write_bytes(path.read_bytes()[:-300])
+    output = tmp_path / "no" / "such" / "saved.mcap"
+    with pytest.raises(FileNotFoundError) as refused:
+        recover(path, output)
+    assert refused.value.filename == str(output)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap"]
+
+
 # -- reading: twice, and damaged files -----------------------------------------------------
+def test_a_cut_says_how_much_of_the_record_it_cut_into_is_there(tmp_path) -> None:
+    path = tmp_path / "full.mcap"
+    chunks = chunked_points(path)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:chunks[3].chunk_start_offset + 9 + 100])
+    scan = McapScan(cut)
+    list(scan)
+    assert scan.problem == (f"cut inside a chunk record (100 of its {chunks[3].chunk_length - 9}"
+                            " bytes; or a damaged length)")
+    assert scan.end_offset == chunks[3].chunk_start_offset and scan.chunks == 3
+
+
+def test_a_scan_of_a_file_being_written_reads_what_was_added_meanwhile(tmp_path) -> None:
+    """The recorder's live file grows while it is read (``recordings info`` during a run):
+    records flushed after the scan started are read, not taken for a cut."""
+    path = tmp_path / "live.mcap"
+    writer = RecordingWriter(path, schemas=SCHEMAS, options=WriterOptions(chunk_size=1024))
+    write_points(writer, 50)
+    writer.flush()
+    scan = McapScan(path)
+    messages = iter(scan)
+    first = next(messages)
+    write_points(writer, 50, start=50)
+    writer.flush()
+    xs = [first.decoded()["x"]] + [m.decoded()["x"] for m in messages]
+    assert xs == [i * 0.5 for i in range(100)]
+    assert not scan.complete and scan.problem == "file ends without a footer"
+    writer.close()
+
+
 def test_a_scan_read_twice_gives_the_same_messages_and_counts(tmp_path) -> None:
     """The second pass stopped at once (``complete`` was still True) and yielded nothing."""
     path = tmp_path / "full.mcap"
@@ -877,6 +1138,43 @@ def test_a_summary_that_does_not_decode_and_has_no_crc_is_no_damage(tmp_path) ->
     assert len(list(scan)) == 200 and not open_recording(path).damaged
 
 
+def test_a_complete_file_without_a_summary_section_is_sound(tmp_path) -> None:
+    """The summary is optional in MCAP (another writer may leave it out): a complete file
+    without one reads whole and is not called damaged."""
+    path = tmp_path / "bare.mcap"
+    unindexed_points(path, index_types=IndexType.NONE, use_statistics=False,
+                     repeat_channels=False, repeat_schemas=False, use_summary_offsets=False)
+    scan = McapScan(path)
+    assert [m.decoded()["i"] for m in scan] == list(range(200))
+    assert scan.complete and scan._summary.statistics is None and scan.index_damage == ""
+    assert not damaged_parts([scan]) and not open_recording(path).damaged
+
+
+def test_a_payload_that_is_not_json_is_a_corrupt_message_error() -> None:
+    """What a flipped opcode made into a message: an error naming it, not None or a bare
+    JSONDecodeError."""
+    message = RecordedMessage("ns/a", "", 1, 1, 7, b"\x00\x9fnot json")
+    with pytest.raises(CorruptMessageError, match="#7 on 'ns/a'") as refused:
+        message.decoded()
+    assert isinstance(refused.value, ValueError) and isinstance(refused.value, RecordingError)
+    assert RecordedMessage("ns/a", "", 1, 1, 8, b'{"v": [1]}').decoded() == {"v": [1]}
+
+
+def test_a_chunk_index_whose_offsets_run_past_its_end_is_no_damage(tmp_path) -> None:
+    """A message index offsets' length that is a whole number of entries (10 bytes each)
+    but runs past the record: the summary does not decode, and without a CRC it is not held
+    against the data (it would state millions of missing message indexes)."""
+    path = tmp_path / "full.mcap"
+    unindexed_points(path, enable_crcs=False)
+    data = bytearray(path.read_bytes())
+    index = next(o for o, op in records_of(bytes(data)) if op == 0x08)
+    struct.pack_into("<I", data, index + 9 + 32, 1_000_000 * 10)
+    path.write_bytes(bytes(data))
+    scan = McapScan(path)
+    assert len(list(scan)) == 200 and scan.index_damage == ""
+    assert not open_recording(path).damaged
+
+
 def test_intact_recordings_agree_with_their_summaries(tmp_path) -> None:
     paths = sorted((Path(__file__).parents[2] / "recordings").glob("*.mcap"))
     chunked_points(tmp_path / "full.mcap")
@@ -905,3 +1203,10 @@ def test_recover_takes_the_parts_with_a_hidden_chunk(tmp_path, capsys) -> None:
     out = capsys.readouterr().out
     assert out.count("wrote") == 1 and parts[1].name in out
     assert "1 chunk(s) with a damaged opcode found by its chunk index and copied" in out
+
+
+def test_a_scan_takes_the_path_as_text_too(tmp_path) -> None:
+    path = tmp_path / "run.mcap"
+    with RecordingWriter(path, schemas=SCHEMAS) as writer:
+        write_points(writer, 3)
+    assert len(list(McapScan(str(path)))) == 3
