@@ -205,7 +205,7 @@ def bundled_schema(name: str) -> dict[str, Any]:
     """
     root = copy.deepcopy(load_schema(name))
     defs = root.setdefault("$defs", {})
-    pending = _rewrite_refs(root, "")
+    pending = _rewrite_refs(root, "", name)
     done: set[str] = set()
     while pending:
         other = pending.pop()
@@ -215,7 +215,7 @@ def bundled_schema(name: str) -> dict[str, Any]:
         embedded = copy.deepcopy(load_schema(other))
         for key in ("$schema", "$id"):
             embedded.pop(key, None)
-        pending |= _rewrite_refs(embedded, f"/$defs/{_def_name(other)}")
+        pending |= _rewrite_refs(embedded, f"/$defs/{_def_name(other)}", name)
         defs[_def_name(other)] = embedded
     return root
 
@@ -224,8 +224,9 @@ def _def_name(name: str) -> str:
     return f"sensorimotor.{name}"
 
 
-def _rewrite_refs(node: Any, local_prefix: str) -> set[str]:
-    """Point every ``$ref`` of ``node`` inside the bundle; return the schemas it needs."""
+def _rewrite_refs(node: Any, local_prefix: str, root: str) -> set[str]:
+    """Point every ``$ref`` of ``node`` inside the bundle of schema ``root`` (a reference
+    back to ``root`` is to the bundle itself); return the schemas it needs."""
     needed: set[str] = set()
     if isinstance(node, dict):
         ref = node.get("$ref")
@@ -233,14 +234,17 @@ def _rewrite_refs(node: Any, local_prefix: str) -> set[str]:
             target, _, fragment = ref.partition("#")
             if target:
                 other = target.removeprefix(SCHEMA_BASE_URI).removesuffix(".json")
-                needed.add(other)
-                node["$ref"] = f"#/$defs/{_def_name(other)}{fragment}"
+                if other == root:
+                    node["$ref"] = f"#{fragment}"
+                else:
+                    needed.add(other)
+                    node["$ref"] = f"#/$defs/{_def_name(other)}{fragment}"
             else:
                 node["$ref"] = f"#{local_prefix}{fragment}"
         for key, value in node.items():
             if key != "$ref":
-                needed |= _rewrite_refs(value, local_prefix)
+                needed |= _rewrite_refs(value, local_prefix, root)
     elif isinstance(node, list):
         for item in node:
-            needed |= _rewrite_refs(item, local_prefix)
+            needed |= _rewrite_refs(item, local_prefix, root)
     return needed

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -118,3 +119,61 @@ def test_stamp_splits_nanoseconds():
     assert messages.stamp(1_700_000_000_123_456_789) == {"sec": 1_700_000_000,
                                                          "nsec": 123_456_789}
     messages.validate("time", messages.stamp(0))
+
+
+def test_an_error_reply_lists_the_first_ten_faults_only():
+    """A batch of 5000 bad queries must not make an error reply of 5000 details."""
+    body = {"queries": [{"x": ["bad"]} for _ in range(5000)]}
+    with pytest.raises(InvalidMessageError) as info:
+        messages.validate("completion-batch-request", body, where="body")
+    details = info.value.to_body()["error"]["details"]
+    assert [d["where"] for d in details] == [f"body.queries[{i}].x[0]" for i in range(10)]
+    assert info.value.where == "body.queries[0].x[0]"
+
+
+@pytest.mark.parametrize("document", [
+    {"x": [1.0], "given": {"\ud800": 1.0}},  # a lone surrogate: text jsonschema-rs cannot take
+    {"x": [1.0], "given": {"a": 1.0}, "deep": functools.reduce(lambda d, _: [d], range(5000), [])},
+], ids=["surrogate", "deep"])
+def test_a_document_the_validator_cannot_walk_is_an_invalid_message(document):
+    with pytest.raises(InvalidMessageError, match="does not follow schema 'completion-request'"):
+        messages.validate("completion-request", document, where="body")
+
+
+
+def _clear_schema_caches():
+    for cached in (messages.load_schema, messages._registry, messages.validator,
+                   messages._length_limits):
+        cached.cache_clear()
+
+
+@pytest.fixture
+def cyclic_schemas(tmp_path, monkeypatch):
+    """A schema folder of two types that refer to each other (a tree of messages would)."""
+    base = messages.SCHEMA_BASE_URI
+    (tmp_path / "error.json").write_text(json.dumps({"$id": f"{base}error.json"}))
+    for name, other in (("node", "edge"), ("edge", "node")):
+        (tmp_path / f"{name}.json").write_text(json.dumps({
+            "$schema": "https://json-schema.org/draft/2020-12/schema", "$id": f"{base}{name}.json",
+            "title": name, "description": name, "type": "object",
+            "properties": {"next": {"$ref": f"{other}.json"}, "v": {"type": "integer"}}}))
+    monkeypatch.setenv(messages.SCHEMA_DIR_ENV, str(tmp_path))
+    _clear_schema_caches()
+    yield
+    monkeypatch.delenv(messages.SCHEMA_DIR_ENV)
+    _clear_schema_caches()
+
+
+@pytest.mark.timeout(10)
+def test_bundling_schemas_that_refer_to_each_other_ends_and_embeds_each_once(cyclic_schemas):
+    bundled = messages.bundled_schema("node")
+    assert list(bundled["$defs"]) == ["sensorimotor.edge"]
+    assert bundled["properties"]["next"] == {"$ref": "#/$defs/sensorimotor.edge"}
+
+
+def test_a_bundle_of_schemas_that_refer_to_each_other_stands_alone(cyclic_schemas):
+    # the embedded schema's reference back to the root used to point at a $defs entry the
+    # bundle does not hold
+    standalone = jsonschema_rs.validator_for(messages.bundled_schema("node"))
+    for doc in ({"next": {"next": {"v": 1}}}, {"next": {"next": {"v": "x"}}}):
+        assert standalone.is_valid(doc) == messages.is_valid("node", doc)
