@@ -580,3 +580,74 @@ def test_recordings_older_than_request_encoding_are_sent_as_before():
     assert _request_of({"request_body": "hello", "request_encoding": "json",
                         "content_type": "text/plain"}) == (b'"hello"',
                                                            {"content-type": "text/plain"})
+
+
+class _PacingClock:
+    """Stands in for the replay module's ``time``: sleeps advance a clock, and are kept."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+        self.sleeps: list[float] = []
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.sleeps.append(seconds)
+        self.now += seconds
+
+
+@pytest.mark.parametrize("speed, sleeps", [(1.0, [0.1, 0.15]), (2.0, [0.05, 0.075]),
+                                           (0.0, [])])
+def test_inputs_go_out_at_the_recorded_pace_times_speed(tmp_path, monkeypatch, speed, sleeps):
+    """Paced from the first input (not from the epoch, nor from an exchange), at ``speed``
+    times the recorded pace; speed 0 does not wait."""
+    from sensorimotor_services.recorder import replay as replay_module
+
+    path = tmp_path / "paced.mcap"
+    t0 = 1_800_000_000_000_000_000
+    with RecordingWriter(path, metadata={"configuration": {"namespace": "recorded"}}) as w:
+        for i, dt in enumerate((0, 100_000_000, 250_000_000)):
+            w.write_json("recorded/test/in", {"v": i, "t": t0 + dt}, log_time=t0 + dt)
+    clock = _PacingClock()
+    monkeypatch.setattr(replay_module, "time", clock)
+    alone = ZenohSettings(mode="peer", connect=(), namespace="paced")
+    with open_session(alone) as session:
+        report = replay(open_recording(path), session, namespace="paced",
+                        options=ReplayOptions(inputs=("test/in",), speed=speed, settle=0.1))
+    assert report.outcomes == [] and report.warnings == []
+    assert clock.sleeps == pytest.approx(sleeps)
+
+
+def test_with_a_progress_bar_the_warnings_are_said_at_once_on_standard_error(tmp_path,
+                                                                             capsys):
+    path = tmp_path / "saved.mcap"
+    with RecordingWriter(path, metadata={"configuration": {"namespace": "ns"},
+                                         "recovered": {"from": "x.mcap", "corrupt_chunks": "2",
+                                                       "lost_bytes": "0"}}) as w:
+        w.write_json("ns/other", {"v": 1}, log_time=1)
+    alone = ZenohSettings(mode="peer", connect=(), namespace="told")
+    with open_session(alone) as session:
+        for progress in (False, True):
+            report = replay(open_recording(path), session, namespace="told",
+                            options=ReplayOptions(progress=progress))
+            [warning] = report.warnings
+            assert warning.startswith("recovered from x.mcap: 2 corrupt chunk(s) skipped")
+            out, err = capsys.readouterr()
+            assert out == ""
+            assert err.startswith(f"warning: {warning}\n") if progress else err == ""
+
+
+def test_a_stream_nobody_answers_differs_and_says_how_many_came(tmp_path):
+    path = tmp_path / "unanswered.mcap"
+    stream_recording(path, [1.0])
+    alone = ZenohSettings(mode="peer", connect=(), namespace="unanswered")
+    with open_session(alone) as session:
+        report = replay(open_recording(path), session, namespace="unanswered",
+                        options=ReplayOptions(inputs=("test/in",), speed=0, settle=0.2))
+    [outcome] = report.outcomes
+    assert report.exit_code() == 1
+    assert (outcome.label, outcome.status, outcome.detail) == (
+        "stream recorded/test/out (1 recorded messages)", "differ", "0 published in answer")
+    assert outcome.log_time == 1_800_000_000_000_000_000 + 500_000  # the recorded answer's
+    assert [d.reason for d in outcome.differences] == ["array length 1 became 0"]
