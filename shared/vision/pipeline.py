@@ -47,8 +47,8 @@ def single_blas_thread() -> Iterator[None]:
 
     The limit is process-wide, so overlapping contexts (detections on several threads) share
     it: the first one in sets it, the last one out restores what was there before, whichever
-    threads they are. (threadpoolctl >= 3.6 lets only one "controlling" thread change a
-    pthreads OpenBLAS and silently ignores the others; under our lock we take that role.)
+    threads they are. (threadpoolctl 3.8 lets only one "controlling" thread change a pthreads
+    OpenBLAS and silently ignores the others; under our lock we take that role.)
     """
     with _BLAS_LOCK:
         if _BLAS["users"] == 0:
@@ -68,7 +68,8 @@ def single_blas_thread() -> Iterator[None]:
 
 
 def _take_blas_control() -> None:
-    """Let this thread set OpenBLAS's thread count (threadpoolctl >= 3.6; older: no-op)."""
+    """Let this thread set OpenBLAS's thread count (a no-op where threadpoolctl has no
+    controlling thread)."""
     clear = getattr(OpenBLASController, "clear_controlling_thread", None)
     if clear is not None:
         clear(force=True)
