@@ -435,7 +435,7 @@ def test_all_errors_share_the_library_root():
         assert issubclass(exc, SensorimotorError)
 
 
-@given(st.floats(0.005, 0.95))
+@given(st.floats(1e-6, 0.95))
 @settings(max_examples=40, deadline=None)
 def test_a_start_where_the_gradient_vanishes_but_a_residual_is_left_is_not_the_answer(t):
     """u -> u^2 from nodes 0, 0.5, 1: for a small u^2 the nearest node is u = 0, where the
@@ -710,9 +710,9 @@ def test_answers_on_the_box_are_first_order_optimal(seed):
 
 @pytest.mark.parametrize("t", [1e-3, 1e-4, 1e-6])
 def test_a_flat_start_is_left_for_small_targets_too(t):
-    """The parabola of the test above, asked for u^2 = t below 0.00125 = h^2 / 2 (h = 0.05):
-    the first probe overshoots, and the start node's local maximum used to be answered as
-    converged."""
+    """The parabola of the property test of a vanishing gradient, at u^2 = t below
+    0.00125 = h^2 / 2 (h = 0.05), where hypothesis may not look: the first probe overshoots,
+    and the start node's local maximum used to be answered as converged."""
     psom = PSOM([[0.0, 0.5, 1.0]]).fit([[0.0, 0.0], [0.5, 0.25], [1.0, 1.0]])
     out = psom.complete([None, t])
     assert out.residual < 1e-12 and out.s[0] == pytest.approx(np.sqrt(t), abs=1e-6)
