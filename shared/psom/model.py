@@ -202,6 +202,18 @@ class PSOM:
         self._restricted_cache: dict[bytes, np.ndarray] = {}
         return self
 
+    def __getstate__(self) -> dict:
+        """The model without its search cache: the cache is derived, can hold 8 copies of
+        the prototypes' columns, and other threads may be adding to it while this runs."""
+        state = self.__dict__.copy()  # one C-level copy: atomic under the GIL
+        state.pop("_restricted_cache", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if "prototypes_" in state:
+            self._restricted_cache = {}
+
     # -- shape ----------------------------------------------------------------------------------
     @property
     def d(self) -> int:

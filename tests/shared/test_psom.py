@@ -272,6 +272,27 @@ def test_save_load_round_trip(tmp_path):
     assert other.content_hash() != psom.content_hash()
 
 
+def test_a_pickle_leaves_the_search_cache_behind():
+    """The PSOM server pickles a model for its batch processes while its threads complete
+    queries: the pickle holds the model, not the cache (derived, growing meanwhile)."""
+    import pickle
+
+    rng = np.random.default_rng(5)
+    psom = smooth_psom(rng, d=2, D=6, n=3)
+    fresh = pickle.dumps(psom)
+    for k in range(1, 6):  # five different weightings, five cache entries
+        psom.complete([0.1] * k + [None] * (6 - k))
+    assert len(psom._restricted_cache) == 5
+    assert len(pickle.dumps(psom)) == len(fresh)
+    back = pickle.loads(pickle.dumps(psom))
+    assert back._restricted_cache == {} and back.content_hash() == psom.content_hash()
+    x = [0.1, None, 0.2, None, None, 0.3]
+    np.testing.assert_array_equal(back.complete(x).x, psom.complete(x).x)
+    unfitted = pickle.loads(pickle.dumps(PSOM(psom.nodes)))
+    with pytest.raises(NotFittedError):
+        unfitted.complete(x)
+
+
 @pytest.mark.parametrize("option", [{"margin": 5.0}, {"n_starts": 3}, {"max_iter": 7},
                                     {"bounds": [(0.0, 0.5), (None, None)]}])
 def test_content_hash_covers_the_search_options(option):
