@@ -104,6 +104,13 @@ class NewestFrames:
         return self._stop
 
     def stop(self, timeout: float = 5.0) -> None:
+        """End the worker, waiting up to ``timeout`` s for the frame it is processing.
+
+        A frame may take longer (the attention service asks the PSOM server for up to 2 s +
+        ``posture_timeout_s``); such a worker is left to the service's close: closing the
+        session ends its pending query within a millisecond (ServiceUnavailableError, measured),
+        and :meth:`FrameStream.publish` is a no-op by then.
+        """
         with self._cond:
             self._stop = True
             self._cond.notify_all()
