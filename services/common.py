@@ -40,16 +40,23 @@ class CommonSettings(BaseSettings):
                                      "(TLS, lease, access control) every session starts from")
 
 
-def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+def add_zenoh_arguments(parser: argparse.ArgumentParser, *, joins: bool = True,
+                        namespace_default: str | None = None) -> None:
+    """The Zenoh options; ``joins=False`` for the router, which listens and joins no one
+    (no ``--connect``, ``--mode``); ``namespace_default`` says what ``--namespace``
+    defaults to where that is not the environment's."""
     group = parser.add_argument_group("Zenoh")
-    group.add_argument("--connect", metavar="ENDPOINT",
-                       help="the Zenoh router to join (default $SENSORIMOTOR_ZENOH_ENDPOINT or "
-                       f"{DEFAULT_ROUTER_ENDPOINT})")
+    if joins:
+        group.add_argument("--connect", metavar="ENDPOINT",
+                           help="the Zenoh router to join (default $SENSORIMOTOR_ZENOH_ENDPOINT "
+                           f"or {DEFAULT_ROUTER_ENDPOINT})")
     group.add_argument("--namespace", metavar="NS",
-                       help=f"key expression prefix (default {DEFAULT_NAMESPACE})")
-    group.add_argument("--mode", choices=("peer", "client"),
-                       help="peer (default for a loopback router) or client (default for a "
-                       "router on another host)")
+                       help="key expression prefix (default "
+                       f"{namespace_default or '$SENSORIMOTOR_NAMESPACE or ' + DEFAULT_NAMESPACE})")
+    if joins:
+        group.add_argument("--mode", choices=("peer", "client"),
+                           help="peer (default for a loopback router) or client (default for a "
+                           "router on another host)")
     group.add_argument("--zenoh-config", metavar="FILE",
                        help="Zenoh JSON5 configuration to start from: TLS certificates, "
                        "lease, access control (default $SENSORIMOTOR_ZENOH_CONFIG)")

@@ -10,7 +10,6 @@ import threading
 
 from sensorimotor.service.base import stop_on_signals
 from sensorimotor.service.config import DEFAULT_ROUTER_ENDPOINT, open_session, router_settings
-from sensorimotor.service.errors import ConfigError
 from sensorimotor_services.common import PARENT_ENV
 
 DESCRIPTION = "the Zenoh router the services meet at (started first by 'sensorimotor up')"
@@ -25,10 +24,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, zenoh_settings) -> int:
-    given = [f"--{name}" for name in ("connect", "mode") if getattr(args, name, None)]
-    if given:  # they were taken and ignored: the router only listens
-        raise ConfigError(f"the router takes no {' or '.join(given)}: it listens (--listen) "
-                          "and the services connect to it")
     endpoint = args.listen or DEFAULT_ROUTER_ENDPOINT
     stop = threading.Event()
     stop_on_signals(stop)

@@ -93,7 +93,7 @@ def register(subparsers) -> None:
                         "terminal)")
     parser.add_argument("-v", "--verbose", action="store_true",
                         help="also list matching and left-out exchanges")
-    add_zenoh_arguments(parser)
+    add_zenoh_arguments(parser, namespace_default="the recording's own namespace")
     parser.set_defaults(func=run)
 
 

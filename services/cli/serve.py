@@ -25,7 +25,7 @@ def register(subparsers) -> None:
         module = registry.load(name)
         p = sub.add_parser(name, help=module.DESCRIPTION, description=module.DESCRIPTION)
         module.add_arguments(p)
-        add_zenoh_arguments(p)
+        add_zenoh_arguments(p, joins=name != registry.ROUTER)
         p.set_defaults(func=_runner(name))
 
 

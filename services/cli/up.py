@@ -38,7 +38,7 @@ from sensorimotor.service.config import (
 from sensorimotor.service.errors import ConfigError, ServiceError
 from sensorimotor.service.keys import DEFAULT_NAMESPACE, check_namespace
 from sensorimotor_services import registry
-from sensorimotor_services.common import PARENT_ENV, setup_logging
+from sensorimotor_services.common import PARENT_ENV, CommonSettings, setup_logging
 
 START_TIMEOUT = 60.0
 POSE = {"x": 0.6579, "y": -0.0197, "z": -0.0314, "ax": 0.9853, "ay": 0.0331, "az": -0.1677,
@@ -59,15 +59,19 @@ def register(subparsers) -> None:
     parser.add_argument("--services", metavar="LIST",
                         help=f"comma-separated subset to start (default: {','.join(always)}); "
                         "--record adds the recorder, to the default or to LIST")
-    parser.add_argument("--zenoh-endpoint", default=DEFAULT_ROUTER_ENDPOINT, metavar="ENDPOINT",
-                        help=f"where the router listens (default {DEFAULT_ROUTER_ENDPOINT})")
-    parser.add_argument("--namespace", default=DEFAULT_NAMESPACE,
-                        help=f"key expression prefix (default {DEFAULT_NAMESPACE})")
+    parser.add_argument("--zenoh-endpoint", metavar="ENDPOINT",
+                        help="where the router listens (default $SENSORIMOTOR_ZENOH_ENDPOINT "
+                        f"or {DEFAULT_ROUTER_ENDPOINT})")
+    parser.add_argument("--namespace", metavar="NS",
+                        help="key expression prefix (default $SENSORIMOTOR_NAMESPACE or "
+                        f"{DEFAULT_NAMESPACE})")
     parser.add_argument("--log-level", default="INFO",
-                        choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+                        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+                        help="of every process (default INFO)")
     parser.add_argument("--zenoh-config", metavar="FILE",
                         help="a Zenoh JSON5 configuration (TLS, lease, access control) that the "
-                        "router, every service and up's own session start from")
+                        "router, every service and up's own session start from (default "
+                        "$SENSORIMOTOR_ZENOH_CONFIG)")
     parser.add_argument("--demo", choices=("reach",),
                         help="once everything is up, run this demo against it (printing its "
                         "table), then keep serving until Ctrl-C")
@@ -141,8 +145,10 @@ def _wait_for_port(endpoint: str, process: subprocess.Popen, timeout: float) -> 
 
 def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
-    endpoint = check_endpoint(args.zenoh_endpoint)
-    namespace = check_namespace(args.namespace)
+    env = CommonSettings()  # what an option does not say, as every service reads it
+    endpoint = check_endpoint(args.zenoh_endpoint or env.zenoh_endpoint)
+    namespace = check_namespace(args.namespace or env.namespace)
+    args.zenoh_config = args.zenoh_config or env.zenoh_config
     names = _chosen(args)
     argvs = _serve_argvs(args, names)
     stop = threading.Event()

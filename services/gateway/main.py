@@ -24,18 +24,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_up_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--port", type=tcp_port, default=DEFAULT_PORT,
-                        help=f"the gateway's HTTP port (default {DEFAULT_PORT})")
-    parser.add_argument("--host", default="127.0.0.1", help="the gateway's address")
+    # No defaults here: what is not given comes from SENSORIMOTOR_GATEWAY_* in the gateway's
+    # own settings, as for 'serve gateway'
+    parser.add_argument("--port", type=tcp_port,
+                        help="the gateway's HTTP port (default $SENSORIMOTOR_GATEWAY_PORT or "
+                        f"{DEFAULT_PORT})")
+    parser.add_argument("--host", help="the gateway's address (default "
+                        "$SENSORIMOTOR_GATEWAY_HOST or 127.0.0.1; any other needs "
+                        "SENSORIMOTOR_API_TOKEN)")
 
 
 def up_argv(args: argparse.Namespace) -> list[str]:
-    return ["--port", str(args.port), "--host", args.host]
+    """The options given to ``up``, for ``serve gateway``; the settings are checked here, so
+    that a bad one (a port, a missing token) stops ``up`` before any process starts."""
+    _settings(args)
+    return [*(["--port", str(args.port)] if args.port is not None else []),
+            *(["--host", args.host] if args.host is not None else [])]
 
 
 def url(args: argparse.Namespace) -> str:
-    """The gateway's URL for ``up``'s banner."""
-    return f"http://{args.host}:{args.port}"
+    """The gateway's URL for ``up``'s banner: its options over the environment."""
+    settings = _settings(args)
+    return f"http://{settings.host}:{settings.port}"
+
+
+def _settings(args: argparse.Namespace):
+    from sensorimotor_services.gateway.settings import load_settings
+
+    return load_settings(host=args.host, port=args.port)
 
 
 class _Server(uvicorn.Server):

@@ -296,6 +296,13 @@ def test_output_closed_early_is_no_traceback():
 
 @pytest.mark.parametrize("option", [["--connect", "tcp/127.0.0.1:1"], ["--mode", "client"]])
 def test_the_router_refuses_the_services_options(option, capsys):
-    """`serve router --connect ...` started a router and ignored the option."""
-    assert cli.main(["serve", "router", *option]) == 2
-    assert f"the router takes no {option[0]}" in capsys.readouterr().err
+    """`serve router --connect ...` started a router and ignored the option; its --help
+    listed both, which it cannot take (it listens, the services join it)."""
+    with pytest.raises(SystemExit) as stopped:
+        cli.main(["serve", "router", *option])
+    assert stopped.value.code == 2
+    assert f"unrecognized arguments: {option[0]}" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(["serve", "router", "--help"])
+    text = capsys.readouterr().out
+    assert "--listen" in text and option[0] not in text

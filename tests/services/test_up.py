@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import queue
@@ -15,7 +16,11 @@ import uuid
 from pathlib import Path
 
 import httpx
+import pytest
 import zenoh
+from pydantic import ValidationError
+
+from sensorimotor_services.gateway import main as gateway_main
 
 
 def descendants(pid: int) -> set[int]:
@@ -130,6 +135,47 @@ def test_up_passes_its_zenoh_config_to_every_process(tools, tmp_path):
     finally:
         process.send_signal(signal.SIGINT)
         process.wait(30)
+
+
+def test_up_takes_what_no_option_says_from_the_environment(tools, tmp_path):
+    """As every service does: SENSORIMOTOR_NAMESPACE, _ZENOH_ENDPOINT and _ZENOH_CONFIG
+    (up passed its own defaults to every process, so the variables did nothing)."""
+    config = tmp_path / "zenoh.json5"
+    config.write_text('{"transport": {"link": {"tx": {"lease": 4000}}}}')
+    endpoint = f"tcp/127.0.0.1:{tools.free_port()}"
+    namespace = f"smenv-{uuid.uuid4().hex[:8]}"
+    env = {"SENSORIMOTOR_NAMESPACE": namespace, "SENSORIMOTOR_ZENOH_ENDPOINT": endpoint,
+           "SENSORIMOTOR_ZENOH_CONFIG": str(config)}
+    process = tools.spawn("up", "--services", "psom", "--models-dir", str(tmp_path / "m"),
+                          "--log-level", "WARNING", env=env, stdout=subprocess.PIPE, text=True,
+                          start_new_session=True)
+    try:
+        banner = read_banner(process)
+        assert f"{endpoint}   (namespace {namespace})" in banner
+        cmdlines = [Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                    for pid in descendants(process.pid)]
+        served = [c for c in cmdlines if b"serve" in c]
+        assert len(served) >= 2 and all(str(config).encode() in c for c in served)
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.wait(30)
+
+
+def test_up_gives_the_gateway_only_the_options_it_was_given(monkeypatch):
+    """What up was not told, the gateway reads from SENSORIMOTOR_GATEWAY_* as 'serve
+    gateway' does; the banner shows where it really listens."""
+    parser = argparse.ArgumentParser()
+    gateway_main.add_up_arguments(parser)
+    monkeypatch.setenv("SENSORIMOTOR_GATEWAY_PORT", "9123")
+    args = parser.parse_args([])
+    assert gateway_main.up_argv(args) == []
+    assert gateway_main.url(args) == "http://127.0.0.1:9123"
+    args = parser.parse_args(["--port", "9200", "--host", "localhost"])
+    assert gateway_main.up_argv(args) == ["--port", "9200", "--host", "localhost"]
+    assert gateway_main.url(args) == "http://localhost:9200"
+    monkeypatch.setenv("SENSORIMOTOR_GATEWAY_HOST", "0.0.0.0")  # exposed, and no token
+    with pytest.raises(ValidationError, match="SENSORIMOTOR_API_TOKEN"):
+        gateway_main.up_argv(parser.parse_args([]))
 
 
 def test_up_refuses_a_missing_zenoh_config_before_starting_anything(tools, tmp_path):
