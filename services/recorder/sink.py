@@ -1,7 +1,7 @@
 """The recorder's write path: an unbounded queue in front of one writer thread.
 
 Zenoh delivers samples on its own threads, and a callback that blocks stalls the
-dispatcher (see the anchors' pitfalls), so :meth:`RecordingSink.put` only appends
+dispatcher (a known Zenoh pitfall), so :meth:`RecordingSink.put` only appends
 to a :class:`queue.SimpleQueue` and returns; nothing is ever dropped there. The
 writer thread drains the queue into a :class:`~sensorimotor.recording.RecordingWriter`,
 and while idle it flushes the open chunk once it is ``flush_interval`` old, so a

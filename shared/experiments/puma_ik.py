@@ -39,7 +39,7 @@ GROSS_RULE = ("position error > 2x and residual above those of the same PSOM sta
               "true angles, and error > 1 mm; 'before' = one start, node hull + 10 % box")
 ORIENTATION_FAILURE = 1e-2  # |delta a| or |delta n| above this counts as a pybullet failure
 PAPER = {
-    "source": "paper section 6 / Fig. 7; later figures from the PSOM monograph (anchors.md)",
+    "source": "paper section 6 / Fig. 7; later figures from the PSOM monograph (1996-97)",
     "729": {"position_nrms": 0.06},
     "later": {
         "equidistant": {"position_mean_mm": 19.0, "position_nrms": 0.055,

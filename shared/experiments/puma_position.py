@@ -39,7 +39,7 @@ GROSS_FLOOR_M = 1e-3
 GROSS_RULE = ("error > 2x and residual above those of the same PSOM started at the true "
               "angles, and error > 1 mm; 'before' = one start, node hull + 10 % box")
 PAPER = {
-    "source": "paper section 6; later C-PSOM figures from the PSOM monograph (anchors.md)",
+    "source": "paper section 6; later C-PSOM figures from the PSOM monograph (1996-97)",
     "27": {"rms_mm": 26.0, "nrms": 0.05},
     "125": {"rms_mm": 5.0, "nrms": 0.0097},
     "later": {
@@ -79,7 +79,8 @@ def _psom_row(n: int, spacing: str, q_true: np.ndarray, targets: np.ndarray,
 
 
 def pybullet_rows(targets: np.ndarray) -> list[dict]:
-    """pybullet position IK from the home pose: tuned (anchors.md) and default arguments."""
+    """pybullet position IK from the home pose: tuned (:class:`IKSettings`) and default
+    arguments."""
     rows = []
     with BulletArm("puma560") as arm:
         for method, settings in pybullet_variants():

@@ -115,8 +115,8 @@ def search_rows(psom: PSOM, complete: Callable,
 
 
 def pybullet_variants() -> tuple[tuple[str, object], ...]:
-    """``(method, IKSettings)`` of the pybullet peer: tuned (anchors.md) and pybullet's
-    default call."""
+    """``(method, IKSettings)`` of the pybullet peer: tuned (:class:`IKSettings`' defaults)
+    and pybullet's default call."""
     from sensorimotor.kinematics.bullet import IKSettings  # pybullet only where it is used
 
     return (("pybullet-ik", IKSettings()),

@@ -23,7 +23,8 @@ class IKSettings:
     The defaults (damping 0.01 per joint, 50 iterations, residual 1e-6) reach sub-millimetre
     accuracy on the PUMA. ``joint_damping=None`` passes no damping, so pybullet uses its
     own; ``IKSettings.pybullet_defaults()`` is pybullet's default call (20 iterations,
-    residual 1e-4, its internal damping), which does not converge on the PUMA (anchors.md).
+    residual 1e-4, its internal damping), which does not converge on the PUMA (``reproduce
+    puma-position``: 191 of 200 targets missed by more than 1 mm).
     """
 
     joint_damping: float | None = 0.01
