@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from sensorimotor.kinematics import puma
 from sensorimotor.psom import PSOM
-from sensorimotor_services.common import non_negative_int
+from sensorimotor_services.common import non_negative_int, positive_int
 
 DESCRIPTION = ("PSOM completion latency and batched throughput beside "
                "scipy.optimize.least_squares(method='lm'), puma6 (729 nodes) and position3 (27)")
@@ -25,9 +25,9 @@ BATCH_SIZES = (1, 100, 1000)
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--queries", type=int, default=1000,
+    parser.add_argument("--queries", type=positive_int, default=1000, metavar="N",
                         help="random target poses per model (default 1000)")
-    parser.add_argument("--scipy-queries", type=int, default=200,
+    parser.add_argument("--scipy-queries", type=positive_int, default=200, metavar="N",
                         help="queries solved by the scipy peer (default 200)")
     parser.add_argument("--seed", type=non_negative_int, default=0, metavar="N",
                         help="random seed (default 0)")

@@ -38,7 +38,12 @@ from sensorimotor.service.config import ZenohSettings, open_session
 from sensorimotor.service.keys import Keys
 from sensorimotor_services.bench.harness import LoopbackSystem, closed_loop, latency_ms, log
 from sensorimotor_services.bench.http_client import KeepAliveHttp
-from sensorimotor_services.common import is_loopback_endpoint, non_negative_int
+from sensorimotor_services.common import (
+    is_loopback_endpoint,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 
 DESCRIPTION = ("HTTP, Zenoh and in-process completion latency and sustained rate (puma-ik), "
                "so that each layer's overhead shows")
@@ -48,12 +53,14 @@ TARGETS = {"http_p50_ms": 3.0, "http_req_per_s": 500.0, "zenoh_p50_ms": 1.0}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--queries", type=int, default=200, help="distinct queries (200)")
-    parser.add_argument("--requests", type=int, default=400,
-                        help="sequential requests per layer for latency (400)")
-    parser.add_argument("--duration", type=float, default=5.0,
-                        help="seconds of sustained load per layer (5)")
-    parser.add_argument("--concurrency", type=int, default=8, help="requests in flight (8)")
+    parser.add_argument("--queries", type=positive_int, default=200, metavar="N",
+                        help="distinct queries (default 200)")
+    parser.add_argument("--requests", type=positive_int, default=400, metavar="N",
+                        help="sequential requests per layer for latency (default 400)")
+    parser.add_argument("--duration", type=positive_float, default=5.0, metavar="S",
+                        help="seconds of sustained load per layer (default 5)")
+    parser.add_argument("--concurrency", type=positive_int, default=8, metavar="N",
+                        help="requests in flight (default 8)")
     parser.add_argument("--kinds", default="ik,fk", metavar="LIST",
                         help="comma-separated query kinds: ik (the pose given), fk (the angles "
                         "given); default ik,fk")
@@ -61,11 +68,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="random seed of the queries (default 0)")
     parser.add_argument("--url", help="a running gateway (else one is started)")
     parser.add_argument("--connect", metavar="ENDPOINT", help="its Zenoh router")
-    parser.add_argument("--namespace", default="sensorimotor", help="with --url/--connect")
+    parser.add_argument("--namespace", default="sensorimotor", metavar="NS",
+                        help="with --url/--connect (default sensorimotor)")
     parser.add_argument("--record", action="store_true",
                         help="repeat the sustained HTTP load with the recorder running")
-    parser.add_argument("--record-rounds", type=int, default=3,
-                        help="with --record: alternating rounds without/with it (3)")
+    parser.add_argument("--record-rounds", type=positive_int, default=3, metavar="N",
+                        help="with --record: alternating rounds without/with it (default 3)")
 
 
 # -- queries ---------------------------------------------------------------------------------

@@ -53,7 +53,12 @@ from sensorimotor.service.keys import Keys
 from sensorimotor_services import registry
 from sensorimotor_services.bench.harness import LoopbackSystem, latency_ms, log
 from sensorimotor_services.bench.http_client import KeepAliveHttp
-from sensorimotor_services.common import non_negative_int
+from sensorimotor_services.common import (
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 
 DESCRIPTION = ("a bounded mixed load (completions, batches, model reads, arm commands) at a "
                "fixed rate through the gateway and over Zenoh, recorded: errors, latency, "
@@ -70,13 +75,16 @@ REQUEST_TIMEOUT = 10.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seconds", type=float, default=60.0, help="load duration (60)")
-    parser.add_argument("--rate", type=float, default=300.0, help="requests per second (300)")
-    parser.add_argument("--warmup", type=float, default=3.0,
-                        help="seconds of load before measuring (3)")
-    parser.add_argument("--batch-size", type=int, default=8, help="queries per batch (8)")
-    parser.add_argument("--max-in-flight", type=int, default=256,
-                        help="requests outstanding before new ones count as errors (256)")
+    parser.add_argument("--seconds", type=positive_float, default=60.0, metavar="S",
+                        help="load duration (default 60)")
+    parser.add_argument("--rate", type=positive_float, default=300.0, metavar="HZ",
+                        help="requests per second (default 300)")
+    parser.add_argument("--warmup", type=non_negative_float, default=3.0, metavar="S",
+                        help="seconds of load before measuring (default 3)")
+    parser.add_argument("--batch-size", type=positive_int, default=8, metavar="N",
+                        help="queries per batch (default 8)")
+    parser.add_argument("--max-in-flight", type=positive_int, default=256, metavar="N",
+                        help="requests outstanding before new ones count as errors (default 256)")
     parser.add_argument("--no-arm", action="store_true", help="leave the arm simulator out")
     parser.add_argument("--seed", type=non_negative_int, default=0, metavar="N",
                         help="random seed of the request mix (default 0)")

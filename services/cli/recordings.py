@@ -14,9 +14,10 @@ from sensorimotor_services.recorder.golden import SETS, make_golden
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "recordings", help="summarise or recover MCAP recordings",
-        description="Summarise an MCAP recording (like 'mcap info'), or write a complete copy "
-                    "of every complete chunk of one that lost its footer.")
+        "recordings", help="summarise, recover or make MCAP recordings",
+        description="Summarise an MCAP recording (like 'mcap info'), write a complete copy "
+                    "of every complete chunk of one that lost its footer, or make the golden "
+                    "recordings the test suite replays.")
     sub = parser.add_subparsers(dest="recordings_command", metavar="ACTION", required=True)
 
     info = sub.add_parser("info", help="channels, schemas, message counts, time range",
@@ -42,12 +43,13 @@ def register(subparsers) -> None:
     gold = sub.add_parser(
         "golden", help="make the golden recordings the test suite replays",
         description="For each fixed set of requests (PSOM completions, errors and model "
-                    "changes, over HTTP and Zenoh), start a fresh system with the recorder, "
+                    "changes over HTTP and Zenoh; the reach demo's arm, vision and PSOM "
+                    "traffic), start a fresh system with the recorder, "
                     "send the set, and write OUT/NAME.mcap and OUT/NAME.json (its records). "
                     "Run it deliberately when an answer is meant to change.")
     gold.add_argument("--out", default="recordings", metavar="DIR",
                       help="where to write (default recordings/)")
-    gold.add_argument("--set", action="append", dest="sets", metavar="NAME",
+    gold.add_argument("--set", action="append", dest="sets", metavar="NAME", choices=list(SETS),
                       help=f"only this set (repeatable; default all: {', '.join(SETS)})")
     gold.set_defaults(func=_golden)
 
@@ -121,10 +123,7 @@ def _recover_one(path: Path, output: str | None, overwrite: bool) -> None:
 
 
 def _golden(args) -> int:
-    for name in args.sets or list(SETS):
-        if name not in SETS:
-            print(f"unknown set {name!r}; known: {', '.join(SETS)}")
-            return 2
+    for name in args.sets or list(SETS):  # argparse checked every name before the first run
         path = make_golden(name, args.out)
         print(f"wrote {path} and {path.with_suffix('.json')}")
     return 0

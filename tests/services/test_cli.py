@@ -65,6 +65,15 @@ def test_no_command_prints_the_help(capsys):
     (["up", "--port", "99999"], "--port"),
     (["serve", "gateway", "--port", "0"], "--port"),
     (["record", "F", "--rotate-size", "0.0005"], "--rotate-size"),
+    # the benchmarks took any int or float: --rate 0 started the soak system to send nothing
+    (["bench", "completion", "--queries", "-5"], "--queries"),
+    (["bench", "completion", "--scipy-queries", "0"], "--scipy-queries"),
+    (["bench", "gateway", "--concurrency", "0"], "--concurrency"),
+    (["bench", "gateway", "--duration", "-1"], "--duration"),
+    (["bench", "gateway", "--record-rounds", "0"], "--record-rounds"),
+    (["bench", "soak", "--rate", "0"], "--rate"),
+    (["bench", "soak", "--warmup", "-1"], "--warmup"),
+    (["bench", "soak", "--max-in-flight", "0"], "--max-in-flight"),
 ])
 def test_a_wrong_number_is_refused_naming_the_option(argv, option, capsys):
     with pytest.raises(SystemExit) as exit_:
@@ -73,6 +82,18 @@ def test_a_wrong_number_is_refused_naming_the_option(argv, option, capsys):
     err = capsys.readouterr().err
     assert f"error: argument {option}: expected " in err or f"argument {option}: not valid" in err
     assert "Traceback" not in err
+
+
+def test_golden_refuses_an_unknown_set_before_making_any(monkeypatch, capsys):
+    """The name was checked in the loop: '--set psom-http --set typo' started a system and
+    wrote psom-http before refusing the typo, on stdout."""
+    made = []
+    monkeypatch.setattr("sensorimotor_services.cli.recordings.make_golden",
+                        lambda name, out: made.append(name))
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["recordings", "golden", "--set", "psom-http", "--set", "typo"])
+    assert exit_.value.code == 2 and made == []
+    assert "argument --set: invalid choice: 'typo'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("bad", ["camera//image", "/camera/*/image", "camera/*/image/"])
