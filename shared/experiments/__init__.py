@@ -23,6 +23,7 @@ EXPERIMENTS: dict[str, str] = {
     "redundant-arm": "sensorimotor.experiments.redundant_arm",
     "objects": "sensorimotor.experiments.objects",
     "zoom": "sensorimotor.experiments.zoom",
+    "zoom-validation": "sensorimotor.experiments.zoom_validation",
     "hand-posture": "sensorimotor.experiments.hand_posture",
 }
 

@@ -153,3 +153,56 @@ def test_goals_are_judged_on_the_measured_figures(result):
         assert goal["met"] == (row["within_3px"] >= zoom.GOALS["within_3px"])
     assert goals[-1]["measured"] == result["data"]["render_images_per_s"]
     assert "goal MET" in zoom.format_table(result) or "goal MISSED" in zoom.format_table(result)
+
+
+# -- the validation protocol ---------------------------------------------------------------
+@pytest.fixture(scope="module")
+def validation():
+    from sensorimotor.experiments import zoom_validation
+
+    cfg = zoom_validation.ZoomValidationConfig(
+        train_seeds=(9101, 9102), curve_seeds=(9111,), curve_sizes=(10, 20), train_images=10,
+        validation_images=20, cascade=ZoomConfig(augment=AugmentConfig(target_images=40)))
+    return zoom_validation.run(seed=0, progress=False, config=cfg)
+
+
+def test_validation_protocol_rows_and_means(validation):
+    assert experiments.EXPERIMENTS["zoom-validation"].endswith("zoom_validation")
+    rows = validation["results"]
+    assert [(r["kind"], r["train_seed"], r["train_images"]) for r in rows] == [
+        ("training set", 9101, 10), ("training set", 9102, 10),
+        ("learning curve", 9111, 10), ("learning curve", 9111, 20)]
+    assert all(r["validation_images"] == 20 and 0 <= r["within_3px"] <= 1 for r in rows)
+    sets = validation["summary"]["training_sets"]
+    assert sets["per_set"] == [rows[0]["within_3px"], rows[1]["within_3px"]]
+    assert sets["within_3px"] == pytest.approx((rows[0]["within_3px"] + rows[1]["within_3px"]) / 2)
+    curve = validation["summary"]["learning_curve"]
+    assert curve["train_images"] == [10, 20]
+    assert curve["within_3px"] == [rows[2]["within_3px"], rows[3]["within_3px"]]
+    (median, within) = validation["goals"]
+    assert within["measured"] == sets["within_3px"] and within["met"] == (sets["within_3px"] >= 0.9)
+    assert median["measured"] == sets["median_px"]
+    json.dumps(validation)
+
+
+def test_validation_curve_names_the_first_size_meeting_the_goal():
+    from sensorimotor.experiments.zoom_validation import summarise
+
+    def row(n, w):
+        return {"kind": "learning curve", "train_seed": 1, "train_images": n, "within_3px": w,
+                "median_px": 1.0}
+
+    assert summarise([row(50, 0.8), row(100, 0.9), row(150, 0.95)])[
+        "learning_curve"]["first_train_size_meeting_goal"] == 100
+    assert summarise([row(50, 0.8), row(100, 0.89)])[
+        "learning_curve"]["first_train_size_meeting_goal"] is None
+
+
+def test_validation_table_and_plot(validation, tmp_path):
+    from sensorimotor.experiments import zoom_validation
+
+    text = zoom_validation.format_table(validation)
+    assert "training sets: within 3 px" in text and "learning curve   20 train" in text
+    assert ("goal MET" in text) or ("goal MISSED" in text)
+    zoom_validation.plot(validation, str(tmp_path / "v.png"))
+    assert (tmp_path / "v.png").stat().st_size > 1000
