@@ -366,7 +366,26 @@ class PSOM:
         return Wa
 
     def complete(self, x, c=None, s0=None, n_starts: int | None = None) -> Completion:
-        """Complete one partial vector ``x`` (D,); see :meth:`complete_batch`."""
+        """Complete one partial vector, as :meth:`complete_batch` does a batch.
+
+        Parameters
+        ----------
+        x : array-like, shape (D,)
+            The query, NaN (or None) where a component is missing.
+        c : array-like, shape (D,), optional
+            Weights ``c_i >= 0``; default 1 where given, 0 where missing (eq. 11).
+        s0 : array-like, shape (d,), optional
+            Start of the search; default: the best discrete node.
+        n_starts : int, optional
+            Start from this many best discrete nodes; default: the model's ``n_starts``.
+
+        Returns
+        -------
+        Completion
+            ``x`` (D,) the completed vector, ``s`` (d,) its manifold location, the
+            weighted ``residual``, ``iterations``, whether it ``converged`` and whether it
+            was ``underdetermined`` (see :class:`~sensorimotor.psom.Completion`).
+        """
         # Lists go through the object path (None = missing, booleans refused); arrays stay
         # arrays, so a float query skips the per-element checks of the object path.
         X = x[None] if isinstance(x, np.ndarray) else np.asarray([x], dtype=object)
@@ -392,22 +411,27 @@ class PSOM:
 
     @classmethod
     def from_dict(cls, doc: Mapping) -> PSOM:
+        """The model of a :meth:`to_dict` document (checked; ``ModelFormatError`` if not)."""
         from sensorimotor.psom.io import from_dict
 
         return from_dict(doc)
 
     def save(self, path) -> None:
+        """Write :meth:`to_dict`'s document to ``path`` as strict JSON."""
         from sensorimotor.psom.io import save
 
         save(self, path)
 
     @classmethod
     def load(cls, path) -> PSOM:
+        """The model saved at ``path`` by :meth:`save`."""
         from sensorimotor.psom.io import load
 
         return load(path)
 
     def content_hash(self) -> str:
+        """``sha256:<hex>`` of everything that decides the answers (nodes, prototypes, names,
+        search options)."""
         from sensorimotor.psom.io import content_hash
 
         return content_hash(self)

@@ -84,7 +84,8 @@ class ZoomCascade:
     config : :class:`ZoomConfig` (default: three stages 80 / 40 / 20).
     regressor : a :data:`RegressorFactory` (default :func:`llm_regressor`); e.g. a
         k-nearest-neighbours factory for a peer on the same features.
-    random_state : seed of the jitter, the augmentation and the regressors.
+    random_state : None, an int >= 0 or a Generator: the seed of the jitter, the
+        augmentation and the regressors.
     progress : show a progress bar (stderr) while fitting.
 
     Attributes
@@ -104,7 +105,8 @@ class ZoomCascade:
     """
 
     def __init__(self, config: ZoomConfig | None = None, regressor: RegressorFactory | None = None,
-                 random_state: int = 0, progress: bool = False) -> None:
+                 random_state: int | np.random.Generator | None = 0,
+                 progress: bool = False) -> None:
         self.config = config or ZoomConfig()
         self.regressor = regressor or llm_regressor
         self.random_state = random_state
