@@ -111,7 +111,7 @@ def blob_features(grey: np.ndarray, blobs: list[Blob], config: JetFeatureConfig,
     mosaic, centres = _mosaic(np.asarray(grey, np.float32), blobs, reach, config.isolate)
     nb, q = len(blobs), len(offsets)
     pts = (centres[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
-    jets = bank.jet(mosaic, pts).reshape(nb, q, -1)
+    jets = bank.jet(mosaic, pts, scale=scale).reshape(nb, q, -1)
     n_lat = config.lattice[0] * config.lattice[1]
     centre = jets[:, :n_lat].reshape(nb * n_lat, -1)
     if config.rotation_invariant:

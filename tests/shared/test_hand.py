@@ -299,7 +299,7 @@ def test_render_and_set_pose_refuse_a_batch():
             renderer.render_batch(params[None, :2])
 
 
-@pytest.mark.parametrize("need", [(7,), (-1,), (1.5,), 1, ("1",)])
+@pytest.mark.parametrize("need", [(7,), (5,), (-1,), (1.5,), 1, ("1",)])
 def test_render_dataset_refuses_unknown_fingers(need):
     with pytest.raises(ParameterValueError, match="0 \\(thumb\\) .. 4"):
         render_dataset(2, require_visible=need)
@@ -377,3 +377,79 @@ def test_numbers_as_strings_are_refused_like_in_the_other_packages():
         fingertips(["1", "0", "0", "0", "0"])
     with pytest.raises(ParameterValueError, match="got '2'"):  # "got 2" looked valid
         HandRenderer(supersample="2")
+
+
+# --- behaviours a mutation review pinned --------------------------------------------------
+
+NON_SQUARE = Camera(width=64, height=48)
+
+
+@pytest.mark.parametrize("placement", [(1.0, 0.0, 0.0), (0.9, 3.3, -2.7)])
+def test_pixel_convention_holds_for_a_non_square_camera(placement):
+    """The aspect ratio and the shifts (x in widths, y in heights) of the projection, as
+    rendered: the other marker tests use a square 80 x 80 camera, where both coincide."""
+    points = _grid_points(np.random.default_rng(2)) * [0.8, 0.6, 1.0] + [0.0, 0.018, 0.0]
+    with HandRenderer(camera=NON_SQUARE) as renderer:
+        seen = _markers(renderer, points, placement, 1)
+        predicted = renderer.camera.project(points, np.array(placement), 1)
+    err = seen - predicted
+    assert np.abs(err.mean(axis=0)).max() < 0.06
+    assert np.abs(err).max() < 0.45
+
+
+def test_supersampled_images_are_the_rounded_block_means_of_the_render():
+    params = np.array([0.5, 0.2, 0.3, 0.2, -0.1])
+    with HandRenderer(camera=NON_SQUARE, supersample=2) as renderer:
+        image, _, _ = renderer.render(params)
+        gray, _ = renderer.render_raw(params)
+    means = gray.reshape(48, 2, 64, 2).mean(axis=(1, 3))
+    assert image.shape == (48, 64)
+    np.testing.assert_array_equal(image, np.rint(means * 255).astype(np.uint8))
+    assert np.any(np.rint(means * 255) != np.floor(means * 255))  # rounding, not truncation
+
+
+def test_a_fingertip_is_visible_on_the_first_row_of_a_supersampled_render():
+    """The middle fingertip at y = -0.4 px lies in row 0 (pixel 0 spans -0.5..0.5), i.e. at
+    row -0.3 of the 2x render ((y + 0.5) s - 0.5), which is inside."""
+    open_hand = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    y = fingertips(open_hand, supersample=2)[2, 1]
+    with HandRenderer(supersample=2) as renderer:
+        _, tips, visible = renderer.render(np.r_[open_hand, 1.0, 0.0, -0.4 - y])
+        _, _, outside = renderer.render(np.r_[open_hand, 1.0, 0.0, -0.6 - y])
+    assert tips[2, 1] == pytest.approx(-0.4)
+    assert visible[2] and not outside[2]
+
+
+def test_visibility_needs_the_tip_pixel_inside_the_image_and_on_its_own_phalanx():
+    """Pixel (row, column) = the tip rounded; a 10 x 12 segmentation of one distal phalanx."""
+    cases = {(11.0, 9.0): True, (11.4, 9.4): True, (-0.4, -0.4): True, (11.6, 5.0): False,
+             (12.0, 5.0): False, (5.0, 10.0): False, (-0.6, 3.0): False, (3.0, -0.6): False}
+    with HandRenderer() as renderer:
+        for finger in range(len(FINGERS)):
+            seg = np.full((10, 12), renderer.body + ((4 * finger + 3 + 1) << 24))
+            for tip, inside in cases.items():
+                visible = renderer._visibility(seg, np.tile(tip, (len(FINGERS), 1)))
+                assert visible.tolist() == [inside and f == finger for f in range(5)], tip
+
+
+def test_an_empty_data_set_has_the_shapes_of_the_camera():
+    batch = render_dataset(0, camera=NON_SQUARE)
+    assert batch.images.shape == (0, 48, 64) and batch.images.dtype == np.uint8
+    assert batch.tips.shape == (0, 5, 2) and batch.visible.shape == (0, 5)
+    assert batch.params.shape == (0, 8)
+    assert sample_params(0, 0).shape == (0, 8)
+
+
+def test_render_dataset_gives_up_after_max_tries_draws_per_image():
+    """A loose fist seen from the back never shows the index fingertip."""
+    back_fist = ParamRanges(open=(0.0, 0.0), fist=(0.6, 0.6), grip=(0.5, 0.5),
+                            roll=(np.pi, np.pi), pitch=(0.0, 0.0))
+    with pytest.raises(ParameterValueError, match="only 0 of 2 draws"):
+        render_dataset(1, ranges=back_fist, placement=False, require_visible=(1,), max_tries=1)
+
+
+def test_the_limits_of_the_postures_and_ranges_are_accepted():
+    """|weight| and |angle| up to POSTURE_LIMIT (100) and scale up to SCALE_LIMIT (10)."""
+    assert np.all(np.isfinite(fingertips(np.array([100.0, -100.0, 0.0, 100.0, -100.0]))))
+    ranges = ParamRanges(open=(-100.0, 100.0), roll=(-100.0, 100.0), scale=(0.5, 10.0))
+    assert ranges.bounds()[[0, 3, 5]].tolist() == [[-100.0, 100.0], [-100.0, 100.0], [0.5, 10.0]]

@@ -119,3 +119,21 @@ def test_a_damaged_state_file_names_itself(trained, tmp_path, state, match):
     with pytest.raises(PipelineFileError, match=match) as caught:
         TabletopVision.load(tmp_path / "vision")
     assert "tabletop" in str(caught.value)
+
+
+def test_fit_heights_clips_at_max_height_and_a_flat_slope_gives_0():
+    tall = [CalibrationSample("tall", np.ones(2), np.ones(2))]  # h = 1 m
+    assert fit_heights(tall)["tall"] == 0.2
+    assert fit_heights(tall, max_height=0.5)["tall"] == 0.5
+    assert fit_heights([CalibrationSample("x", np.zeros(2), np.ones(2))])["x"] == 0.0
+
+
+def test_the_state_file_takes_close_px_0_and_refuses_negative_ones(tmp_path):
+    from sensorimotor.vision.tabletop import _read_state
+
+    state = tmp_path / "tabletop.json"
+    state.write_text('{"close_px": 0, "heights": {"mug": 0.03}}')
+    assert _read_state(state) == (0, {"mug": 0.03})
+    state.write_text('{"close_px": -1, "heights": {"mug": 0.03}}')
+    with pytest.raises(PipelineFileError, match="close_px"):
+        _read_state(state)

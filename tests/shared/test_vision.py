@@ -501,6 +501,9 @@ DAMAGED_CONFIGS = [  # (the file's text, or (field, value) changed in a good con
     pytest.param(("features.bank.wavelengths", [-4.0]), "finite and positive",
                  id="bad wavelength"),
     pytest.param(("features.lattice", [0, 1]), "shape", id="bad lattice"),
+    pytest.param(("segmentation.min_area", 2.5), "segmentation.min_area must be an integer",
+                 id="integer field of a float"),
+    pytest.param(("use_colour", 1), "use_colour must be true or false, got 1", id="flag of 1"),
 ]
 
 
@@ -633,3 +636,157 @@ def test_overlapping_single_blas_thread_contexts_hold_the_limit_and_then_restore
             t.join(10)
         assert inside == {"second, after the first left": {1}}
         assert blas() == {2}
+
+
+# ---------------------------------------------------- behaviours a mutation review pinned
+def test_lattice_points_are_rows_by_columns_in_row_major_order():
+    pts = lattice_points([[10, 20], [0, 0]], (2, 3), 5.0)
+    np.testing.assert_allclose(pts[:6], [[5, 17.5], [10, 17.5], [15, 17.5],
+                                         [5, 22.5], [10, 22.5], [15, 22.5]])
+    np.testing.assert_allclose(pts[6:], pts[:6] - [10, 20])  # then the lattice of centre 1
+
+
+def test_ring_points_turn_from_plus_x_towards_plus_y():
+    np.testing.assert_allclose(ring_points([10, 20], 2.0, 4), [[12, 20], [10, 22], [8, 20],
+                                                               [10, 18]], atol=1e-12)
+
+
+def test_invariants_refuse_jets_that_do_not_fit_the_orientations_or_the_ring():
+    with pytest.raises(GaborConfigError, match="multiple of 4"):
+        orientation_invariant(np.ones((2, 6)), 4)
+    with pytest.raises(GaborConfigError, match="ring of 5 points"):
+        ring_invariant(np.ones((5, 8)), 8)
+    assert ring_invariant(np.ones((16, 8)), 8).shape == ((16 // 2 + 1) * 8,)
+
+
+def test_the_kernel_size_limit_is_inclusive():
+    """At most 513 px (half size MAX_KERNEL_HALF = 256): 182.8 px needs exactly 513."""
+    img = np.zeros((8, 8))
+    assert GaborBank(GaborBankConfig(wavelengths=(182.8,), pyramid_wavelength=0)).jet(
+        img, [[3, 3]]).shape == (1, 4)
+    with pytest.raises(GaborConfigError, match="515 px kernel"):
+        GaborBank(GaborBankConfig(wavelengths=(183.0,), pyramid_wavelength=0)).jet(img, [[3, 3]])
+
+
+def test_colour_features_are_the_blobs_mean_chromaticity():
+    img = shapes_image([("disc", (40, 40), 10, 0, (200, 40, 40))], rgb=True)
+    blobs = find_blobs(img)
+    cfg = replace(JetFeatureConfig(), colour=True)
+    feats = blob_features(preprocess(img), blobs, cfg, rgb=img)
+    assert feats.shape == (1, feature_length(cfg, colour=True))
+    np.testing.assert_allclose(feats[0, -3:], np.array([200, 40, 40]) / 280, rtol=1e-12)
+
+
+def test_normalised_features_are_the_unit_jet_and_the_log1p_of_its_norm():
+    img = shapes_image([("disc", (30, 60), 9, 0, 200), ("bar", (90, 60), 6, 30, 220)])
+    blobs = find_blobs(img)
+    raw = blob_features(img.astype(np.float32), blobs, JetFeatureConfig(normalize=False))
+    feats = blob_features(img.astype(np.float32), blobs, JetFeatureConfig())
+    norm = np.linalg.norm(raw, axis=1, keepdims=True)
+    np.testing.assert_allclose(feats[:, :-1], raw / norm, rtol=1e-10)
+    np.testing.assert_allclose(feats[:, -1:], np.log1p(norm), rtol=1e-10)
+
+
+@pytest.mark.parametrize("cfg", [
+    JetFeatureConfig(rotation_invariant=False), JetFeatureConfig(normalize=False),
+    JetFeatureConfig(lattice=(2, 3), rings=(5.0, 10.0), ring_size=8),
+    JetFeatureConfig(rotation_invariant=False, rings=(4.0,), colour=True)])
+def test_feature_length_is_the_length_of_the_features(cfg):
+    img = shapes_image([("disc", (40, 40), 10, 0, (200, 40, 40))], rgb=True)
+    feats = blob_features(preprocess(img), find_blobs(img), cfg, rgb=img)
+    assert feats.shape == (1, feature_length(cfg, colour=True))
+
+
+def test_grey_is_the_luminance_of_rgb_not_of_bgr():
+    grey = preprocess(np.array([[[255, 0, 0], [0, 0, 255]]], np.uint8))
+    np.testing.assert_allclose(grey, [[0.299 * 255, 0.114 * 255]], atol=0.5)
+
+
+def test_a_frame_of_values_up_to_exactly_1_is_still_a_0_to_1_frame():
+    with pytest.raises(ImageScaleError):
+        check_255_scale(np.array([[0.0, 0.5, 1.0]]))
+
+
+def test_log_intensity_maps_negative_values_to_0():
+    np.testing.assert_array_equal(log_intensity(np.array([-5.0, 0.0])), [0.0, 0.0])
+
+
+def test_blobs_of_exactly_min_area_are_kept_and_rois_stay_inside_the_image():
+    img = np.zeros((20, 20), np.uint8)
+    img[0:5, 15:20] = 200  # a 25-pixel square in the top right corner
+    kept = find_blobs(img, SegmentationConfig(min_area=25, open_px=0))
+    assert [b.area for b in kept] == [25]
+    assert kept[0].bbox == (15, 0, 19, 4) and kept[0].roi == (11, 0, 19, 8)
+    assert find_blobs(img, SegmentationConfig(min_area=26, open_px=0)) == []
+
+
+def test_a_blob_without_intensity_is_fixated_at_its_centroid():
+    mask = np.zeros((20, 20), bool)
+    mask[4:9, 6:12] = True
+    blob, = find_blobs(np.zeros((20, 20)), SegmentationConfig(min_area=1), mask=mask,
+                       grey=np.zeros((20, 20)))
+    np.testing.assert_allclose(blob.fixation, [8.5, 6.0])
+    np.testing.assert_allclose(blob.fixation, blob.centroid)
+
+
+def test_a_blob_overlapping_no_annotated_mask_is_not_matched():
+    from sensorimotor.vision.pipeline import match_blobs
+
+    img = shapes_image([("square", (30, 30), 8, 0, 200), ("disc", (100, 60), 6, 0, 200)])
+    blobs = find_blobs(img)  # the square first (larger)
+    disc = np.zeros(img.shape, bool)
+    disc[50:70, 90:110] = True
+    assert match_blobs(blobs, [disc]) == [-1, 0]
+    assert match_blobs(blobs, []) == [-1, -1]
+
+
+def test_a_constant_feature_adds_nothing_to_the_fisher_criterion_and_one_class_is_refused():
+    from sensorimotor.vision.optimize import fisher_criterion
+
+    rng = np.random.default_rng(2)
+    X = rng.normal(size=(60, 5))
+    y = np.repeat(np.arange(3), 20)
+    X[:, 0] += y
+    with_constant = np.c_[X, np.full(60, 7.0)]
+    assert fisher_criterion(with_constant, y) == pytest.approx(fisher_criterion(X, y), rel=1e-12)
+    with pytest.raises(GaborConfigError, match=">= 2 classes"):
+        fisher_criterion(X, np.zeros(60))
+
+
+def test_a_single_start_searches_from_the_base_bank_only():
+    """n_starts=1: one Nelder-Mead run from the given bank, so the seed changes nothing."""
+    from sensorimotor.vision.optimize import optimise_bank
+
+    rng = np.random.default_rng(3)
+    y = np.repeat([0, 1], 10)
+    noise = rng.normal(size=(20, 3))
+
+    def features(cfg):  # a toy criterion peaked at wavelength 10, gamma 1
+        sep = np.exp(-np.log(cfg.wavelengths[0] / 10) ** 2 - np.log(cfg.gamma) ** 2)
+        return noise + sep * y[:, None]
+
+    base = GaborBankConfig(wavelengths=(4.0,), n_orientations=2)
+    runs = [optimise_bank(features, y, base, n_starts=1, max_evals=15, random_state=seed)
+            for seed in (0, 1)]
+    assert [j for j, _ in runs[0].history] == [j for j, _ in runs[1].history]
+    assert runs[0].history[0][1] == base and runs[0].start_criterion == runs[0].history[0][0]
+
+
+@pytest.mark.parametrize("scale", [1.0, 2.0, 0.5])
+def test_blob_features_at_a_scale_are_the_jets_of_that_scale_on_the_isolated_blob(scale):
+    """blob_features(scale=2) took the lattice, the rings and the mosaic windows at scale 2
+    but the wavelets at scale 1 (the mosaic's jet call lost its scale): 590 off in 850."""
+    img = shapes_image([("disc", (40, 50), 10, 0, 200), ("bar", (105, 46), 6, 0, 150)])
+    blobs = find_blobs(img)
+    # (points off the half-pixel ties: the mosaic breaks those by its own column parity)
+    cfg = JetFeatureConfig(bank=FULL_RES, rotation_invariant=False, normalize=False,
+                           lattice=(1, 3), rings=(6.0,), ring_size=8)
+    grey = img.astype(np.float32)
+    feats = blob_features(grey, blobs, cfg, scale=scale)
+    bank = GaborBank(FULL_RES)
+    for f, b in zip(feats, blobs, strict=True):
+        lattice = lattice_points(b.fixation, cfg.lattice, cfg.spacing * scale)
+        ring = ring_points(b.fixation, 6.0 * scale, 8)
+        jets = bank.jet(grey * b.mask, np.vstack([lattice, ring]), scale=scale)
+        ref = np.r_[jets[:3].ravel(), ring_invariant(jets[3:], FULL_RES.n_orientations)]
+        np.testing.assert_allclose(f, ref, rtol=1e-4, atol=1e-3 * np.abs(ref).max())

@@ -474,3 +474,196 @@ def test_predict_batching_landmarks_equals_one_landmark_at_a_time():
             ref[i, j] = centre_next[0]
     np.testing.assert_array_equal(path[:, :, 1:], ref_path[:, :, 1:])
     np.testing.assert_allclose(est, ref, rtol=0, atol=1e-4)
+
+
+# ----------------------------------------------------- behaviours a mutation review pinned
+class _MeanRegressor:
+    """A stand-in stage regressor (predicts its mean target) that logs what it was fitted on."""
+
+    def __init__(self, stage: StageConfig, log: list) -> None:
+        self.stage, self.log = stage, log
+
+    def fit(self, X, Y):
+        self.log.append((self.stage, X.shape, np.array(Y)))
+        self.mean_ = np.asarray(Y).mean(axis=0)
+        return self
+
+    def predict(self, X):
+        return np.tile(self.mean_, (len(X), 1))
+
+
+def mean_regressors():
+    """A regressor factory of :class:`_MeanRegressor` and the log its regressors write."""
+    log: list = []
+    return (lambda stage, seed: _MeanRegressor(stage, log)), log
+
+
+def test_the_first_stage_is_never_jittered_and_the_others_get_jitter_copies():
+    """StageConfig.jitter is "ignored for the first stage": its window is the image."""
+    rng = np.random.default_rng(20)
+    train, pts = blob_images(6, rng)
+    cfg = ZoomConfig(stages=(StageConfig(80, n_nodes=2, jitter=0.3), StageConfig(40, jitter=0.2)),
+                     augment=None, jitter_copies=3)
+    factory, log = mean_regressors()
+    ZoomCascade(cfg, regressor=factory).fit(train, pts[:, 0])
+    assert [shape[0] for _, shape, _ in log] == [6, 18]
+
+
+def test_non_square_images_start_at_their_centre_and_take_windows_up_to_the_longer_side():
+    """Stage 0's window is centred on (W // 2, H // 2); a window may be as large as the
+    longer side (80 on a 60 x 80 image), not larger."""
+    images = np.random.default_rng(21).random((5, 60, 80)).astype(np.float32)
+    pts = np.tile([50.0, 20.0], (5, 1))
+    cfg = ZoomConfig(stages=(StageConfig(80, n_nodes=2, jitter=0.0), StageConfig(40, jitter=0.0)),
+                     augment=None)
+    cfg.validate((60, 80))
+    with pytest.raises(ZoomConfigError, match="larger than"):
+        cfg.validate((60, 70))
+    factory, _ = mean_regressors()
+    cascade = ZoomCascade(cfg, regressor=factory).fit(images, pts)
+    est, path = cascade.predict(images[:2], return_path=True)
+    np.testing.assert_array_equal(path[:, 0, 0], [[40, 30], [40, 30]])
+    np.testing.assert_allclose(est, pts[:2])  # every training target is (50, 20)
+
+
+def test_foreground_range_is_half_the_rarest_to_twice_the_most_foreground_capped_at_1():
+    """Training images of 400 px with 40 and 240 bright pixels (fractions 0.1, 0.6) on a
+    0..5 scale: the level is 0.1 x 5, the range (0.05, 1.0), both ends accepted."""
+    def image(n_bright: int, value: float = 5.0) -> np.ndarray:
+        img = np.zeros(400, np.float32)
+        img[:n_bright] = value
+        return img.reshape(20, 20)
+
+    train = np.stack([image(40), image(240)])
+    cfg = ZoomConfig(stages=(StageConfig(20, n_nodes=1, jitter=0.0),), augment=None)
+    factory, _ = mean_regressors()
+    cascade = ZoomCascade(cfg, regressor=factory).fit(train, np.full((2, 2), 10.0))
+    assert cascade.foreground_level_ == pytest.approx(0.5)
+    assert cascade.foreground_range_ == pytest.approx((0.05, 1.0))
+    fractions, accepted = cascade.foreground(np.stack([image(20), image(19), image(400),
+                                                       image(400, 0.4)]))
+    np.testing.assert_allclose(fractions, [0.05, 0.0475, 1.0, 0.0])
+    assert accepted.tolist() == [True, False, True, False]
+
+
+def test_a_mask_may_be_one_flag_per_image_of_zeros_and_ones():
+    """mask (n,) of the integers 0 and 1: the landmark's stages train on the 1 rows only."""
+    rng = np.random.default_rng(22)
+    train, pts = blob_images(6, rng)
+    cfg = ZoomConfig(stages=(StageConfig(80, n_nodes=2, jitter=0.0), StageConfig(40, jitter=0.0)),
+                     augment=None)
+    factory, log = mean_regressors()
+    ZoomCascade(cfg, regressor=factory).fit(train, pts[:, 0], mask=np.array([1, 0, 1, 1, 0, 1]))
+    assert [shape[0] for _, shape, _ in log] == [6, 4]  # the shared first stage: every image
+
+
+def test_a_landmark_without_any_training_image_in_the_mask_is_refused():
+    rng = np.random.default_rng(23)
+    train, pts = blob_images(6, rng, k=2)
+    mask = np.ones((6, 2), bool)
+    mask[:, 1] = False
+    factory, _ = mean_regressors()
+    with pytest.raises(LandmarkShapeError, match="landmark 1 has no training image"):
+        ZoomCascade(small_config(augment=None), regressor=factory).fit(train, pts, mask=mask)
+
+
+def test_a_single_stage_cascade_is_not_refined():
+    """Refinement re-centres the last window; a single stage's window is the whole image
+    at its centre, so refine_iterations changes nothing there."""
+    rng = np.random.default_rng(24)
+    train, pts = blob_images(6, rng)
+    factory, _ = mean_regressors()
+    stages = (StageConfig(80, n_nodes=2, jitter=0.0),)
+    plain = ZoomCascade(ZoomConfig(stages=stages, augment=None), regressor=factory)
+    refined = ZoomCascade(ZoomConfig(stages=stages, augment=None, refine_iterations=3,
+                                     refine_tolerance=0.0), regressor=factory)
+    a = plain.fit(train, pts[:, 0]).predict(train)
+    b = refined.fit(train, pts[:, 0]).predict(train)
+    assert np.abs(a - 40).max() > 1  # the mean offset is not 0: a refinement would move
+    np.testing.assert_array_equal(a, b)
+
+
+def test_a_stage_with_fewer_training_windows_than_nodes_gets_as_many_nodes_as_windows():
+    """Five images without augmentation: the 10- and 20-node stages get 5 nodes (an LLM of
+    more nodes than samples refuses to fit)."""
+    rng = np.random.default_rng(25)
+    train, pts = blob_images(5, rng)
+    cfg = ZoomConfig(stages=(StageConfig(80, n_nodes=10, jitter=0.0),
+                             StageConfig(40, n_nodes=3, jitter=0.0), StageConfig(20, n_nodes=20)),
+                     augment=None, jitter_copies=1)
+    factory, log = mean_regressors()
+    ZoomCascade(cfg, regressor=factory).fit(train, pts[:, 0])
+    assert [stage.n_nodes for stage, _, _ in log] == [5, 3, 5]
+    est = ZoomCascade(cfg, random_state=0).fit(train, pts[:, 0]).predict(train)  # the LLMs fit
+    assert est.shape == (5, 2) and np.all(np.isfinite(est))
+
+
+def test_odd_windows_are_centred_on_their_pixel_and_centres_are_rounded():
+    """A window of size s at c covers c - s // 2 .. c - s // 2 + s - 1; centres are rounded
+    to the nearest pixel (4.6 -> 5, -0.6 -> -1), not truncated."""
+    img = np.arange(100, dtype=np.float32).reshape(1, 10, 10) + 1
+    np.testing.assert_array_equal(crop_windows(img, np.array([[5, 5]]), 5)[0], img[0, 3:8, 3:8])
+    np.testing.assert_array_equal(crop_windows(img, np.array([[4.6, 5.4]]), 5),
+                                  crop_windows(img, np.array([[5, 5]]), 5))
+    corner = crop_windows(img, np.array([[-0.6, 0.4]]), 3)[0]  # centre (-1, 0)
+    assert np.all(corner[0] == 0) and np.all(corner[:, :2] == 0)  # rows -1.., columns -2..
+    np.testing.assert_array_equal(corner[1:, 2], img[0, :2, 0])
+
+
+def test_a_lattice_of_rows_and_columns_is_ordered_row_major():
+    """lattice = (rows, columns): 2 rows of 3 points, x varying fastest (the feature order)."""
+    offs = lattice_offsets(FeatureConfig(lattice=(2, 3), lattice_fraction=0.25), 40)
+    np.testing.assert_array_equal(offs, [[10, 15], [20, 15], [30, 15],
+                                         [10, 25], [20, 25], [30, 25]])
+
+
+@pytest.mark.parametrize("config, match", [
+    (ZoomConfig(stages=(StageConfig(1),)), "integer >= 2"),
+    (ZoomConfig(refine_tolerance=-0.5), "refine_tolerance"),
+    (ZoomConfig(jitter_copies=0), "jitter_copies"),
+    (ZoomConfig(features=FeatureConfig(lattice_fraction=-0.1)), "lattice_fraction"),
+])
+def test_more_bad_configurations_name_the_field(config, match):
+    with pytest.raises(ZoomConfigError, match=match):
+        config.validate()
+
+
+def test_the_documented_limits_of_the_configuration_are_accepted():
+    ZoomConfig(stages=(StageConfig(2),), features=FeatureConfig(lattice_fraction=0.0),
+               augment=AugmentConfig(target_images=0, shift=1e4, log_scale=1.0,
+                                     rotation_deg=180.0)).validate((2, 2))
+
+
+def test_copies_per_image_round_up_and_an_empty_set_gets_one():
+    assert copies_for(30, AugmentConfig(100)) == 4  # ceil(100 / 30)
+    assert copies_for(0, AugmentConfig(100)) == 1
+    assert copies_for(100, AugmentConfig(100)) == copies_for(5, AugmentConfig(0)) == 1
+
+
+def test_augmentation_of_a_non_square_image_turns_about_its_centre_and_carries_the_mask():
+    rng = np.random.default_rng(26)
+    images = rng.random((4, 30, 50)).astype(np.float32)
+    centre = [(50 - 1) / 2, (30 - 1) / 2]
+    points = np.stack([np.tile(centre, (4, 1)), rng.uniform(5, 25, (4, 2))], axis=1)  # (4, 2, 2)
+    mask = np.array([[True, False], [False, True], [True, True], [False, False]])
+    cfg = AugmentConfig(target_images=12, shift=0.0, log_scale=0.2, rotation_deg=30.0)
+    out, moved, out_mask = augment(images, points, cfg, rng, mask)
+    assert out.shape == (12, 30, 50)
+    np.testing.assert_allclose(moved[:, 0], np.tile(centre, (12, 1)), atol=1e-9)
+    assert not np.allclose(moved[4:, 1], np.repeat(points[:, 1], 2, axis=0))
+    np.testing.assert_array_equal(out_mask, np.concatenate([mask, np.repeat(mask, 2, axis=0)]))
+
+
+def test_shifts_are_drawn_both_ways_up_to_the_maximum():
+    rng = np.random.default_rng(27)
+    images, pts = blob_images(4, rng)
+    cfg = AugmentConfig(target_images=40, shift=5.0, log_scale=0.0, rotation_deg=0.0)
+    _, moved, _ = augment(images, pts, cfg, rng)
+    d = moved[4:, 0] - np.repeat(pts[:, 0], 9, axis=0)
+    assert np.abs(d).max() <= 5.0 and d.min() < -2.5 and d.max() > 2.5
+
+
+def test_window_indices_must_be_integers():
+    images = np.zeros((2, 20, 20), np.float32)
+    with pytest.raises(LandmarkShapeError, match="index"):
+        window_features(images, np.zeros((2, 2)), 10, FeatureConfig(), index=np.array([0.0, 1.0]))
