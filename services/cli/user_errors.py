@@ -35,8 +35,9 @@ def settings_class(name: str) -> type[BaseSettings] | None:
 
 
 def settings_problem(exc: ValidationError) -> str | None:
-    """What is wrong with the settings, each named with its environment variable; None if
-    ``exc`` is not about settings (a message model, say: a bug to show in full)."""
+    """What is wrong with the settings, each named with where its value came from (its
+    environment variable or its option); None if ``exc`` is not about settings (a message
+    model, say: a bug to show in full)."""
     cls = settings_class(exc.title)
     if cls is None:
         return None
@@ -51,7 +52,13 @@ def _setting_problem(cls: type[BaseSettings], error: dict) -> str:
     variable = f"{cls.model_config.get('env_prefix', '')}{error['loc'][0]}".upper()
     given = error["input"]
     shown = str(given) if isinstance(given, PurePath) else given
-    return f"invalid setting {field} (from its option or {variable}): {message}; got {shown!r}"
+    return f"invalid setting {field} (from {_source(variable, shown)}): {message}; got {shown!r}"
+
+
+def _source(variable: str, given) -> str:
+    """Where a bad setting's value came from: the environment variable when it holds that
+    value, else the option (which wins over the variable; a default is never wrong)."""
+    return variable if os.environ.get(variable) == str(given) else "its option"
 
 
 def user_path(exc: OSError, args: argparse.Namespace) -> str | None:

@@ -129,49 +129,52 @@ def test_the_number_types_give_back_the_value():
 
 @pytest.mark.parametrize(("argv", "env", "expected"), [
     (["serve", "psom"], {"SENSORIMOTOR_PSOM_WORKERS": "abc"},
-     "invalid setting workers (from its option or SENSORIMOTOR_PSOM_WORKERS): Input should "
+     "invalid setting workers (from SENSORIMOTOR_PSOM_WORKERS): Input should "
      "be a valid integer"),
     (["serve", "psom"], {"SENSORIMOTOR_PSOM_MAX_NODES": "1"},
-     "invalid setting max_nodes (from its option or SENSORIMOTOR_PSOM_MAX_NODES)"),
+     "invalid setting max_nodes (from SENSORIMOTOR_PSOM_MAX_NODES)"),
     (["serve", "vision", "--train-views", "1"], {},
      "invalid setting train_views_per_class"),
     (["serve", "vision", "--model-dir", "/nonexistent"], {},
-     "invalid setting model_dir (from its option or SENSORIMOTOR_VISION_MODEL_DIR): Path does "
+     "invalid setting model_dir (from its option): Path does "
      "not point to a directory; got '/nonexistent'"),
     (["serve", "attention", "--model-dir", "/nonexistent"], {},
-     "invalid setting model_dir (from its option or SENSORIMOTOR_ATTENTION_MODEL_DIR)"),
+     "invalid setting model_dir (from its option)"),
     (["serve", "gateway"], {"SENSORIMOTOR_GATEWAY_PORT": "abc"},
-     "invalid setting port (from its option or SENSORIMOTOR_GATEWAY_PORT): Input should be a "
+     "invalid setting port (from SENSORIMOTOR_GATEWAY_PORT): Input should be a "
      "valid integer"),
     (["serve", "attention", "--cameras", " , "], {},
-     "invalid setting cameras (from its option or SENSORIMOTOR_ATTENTION_CAMERAS): name at "
+     "invalid setting cameras (from its option): name at "
      "least one hand camera"),
     # infinite numbers: an infinite gateway timeout answered every query 500 (negative timeout)
     (["serve", "gateway"], {"SENSORIMOTOR_GATEWAY_TIMEOUT_S": "inf"},
-     "invalid setting timeout_s (from its option or SENSORIMOTOR_GATEWAY_TIMEOUT_S): Input "
+     "invalid setting timeout_s (from SENSORIMOTOR_GATEWAY_TIMEOUT_S): Input "
      "should be a finite number; got 'inf'"),
     (["serve", "vision"], {"SENSORIMOTOR_VISION_TABLE_HEIGHT": "nan"},
-     "invalid setting table_height (from its option or SENSORIMOTOR_VISION_TABLE_HEIGHT): "
+     "invalid setting table_height (from SENSORIMOTOR_VISION_TABLE_HEIGHT): "
      "Input should be a finite number"),
     (["serve", "attention"], {"SENSORIMOTOR_ATTENTION_POSTURE_TIMEOUT_S": "inf"},
      "invalid setting posture_timeout_s"),
     (["serve", "psom"], {"SENSORIMOTOR_PSOM_MAX_WORK": "inf"}, "invalid setting max_work"),
     # camera names that are no key chunk: a traceback (vision) or warnings at every frame
     (["serve", "vision", "--cameras", "table,a//b"], {},
-     "invalid setting cameras (from its option or SENSORIMOTOR_VISION_CAMERAS): 'a//b' cannot "
+     "invalid setting cameras (from its option): 'a//b' cannot "
      "be a camera name"),
+    # the variable set as well, to a good value: the bad one is the option's
+    (["serve", "vision", "--cameras", "table,a//b"], {"SENSORIMOTOR_VISION_CAMERAS": "table"},
+     "invalid setting cameras (from its option): 'a//b' cannot be a camera name"),
     (["serve", "attention", "--cameras", "hand/left"], {},
-     "invalid setting cameras (from its option or SENSORIMOTOR_ATTENTION_CAMERAS): 'hand/left' "
+     "invalid setting cameras (from its option): 'hand/left' "
      "cannot be a camera name"),
     (["serve", "arm-sim"], {"SENSORIMOTOR_ARM_SIM_CAMERA": "x*"},
-     "invalid setting camera (from its option or SENSORIMOTOR_ARM_SIM_CAMERA): 'x*' cannot be a "
+     "invalid setting camera (from SENSORIMOTOR_ARM_SIM_CAMERA): 'x*' cannot be a "
      "camera name"),
     (["serve", "arm-sim"], {"SENSORIMOTOR_ARM_SIM_HAND_CAMERA": ""},
-     "invalid setting hand_camera (from its option or SENSORIMOTOR_ARM_SIM_HAND_CAMERA): name "
+     "invalid setting hand_camera (from SENSORIMOTOR_ARM_SIM_HAND_CAMERA): name "
      "the camera"),
     # the mode a service may take (--mode's choices): a router-mode service fought the router
     (["serve", "psom"], {"SENSORIMOTOR_ZENOH_MODE": "router"},
-     "invalid setting zenoh_mode (from its option or SENSORIMOTOR_ZENOH_MODE): Input should be "
+     "invalid setting zenoh_mode (from SENSORIMOTOR_ZENOH_MODE): Input should be "
      "'peer' or 'client'; got 'router'"),
 ])
 def test_a_wrong_setting_is_one_line_naming_it(argv, env, expected, monkeypatch, capsys):
