@@ -22,7 +22,8 @@ def register(subparsers) -> None:
 
     info = sub.add_parser("info", help="channels, schemas, message counts, time range",
                           description="Summarise FILE (a rotated recording: its base name).")
-    info.add_argument("file", metavar="FILE")
+    info.add_argument("file", metavar="FILE",
+                      help="the MCAP recording (a rotated one: its base name)")
     info.add_argument("--json", action="store_true", help="print the summary as JSON")
     info.set_defaults(func=_info)
 
@@ -32,7 +33,8 @@ def register(subparsers) -> None:
                                      "never over FILE. For a rotated recording give its base "
                                      "name: each part without a footer, or with corrupt "
                                      "chunks, is recovered beside itself.")
-    rec.add_argument("file", metavar="FILE")
+    rec.add_argument("file", metavar="FILE",
+                     help="the damaged MCAP recording (a rotated one: its base name)")
     rec.add_argument("-o", "--output", metavar="OUTPUT",
                      help="where to write (default: FILE's name with .recovered)")
     rec.add_argument("--overwrite", action="store_true",

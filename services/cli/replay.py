@@ -53,7 +53,8 @@ def register(subparsers) -> None:
                     "recorded one: numbers within --rtol/--atol, everything else exactly, "
                     "time stamps and latencies for presence only. Exit 0 if all match. A "
                     f"gateway that requires a token gets it from ${TOKEN_ENV}.")
-    parser.add_argument("file", metavar="FILE")
+    parser.add_argument("file", metavar="FILE",
+                        help="the MCAP recording (a rotated one: its base name)")
     parser.add_argument("--rtol", type=non_negative_float, default=DEFAULT_RTOL,
                         help=f"relative tolerance for numbers (default {DEFAULT_RTOL:g})")
     parser.add_argument("--atol", type=non_negative_float, default=DEFAULT_ATOL,
@@ -81,8 +82,9 @@ def register(subparsers) -> None:
                         type=key_expression,
                         help="a stream (key expression under the namespace) to publish again "
                         "and compare the services' answers to (repeatable)")
-    parser.add_argument("--speed", type=non_negative_float, default=1.0,
-                        help="pace of replayed inputs relative to the recording (0: no pacing)")
+    parser.add_argument("--speed", type=non_negative_float, default=1.0, metavar="X",
+                        help="pace of replayed inputs relative to the recording (default 1; "
+                        "0: no pacing)")
     parser.add_argument("--settle", type=non_negative_float, default=5.0, metavar="S",
                         help="wait this long after the last input for answers (default 5)")
     parser.add_argument("--timeout", type=positive_float, default=30.0, metavar="S",

@@ -27,7 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_up_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--models-dir", type=Path, metavar="DIR",
-                        help="the PSOM server's models folder")
+                        help="the PSOM server's folder of uploaded models (default "
+                        "$SENSORIMOTOR_PSOM_MODELS_DIR or ~/.local/share/sensorimotor/models)")
 
 
 def up_argv(args: argparse.Namespace) -> list[str]:
