@@ -19,7 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="PSOM model from fingertips to posture (default hand-posture)")
     parser.add_argument("--model-dir", type=Path, metavar="DIR",
                         help="load a trained zoom cascade from DIR, an existing folder "
-                        "(default: the cache, else train)")
+                        "(default: the cache "
+                        "$SENSORIMOTOR_CACHE_DIR, else $XDG_CACHE_HOME/sensorimotor or "
+                        "~/.cache/sensorimotor; else train)")
     parser.add_argument("--train-images", type=positive_int, metavar="N",
                         help="rendered training hands when training (default 200)")
 

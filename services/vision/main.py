@@ -18,7 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model-dir", type=Path, metavar="DIR",
                         help="load a trained tabletop vision from DIR, an existing folder "
                         "(default: the cache "
-                        "$SENSORIMOTOR_CACHE_DIR or ~/.cache/sensorimotor, else train)")
+                        "$SENSORIMOTOR_CACHE_DIR, else $XDG_CACHE_HOME/sensorimotor or "
+                        "~/.cache/sensorimotor; else train)")
     parser.add_argument("--train-views", type=positive_int, metavar="N",
                         help="training views per class when training (default 20)")
 
