@@ -23,7 +23,12 @@ from typing import Any
 from sensorimotor.service import messages
 from sensorimotor.service.errors import PayloadTooLargeError, ServiceError
 from sensorimotor_services.gateway.fast import CompletionFastPath
-from sensorimotor_services.gateway.guards import BodyTimeoutError, TokenGuard, request_header
+from sensorimotor_services.gateway.guards import (
+    BodyTimeoutError,
+    TokenGuard,
+    request_header,
+    route_path,
+)
 from sensorimotor_services.gateway.link import current_request, new_request_id
 from sensorimotor_services.gateway.settings import GatewaySettings
 
@@ -94,7 +99,7 @@ class GatewayMiddleware:
         if refusal is not None:
             await _send_error(send, refusal, [(b"www-authenticate", b"Bearer")])
             return None
-        limit = body_limit(self.settings, scope["method"], scope["path"])
+        limit = body_limit(self.settings, scope["method"], route_path(scope))
         fast_model = self.fast.model_of(scope) if link is not None else None
         try:
             async with asyncio.timeout(self.settings.body_timeout_s):

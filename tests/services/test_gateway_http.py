@@ -382,3 +382,9 @@ def test_a_body_fastapi_cannot_parse_gets_the_strict_parsers_reason(http, body, 
                          headers={"content-type": "application/json"})
     error = assert_error(response, 422)
     assert reason in error["message"], error
+
+
+def test_an_error_lists_at_most_ten_details(http):
+    error = assert_error(post(http, "/v1/models/puma-ik/complete", {"x": [True] * 15}), 422,
+                         "invalid_request", "x[0]")  # 15 faults: the first ten are listed
+    assert [d["where"] for d in error["details"]] == [f"x[{i}]" for i in range(10)]

@@ -432,3 +432,51 @@ def test_cors_is_off_by_default(http):
     simple = http.post("/v1/models/puma-ik/complete", json=QUERY, headers=origin)
     assert simple.status_code == 200
     assert not [h for h in simple.headers if h.lower().startswith("access-control-")]
+
+
+@pytest.mark.parametrize("token", ["3f9a0c7d1e2b4a6c",  # 16 characters: the shortest allowed
+                                   "abcdabcdabcdabcd"])  # 4 different characters: the fewest
+def test_a_token_at_the_bounds_is_accepted(token):
+    assert GatewaySettings(host="0.0.0.0", api_token=token).api_token.get_secret_value() == token
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "127.0.0.2", "localhost", "::1"])
+def test_loopback_needs_no_token(host):
+    assert GatewaySettings(host=host).api_token is None
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "::", "192.168.1.10", "gateway.lab"])
+def test_any_other_address_needs_the_token(host):
+    with pytest.raises(ValueError, match=f"binding the gateway to {host} exposes it"):
+        GatewaySettings(host=host)
+
+
+@pytest.mark.parametrize("field", ["max_body_bytes", "max_batch_body_bytes",
+                                   "max_model_body_bytes"])
+def test_a_body_limit_below_1_kib_is_refused(field):
+    assert getattr(GatewaySettings(**{field: 1024}), field) == 1024
+    with pytest.raises(ValueError, match="greater than or equal to 1024"):
+        GatewaySettings(**{field: 1023})
+
+
+def test_a_model_upload_may_be_larger_than_the_other_bodies(http):
+    """The model route has its own limit (1 MiB here, 64 KiB for the rest): an upload of
+    100 KiB is taken."""
+    doc = json.dumps({"nodes": [[0.0, 0.5, 1.0]], "prototypes": [[0.0, 0.0], [0.5, 0.25],
+                                                                  [1.0, 1.0]]})
+    body = doc[:-1] + " " * (100 * 1024) + "}"
+    assert LIMIT < len(body) < 1024 * 1024
+    response = http.put("/v1/models/big-upload", content=body,
+                        headers={"content-type": "application/json"})
+    assert response.status_code == 201, response.text[:300]
+    assert http.delete("/v1/models/big-upload").status_code == 204
+
+
+def test_a_body_of_exactly_the_limit_is_taken_with_and_without_content_length(http):
+    query = json.dumps(QUERY).encode()
+    padding = b" " * (LIMIT - len(query))  # JSON may begin with blanks
+    assert len(padding + query) == LIMIT
+    for content in (padding + query, iter([padding, query])):  # the second one chunked
+        response = http.post("/v1/models/puma-ik/complete", content=content,
+                             headers={"content-type": "application/json"})
+        assert response.status_code == 200, response.text[:300]

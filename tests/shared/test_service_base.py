@@ -29,6 +29,7 @@ from sensorimotor.service.errors import (
     InvalidMessageError,
     NotFoundError,
     OverloadedError,
+    PayloadTooLargeError,
     ServiceUnavailableError,
 )
 
@@ -289,3 +290,160 @@ def test_a_lagging_subscription_drops_beyond_its_bound_and_then_catches_up():
         assert service.got[:3] == [first, first + 1, first + 2]  # three held, in order
         assert len(service.got) - service.got.count(-1) == 3
         assert service.dropped(key) == i - first - 3  # every later one dropped
+
+
+def test_the_options_bound_the_payload_and_may_skip_reply_validation():
+    """max_request_bytes is the largest payload taken (one byte more is payload_too_large,
+    recorded without its body); validate_replies=False lets a reply through unchecked."""
+    limit = 64
+    with running(lambda settings: Echo(settings, ServiceOptions(
+            max_request_bytes=limit, validate_replies=False))) as (service, session, _):
+        ns = service.keys.namespace
+        at_limit = b'{"x": [1.0]' + b" " * (limit - 12) + b"}"
+        assert len(at_limit) == limit
+        got, seen = threading.Event(), []
+
+        def keep(sample):
+            seen.append(messages.loads(sample.payload.to_bytes()))
+            got.set()
+
+        subscriber = session.declare_subscriber(service.keys.exchange_any(), keep)
+        try:
+            deadline = time.monotonic() + 10
+            while not got.is_set():  # until the service sees the subscriber
+                assert time.monotonic() < deadline, "no exchange was published"
+                client.query(session, f"{ns}/echo/warm-up", {"x": [0.0]})
+                got.wait(0.05)
+            assert client.query(session, f"{ns}/echo/at-limit", payload=at_limit) == {
+                "echo": {"x": [1.0]}}
+            with pytest.raises(PayloadTooLargeError, match=f"takes at most {limit}"):
+                client.query(session, f"{ns}/echo/over-limit", payload=at_limit + b" ")
+            # not a completion reply, and yet sent: the reply schema is not checked
+            assert client.query(session, f"{ns}/fail/reply") == {"x": "not a completion"}
+            deadline = time.monotonic() + 10
+            while not {"at-limit", "over-limit", "reply"} <= {
+                    e["key"].rsplit("/", 1)[1] for e in list(seen)}:
+                assert time.monotonic() < deadline, "the exchanges did not arrive"
+                got.clear()
+                got.wait(0.05)
+        finally:
+            subscriber.undeclare()
+    exchanges = {e["key"].rsplit("/", 1)[1]: e for e in seen}
+    assert exchanges["at-limit"]["request"] == {"x": [1.0]}
+    over = exchanges["over-limit"]
+    assert over["request"] == f"<{limit + 1} bytes, over the limit: not recorded>"
+    assert over["error"]["error"]["code"] == "payload_too_large"
+
+
+def test_a_query_still_queued_when_stop_begins_is_refused_as_stopping(bus):
+    """Stopping finishes the queries running, and refuses the queued ones (they would
+    start work the service is giving up)."""
+    service, session, _ = bus
+    key = f"{service.keys.namespace}/block"
+    with ThreadPoolExecutor(2) as pool:
+        running_query = pool.submit(client.query, session, key, None, timeout=20)
+        assert service.entered.acquire(timeout=10)
+        queued = pool.submit(client.query, session, key, None, timeout=20)
+        deadline = time.monotonic() + 10
+        while service.pending(SLOW) < 2:  # the second query waits in the one-thread lane
+            assert time.monotonic() < deadline
+            time.sleep(0.005)
+        stopper = threading.Thread(target=service.stop)
+        stopper.start()
+        assert service._stopping.wait(10)
+        service.release.set()
+        assert running_query.result(timeout=10) == {"done": True}
+        with pytest.raises(ServiceUnavailableError, match="echo is stopping"):
+            queued.result(timeout=10)
+        stopper.join(10)
+        assert not stopper.is_alive()
+
+
+class Stalling(Echo):
+    """An Echo whose interrupt() holds the stop until told, and that counts its teardowns."""
+
+    def __init__(self, settings, options=None):
+        super().__init__(settings, options)
+        self.interrupted, self.go_on = threading.Event(), threading.Event()
+        self.teardowns = 0
+
+    def interrupt(self) -> None:
+        self.interrupted.set()
+        self.go_on.wait(10)
+
+    def teardown(self) -> None:
+        self.teardowns += 1
+
+
+def test_a_query_arriving_while_stopping_is_refused_at_once_and_stop_twice_is_harmless():
+    with running(Stalling) as (service, session, alive):
+        key = f"{service.keys.namespace}/block"
+        with ThreadPoolExecutor(1) as pool:
+            first = pool.submit(client.query, session, key, None, timeout=20)
+            assert service.entered.acquire(timeout=10)  # it holds the slow lane's one thread
+            stopper = threading.Thread(target=service.stop)
+            stopper.start()
+            assert service.interrupted.wait(10)  # stopping: the queryables are still declared
+            assert alive.wait_for(["echo"], 10, alive=False)
+            started = time.monotonic()
+            with pytest.raises(ServiceUnavailableError, match="echo is stopping"):
+                client.query(session, key, timeout=10)
+            assert time.monotonic() - started < 5  # refused at once, not queued behind the first
+            service.release.set()
+            service.go_on.set()
+            assert first.result(timeout=10) == {"done": True}
+        stopper.join(10)
+        assert not stopper.is_alive() and service.teardowns == 1
+        service.stop()  # a second stop does nothing
+        assert service.teardowns == 1
+
+
+class Misdeclared(Service):
+    """Declares one queryable, then one on a lane that does not exist."""
+
+    name = "misdeclared"
+
+    def __init__(self, settings, options=None):
+        super().__init__(settings, options)
+        self.teardowns = 0
+
+    def setup(self) -> None:
+        self.queryable(f"{self.keys.namespace}/fine", lambda request: {}, operation="fine")
+        self.queryable(f"{self.keys.namespace}/bulk", lambda request: {}, operation="bulk",
+                       lane="bulk")
+
+    def teardown(self) -> None:
+        self.teardowns += 1
+
+
+def test_a_start_that_fails_in_setup_undoes_what_it_declared():
+    endpoint, namespace = free_endpoint(), f"base-{uuid.uuid4().hex[:8]}"
+    router = open_session(router_settings(endpoint))
+    session = open_session(local_settings(endpoint, namespace))
+    service = Misdeclared(local_settings(endpoint, namespace))
+    try:
+        with pytest.raises(ValueError, match="no lane 'bulk'; the lanes are"):
+            service.start()
+        assert service.teardowns == 1
+        # the queryable declared before the failure went with the session: nothing answers
+        with pytest.raises(ServiceUnavailableError, match="no service answers"):
+            client.query(session, f"{namespace}/fine", timeout=5)
+        service.stop()  # nothing to stop
+        assert service.teardowns == 1
+    finally:
+        service.stop()
+        session.close()
+        router.close()
+
+
+def test_a_service_needs_a_name_and_publish_checks_the_schema_first():
+    class Nameless(Service):
+        pass
+
+    with pytest.raises(TypeError, match="must set the class attribute 'name'"):
+        Nameless(local_settings())
+    service = Echo(local_settings())  # not started: a valid document would need the session
+    with pytest.raises(InvalidMessageError):
+        service.publish("ns/out", {"not": "an exchange"}, schema="exchange")
+    with pytest.raises(ServiceUnavailableError, match="not started"):
+        service.publish("ns/out", {"any": "document"})

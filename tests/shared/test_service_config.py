@@ -74,3 +74,54 @@ def test_keys_are_namespaced():
     for bad in ("", "*", "a/b", "a$b", "-x", "x" * 65, "puma\n", "x\n"):
         assert not is_valid_name(bad), bad
     assert is_valid_name("puma-ik") and is_valid_name("a.b_c-1")
+
+
+@pytest.mark.parametrize("good", ["tcp/127.0.0.1:7447", "udp/10.0.0.1:7447", "tls/localhost:7447",
+                                  "quic/lab.example:7447", "ws/127.0.0.1:8080",
+                                  "unixsock-stream//tmp/zenoh.sock", "tcp/[::1]:7447"])
+def test_every_zenoh_protocol_is_accepted(good):
+    assert check_endpoint(good) == good
+
+
+@pytest.mark.parametrize("bad", ["tcp/", "tcp/127.0.0.1 :7447", "tcp/127.0.0.1:7447 ",
+                                 "smtp/127.0.0.1:25"])
+def test_endpoints_with_blanks_or_unknown_protocols_are_refused(bad):
+    with pytest.raises(ConfigError, match="PROTOCOL/HOST:PORT"):
+        check_endpoint(bad)
+
+
+def test_mode_defaults_and_options_reach_the_zenoh_configuration():
+    assert config_value(ZenohSettings(mode="router"), "listen/endpoints") == [
+        DEFAULT_ROUTER_ENDPOINT]
+    assert config_value(ZenohSettings(mode="client"), "listen/endpoints") == []
+    assert config_value(ZenohSettings(multicast_scouting=True),
+                        "scouting/multicast/enabled") is True
+    assert config_value(ZenohSettings(timestamping=False), "timestamping/enabled") is False
+    extra = ZenohSettings(extra=(("scouting/timeout", "1234"),))
+    assert config_value(extra, "scouting/timeout") == 1234
+
+
+def test_names_keys_and_their_parsers_at_the_edges():
+    assert is_valid_name("x" * 64) and is_valid_name("7")  # 64 characters, one digit
+    keys = Keys("lab/one")
+    assert Keys("a/b/c").namespace == "a/b/c"
+    for bad in ("a//b", "a/", "/a", "a/-b"):
+        with pytest.raises(ConfigError, match="namespace"):
+            Keys(bad)
+    assert keys.service_of_alive_key("lab/one/alive/psom/extra") is None
+    assert keys.service_of_alive_key("lab/one/alive/") is None
+    # the arm simulator's, vision's and attention's keys are part of the interface too
+    assert keys.arms() == "lab/one/arms"
+    assert keys.arm_op("puma", "move") == "lab/one/arm/puma/move"
+    assert keys.arm_any("fk") == "lab/one/arm/*/fk"
+    assert keys.arm_joint_command("puma") == "lab/one/arm/puma/joints/cmd"
+    assert keys.arm_joint_rejected("puma") == "lab/one/arm/puma/joints/rejected"
+    assert keys.arm_state("puma") == "lab/one/arm/puma/state"
+    assert keys.camera_image("table") == "lab/one/camera/table/image"
+    assert keys.scene_objects() == "lab/one/scene/objects"
+    assert keys.vision_objects("table") == "lab/one/vision/table/objects"
+    assert keys.vision_detect() == "lab/one/vision/detect"
+    assert keys.attention_latest("hand") == "lab/one/attention/hand/latest"
+    assert keys.arm_of_key("lab/one/arm/redundant/joints/cmd") == "redundant"
+    assert keys.camera_of_key("lab/one/vision/table/latest", "vision") == "table"
+    assert keys.psom_model_of_key("lab/two/psom/puma-ik/info") == ""

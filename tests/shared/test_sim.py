@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import threading
+import time
 import warnings
 
 import numpy as np
@@ -216,3 +218,122 @@ def test_a_closed_world_says_so_and_close_waits_for_a_call_in_progress():
         with pytest.raises(SimClosedError, match="closed"):
             call()
     world.close()  # twice is fine
+
+
+def test_check_joints_forgives_rounding_at_a_limit_and_clips_to_it():
+    q = check_joints([1.0 + 1e-10, -1e-10, -1.0], LIMITS)  # e.g. a limit read back from text
+    assert q.tolist() == [1.0, 0.0, -1.0]
+    with pytest.raises(JointCommandError) as info:
+        check_joints([1.0, -1e-8, -1.0], LIMITS)  # beyond the rounding allowance
+    assert info.value.where == "joints[1]"
+
+
+def test_check_joints_refuses_a_numpy_boolean_array():
+    for joints in (np.array([True, False, False]), [np.True_, 0.5, -1.0]):
+        with pytest.raises(JointCommandError, match="booleans"):
+            check_joints(joints, LIMITS)
+
+
+def test_a_step_exactly_as_long_as_the_distance_lands_on_the_target():
+    """``current + delta * 1.0`` can miss the target by a rounding error (here
+    2.6099999999999994): the arm would never be settled on its target."""
+    start, goal = np.array([0.26, 0.0]), np.array([2.61, 1.0])
+    q = step_towards(start, goal, 2.61 - 0.26, 1.0)
+    assert np.array_equal(q, goal)
+
+
+def test_a_command_without_speed_moves_at_full_speed_again(world):
+    arm = "redundant"
+    max_speed = world.spec(arm).max_speed
+    world.command(arm, [1.2, 0.6, -0.5, -0.5])
+    while not world.settled(arm):
+        world.step(0.05)
+    world.command(arm, [1.6, 0.6, -0.5, -0.5], speed=0.1)  # slowly...
+    world.step(0.1)
+    before = world.state(arm).joints
+    world.command(arm, [0.8, 0.6, -0.5, -0.5])  # ...then no speed: the arm's max_speed
+    world.step(0.1)
+    moved = np.abs(world.state(arm).joints - before).max()
+    assert moved == pytest.approx(max_speed * 0.1, rel=1e-9)
+
+
+def test_the_clock_advances_by_each_step_and_a_zero_step_is_allowed(world):
+    world.command("puma", [*puma.HOME[:5], 0.5])
+    clock, joints = world.time, world.state("puma").joints
+    world.step(0.0)  # nothing moves, nothing is refused
+    assert world.time == clock and np.array_equal(world.state("puma").joints, joints)
+    world.step(0.25)
+    assert world.time == pytest.approx(clock + 0.25, abs=1e-12)
+    assert world.state("puma").time == world.time
+
+
+def test_command_zero_was_never_issued(world):
+    world.command("puma", np.zeros(6))
+    with pytest.raises(SimArgumentError, match="commands 1"):
+        world.wait_settled("puma", 0, 0.0)
+
+
+def test_fk_leaves_the_arm_in_the_world_where_it_is(world):
+    before = world.state("puma")
+    world.fk("puma", [0.5, 0.9, -2.5, 0.3, 0.4, 0.2])
+    after = world.state("puma")
+    np.testing.assert_array_equal(after.joints, before.joints)
+    np.testing.assert_array_equal(after.tool_position, before.tool_position)
+    np.testing.assert_array_equal(after.tool_orientation, before.tool_orientation)
+
+
+def test_the_limits_given_out_are_a_copy(world):
+    limits = world.limits("puma")
+    limits[:] = 0.0
+    assert np.array_equal(world.limits("puma"), default_arms()[0].limits)
+
+
+def test_a_turned_base_and_a_close_that_ends_a_wait():
+    """Both default arms stand unturned (base_yaw 0), so only a turned arm tells whether
+    to_world/to_base turn the right way (the way pybullet places the base)."""
+    spec = dataclasses.replace(default_arms()[1], name="turned", base_yaw=0.7)
+    world = SimWorld(arms=[spec])
+    try:
+        q = [1.4, 0.7, -0.6, -0.6]
+        position, _ = world.fk("turned", q)
+        assert np.allclose(position, spec.to_world(redundant_arm.fk(q))[0], atol=1e-6)
+        assert np.allclose(spec.to_base([position])[0], redundant_arm.fk(q), atol=1e-6)
+        command = world.command("turned", q, speed=0.01)  # far: it never settles here
+        outcome = {}
+
+        def waiter():
+            try:
+                world.wait_settled("turned", command, 30.0)
+            except SimClosedError as exc:
+                outcome["error"] = exc
+
+        thread = threading.Thread(target=waiter)
+        thread.start()
+        deadline = time.monotonic() + 10
+        while not world._changed._waiters:  # until the waiter waits on the condition
+            assert time.monotonic() < deadline and thread.is_alive()
+            time.sleep(0.005)
+        started = time.monotonic()
+        world.close()
+        thread.join(10.0)
+        assert not thread.is_alive() and isinstance(outcome.get("error"), SimClosedError)
+        assert time.monotonic() - started < 5.0  # ended by the close, not by its timeout
+    finally:
+        world.close()
+
+
+def test_a_newer_command_wakes_a_waiter_at_once(world):
+    """Without a notification the waiter saw the preemption only at its timeout (or at the
+    next step of the world)."""
+    command = world.command("redundant", [2.5, 0.6, -0.5, -1.5], speed=0.01)  # a long move
+    outcome = {}
+    thread = threading.Thread(target=lambda: outcome.update(
+        first=world.wait_settled("redundant", command, 30.0)))
+    thread.start()
+    deadline = time.monotonic() + 10
+    while not world._changed._waiters:  # until the waiter waits on the condition
+        assert time.monotonic() < deadline and thread.is_alive()
+        time.sleep(0.005)
+    world.command("redundant", [1.2, 0.6, -0.5, -0.5])
+    thread.join(5.0)
+    assert not thread.is_alive() and outcome["first"] == "preempted"
