@@ -89,6 +89,7 @@ def _worker_main(conn) -> None:
             if pickled is not None:
                 psom = pickle.loads(pickled)
                 dims = tuple(psom.dims_)
+                cache.pop(content_hash, None)  # sent again: the newest, evicted last
                 cache[content_hash] = ServedModel(name, psom, "", dims, content_hash,
                                                   {n: i for i, n in enumerate(dims)})
                 while len(cache) > _CACHE_SIZE:

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
 
 import numpy as np
 import pytest
 
 from sensorimotor.psom import PSOM
+from sensorimotor.psom.errors import QueryError
 from sensorimotor.service.errors import InternalServiceError, InvalidMessageError
-from sensorimotor_services.psom_server.batch import BatchProcesses, _answer_batch
+from sensorimotor_services.psom_server.batch import BatchProcesses, _answer_batch, _worker_main
 from sensorimotor_services.psom_server.settings import ModelLimits
 from sensorimotor_services.psom_server.store import ServedModel
 
@@ -114,3 +116,78 @@ def _error_of(batches: BatchProcesses, model: ServedModel) -> type | None:
     except Exception as exc:  # noqa: BLE001 - the test reports which one
         return type(exc)
     return None
+
+
+def offset_line(k: int, name: str = "line") -> ServedModel:
+    """The line (s, s + k): a model of its own content for each k."""
+    return ServedModel.of(name, PSOM(NODES).fit([[0.0, float(k)], [1.0, 1.0 + k]],
+                                                dims=["a", "b"]), "uploaded")
+
+
+def test_more_models_than_the_process_caches_are_sent_again_when_needed(one_process):
+    """The process keeps a few models by content hash; the server resends the others."""
+    models = [offset_line(k) for k in range(6)]
+    query = json.dumps({"queries": [{"x": [0.5, None]}]}).encode()
+    for k in [*range(6), 0, 5, 1, 0]:
+        reply = json.loads(one_process.run(models[k], query).payload)
+        assert reply["results"][0]["x"][1] == pytest.approx(0.5 + k), k
+
+
+def test_the_same_model_under_another_name_is_answered_under_that_name(one_process):
+    """One content hash, two names: the cached model must not lend its errors its old name."""
+    first, second = offset_line(1, "first"), offset_line(1, "second")
+    assert first.content_hash == second.content_hash
+    wrong = json.dumps({"queries": [{"x": [0.5]}]}).encode()
+    for model in (first, second, first):
+        with pytest.raises(InvalidMessageError, match=f"components for {model.name} ") as caught:
+            one_process.run(model, wrong)
+        assert caught.value.where == "queries[0].x"
+
+
+def test_a_batch_says_whether_its_payload_was_parsed(one_process):
+    """The exchange records a parsed payload as JSON, any other as text."""
+    model = line(0.1)
+    assert one_process.run(model, BATCH).parsed is True
+    with pytest.raises(InvalidMessageError) as not_json:
+        one_process.run(model, b"{oops")
+    assert not_json.value.parsed is False
+    with pytest.raises(InvalidMessageError) as bad_query:
+        one_process.run(model, json.dumps({"queries": [{"x": [0.5]}]}).encode())
+    assert bad_query.value.parsed is True
+
+
+class RefusingPSOM(PSOM):
+    """A PSOM whose search refuses every batch (a check of its own the server's miss)."""
+
+    def complete_batch(self, *args, **kwargs):
+        raise QueryError("refused by the PSOM's own check")
+
+
+def test_a_psoms_own_refusal_in_a_batch_is_the_callers_fault_not_a_500(monkeypatch):
+    """The batch loop run here (its jobs queued first, None last ends it): a PSOM error is a
+    422 'invalid_request', not an internal error."""
+    import signal
+
+    monkeypatch.setattr(signal, "signal", lambda *args: None)  # the loop ignores SIGINT
+    model = ServedModel.of("refusing", RefusingPSOM(NODES).fit(PROTOTYPES, dims=["a", "b"]),
+                           "uploaded")
+    parent, child = multiprocessing.Pipe()
+    for message in (ModelLimits(), (model.name, model.content_hash, model.pickled, BATCH, True),
+                    None):
+        parent.send(message)
+    _worker_main(child)
+    status, body, parsed = parent.recv()
+    assert (status, parsed) == ("err", True)
+    assert body["error"]["code"] == "invalid_request" and body["error"]["status"] == 422
+    assert "refused by the PSOM's own check" in body["error"]["message"]
+
+
+def test_a_model_sent_again_is_kept_as_the_newest_in_the_process(one_process):
+    """A model the process had evicted was sent again but stayed the oldest entry of its
+    cache, so the next new model evicted it while the server thought it was still there:
+    the batch after that failed with 'KeyError in a batch' (500)."""
+    models = [offset_line(k) for k in range(6)]
+    query = json.dumps({"queries": [{"x": [0.5, None]}]}).encode()
+    for k in (0, 1, 2, 3, 4, 1, 5, 1):
+        reply = json.loads(one_process.run(models[k], query).payload)
+        assert reply["results"][0]["x"][1] == pytest.approx(0.5 + k), k

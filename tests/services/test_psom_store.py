@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 
 import numpy as np
@@ -154,3 +155,74 @@ def test_whole_number_counts_in_options_are_counts(tmp_path):
     assert (model.psom.n_starts, model.psom.max_iter) == (2, 10)
     with pytest.raises(ModelRejectedError, match="n_starts must be an integer"):
         store.put("m", {**line(), "options": {"n_starts": 2.5}})
+
+
+def square(**options) -> dict:
+    """A 3 x 3 grid in 3 dimensions: d = 2, 9 nodes, D = 3, 27 prototype values."""
+    axis = [0.0, 0.5, 1.0]
+    doc = {"nodes": [axis, axis], "prototypes": [[u, v, u * v] for u in axis for v in axis]}
+    return {**doc, "options": options} if options else doc
+
+
+# 9 nodes x D 3 x (d + 1) 3 x max_iter 10 x n_starts 2
+SQUARE_WORK = 9 * 3 * 3 * 10 * 2
+AT_THE_LIMITS = {"max_axes": 2, "max_nodes": 9, "max_embedding_dim": 3, "max_values": 27,
+                 "max_iter": 10, "max_n_starts": 2, "max_work": SQUARE_WORK}
+
+
+def test_an_upload_exactly_at_every_limit_is_served(tmp_path):
+    store = ModelStore(tmp_path, {}, ModelLimits(**AT_THE_LIMITS))
+    model, _ = store.put("m", square(max_iter=10, n_starts=2))
+    assert model.work_per_start == SQUARE_WORK / 2
+    assert model.info()["n_nodes"] == 9 and model.info()["grid_shape"] == [3, 3]
+
+
+@pytest.mark.parametrize("limit, fault, where", [
+    ("max_axes", "2 grid axes; at most 1", "nodes"),
+    ("max_nodes", "9 grid nodes; at most 8", "nodes"),
+    ("max_embedding_dim", "embedding dimension 3; at most 2", "prototypes[0]"),
+    ("max_values", "9 x 3 prototype values; at most 26", "prototypes"),
+    ("max_iter", "max_iter at most 9", "options.max_iter"),
+    ("max_n_starts", "n_starts at most 1", "options.n_starts"),
+    ("max_work", "work units (nodes x D x (d+1) x max_iter x n_starts)", "options"),
+])
+def test_an_upload_one_over_any_limit_is_refused_there(tmp_path, limit, fault, where):
+    """The work is nodes x D x (d + 1) x max_iter x n_starts: one unit over is refused."""
+    limits = ModelLimits(**{**AT_THE_LIMITS, limit: AT_THE_LIMITS[limit] - 1})
+    store = ModelStore(tmp_path, {}, limits)
+    with pytest.raises(ModelRejectedError, match=re.escape(fault)) as refused:
+        store.put("m", square(max_iter=10, n_starts=2))
+    assert refused.value.where == where
+    assert store.names() == [] and not list(tmp_path.iterdir())
+
+
+def test_the_default_limits_serve_64_starts_and_1000_iterations_but_no_more(tmp_path):
+    store = ModelStore(tmp_path, {})
+    model, _ = store.put("m", square(max_iter=1000, n_starts=64))
+    assert (model.psom.max_iter, model.psom.n_starts) == (1000, 64)
+    for options, where in (({"n_starts": 65}, "options.n_starts"),
+                           ({"max_iter": 1001}, "options.max_iter")):
+        with pytest.raises(ModelRejectedError) as refused:
+            store.put("m", square(**options))
+        assert refused.value.where == where
+
+
+def test_a_constant_dimension_is_not_a_degenerate_model(tmp_path):
+    """Only a model whose every prototype is the same vector is degenerate."""
+    store = ModelStore(tmp_path, {})
+    doc = {"nodes": [[0.0, 1.0]], "prototypes": [[0.0, 5.0], [1.0, 5.0]], "dims": ["u", "k"]}
+    model, _ = store.put("flat", doc)
+    assert model.psom.complete([0.5, None]).x[1] == pytest.approx(5.0)
+
+
+def test_prototypes_beyond_1e100_are_refused_at_their_row(tmp_path):
+    """Larger values overflow the squared distances of a completion (the PSOM itself only
+    refuses beyond 1e150)."""
+    store = ModelStore(tmp_path, {})
+    doc = square()
+    doc["prototypes"][4] = [0.5, 0.5, -1e120]
+    with pytest.raises(ModelRejectedError, match=r"within \+-1e\+100") as refused:
+        store.put("m", doc)
+    assert refused.value.where == "prototypes[4]"
+    doc["prototypes"][4] = [0.5, 0.5, -1e100]
+    assert store.put("m", doc)[1]

@@ -119,3 +119,46 @@ def test_puma_position_insets_by_node_count():
         first_axis = puma_position(n).nodes[0]
         np.testing.assert_allclose(first_axis[[0, -1]],
                                    [lo + inset * (hi - lo), hi - inset * (hi - lo)])
+
+
+def test_search_boxes_are_the_training_boxes_exactly():
+    """No margin beyond the joint ranges: bounds, not the grid hull widened."""
+    for name, box in (("puma-ik", puma.RANGES), ("puma-position", puma.RANGES[:3]),
+                      ("redundant-arm", ra.RANGES)):
+        model = build(name)
+        np.testing.assert_allclose(np.c_[model.lower_, model.upper_], box, err_msg=name)
+
+
+def test_node_insets_of_puma_ik_and_redundant_arm():
+    """puma-ik: 10 % per side; redundant-arm: theta0 nodes 18..162 deg (10 %), 4 % on the rest."""
+    def borders(nodes):
+        return np.array([[axis[0], axis[-1]] for axis in nodes])
+
+    lo, hi = puma.RANGES[:, 0], puma.RANGES[:, 1]
+    np.testing.assert_allclose(borders(build("puma-ik").nodes),
+                               np.c_[lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)])
+    arm = borders(build("redundant-arm").nodes)
+    np.testing.assert_allclose(np.rad2deg(arm[0]), [18.0, 162.0])
+    lo, hi = ra.RANGES[1:, 0], ra.RANGES[1:, 1]
+    np.testing.assert_allclose(arm[1:], np.c_[lo + 0.04 * (hi - lo), hi - 0.04 * (hi - lo)])
+
+
+def test_chebyshev_and_equidistant_spacings_per_axis():
+    ranges = [[0.0, 1.0], [-2.0, 2.0]]
+    cheb = axis_nodes(ranges, 3, "chebyshev")
+    np.testing.assert_allclose(cheb[0], 0.5 - 0.5 * np.cos([np.pi / 6, np.pi / 2, 5 * np.pi / 6]))
+    np.testing.assert_allclose(cheb[1], 4 * cheb[0] - 2, atol=1e-12)  # the other span
+    even = axis_nodes(ranges, 3, "equidistant")
+    np.testing.assert_allclose(even, [[0.0, 0.5, 1.0], [-2.0, 0.0, 2.0]])
+    np.testing.assert_allclose(axis_nodes(ranges, 3, "inset", 0.0), even)
+
+
+@pytest.mark.parametrize("ranges, inset, match", [
+    ([[0.0, 1.0]], 0.5, r"inset must be in \[0, 0.5\)"),  # every node at the centre
+    ([[0.0, 1.0]], -0.1, r"inset must be in \[0, 0.5\)"),  # nodes outside the box
+    ([[1.0, 1.0]], 0.1, "low < high"),  # an axis of no length
+    (np.zeros((0, 2)), 0.1, r"shape \(d, 2\)"),  # no axis at all
+])
+def test_boxes_and_insets_at_the_borders_are_refused(ranges, inset, match):
+    with pytest.raises(InvalidInputError, match=match):
+        axis_nodes(ranges, 3, "inset", inset)

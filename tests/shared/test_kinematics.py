@@ -13,7 +13,7 @@ from hypothesis.extra.numpy import arrays
 from sensorimotor.errors import InvalidInputError
 from sensorimotor.kinematics import puma, urdf
 from sensorimotor.kinematics import redundant_arm as ra
-from sensorimotor.kinematics.bullet import BulletArm
+from sensorimotor.kinematics.bullet import BulletArm, IKSettings
 from sensorimotor.kinematics.errors import (
     JointArrayShapeError,
     JointArrayValueError,
@@ -203,3 +203,60 @@ def test_complex_and_numeric_string_joint_arrays_are_refused(func, n):
     with pytest.raises(JointArrayValueError, match="real numbers"):
         func(["0.5"] * n)
     assert np.allclose(func(np.zeros(n, dtype=np.float32)), func([0] * n))  # real: as before
+
+
+@pytest.mark.parametrize("arm, limits", [("puma560", puma.JOINT_LIMITS),
+                                         ("redundant_arm", ra.RANGES)])
+def test_urdf_joint_limits_are_the_arms_limits_low_then_high(arm, limits):
+    """The PUMA's URDF carries its joint limits (not the training box); the redundant arm's
+    its training box."""
+    root = ET.fromstring(urdf.urdf_text(arm))
+    found = [(float(j.find("limit").get("lower")), float(j.find("limit").get("upper")))
+             for j in root.iter("joint") if j.get("type") == "revolute"]
+    np.testing.assert_array_equal(found, limits)
+
+
+def test_pybullet_ik_starts_every_target_from_the_given_start():
+    """The solves start from ``start``, whatever pose the arm was left in before."""
+    rng = np.random.default_rng(3)
+    targets = puma.fk(puma.sample_joints(4, rng)).position
+    answers = []
+    with BulletArm("puma560") as sim:
+        for left_in in (np.zeros(6), puma.HOME + 0.3):
+            sim.set_joints(left_in)
+            answers.append(sim.ik(targets, puma.HOME, settings=IKSettings(max_iterations=3))[0])
+    np.testing.assert_allclose(answers[0], answers[1], atol=1e-12)
+
+
+def test_pybullet_ik_with_orientations_reaches_the_orientation_too():
+    rng = np.random.default_rng(4)
+    q_true = puma.sample_joints(10, rng)
+    pose = puma.fk(q_true)
+    with BulletArm("puma560") as sim:
+        q, _ = sim.ik(pose.position, puma.HOME, orientations=puma.rotation(q_true),
+                      settings=IKSettings(max_iterations=200))
+        free, _ = sim.ik(pose.position, puma.HOME)
+    reached = puma.fk(q)
+    assert np.linalg.norm(reached.position - pose.position, axis=1).max() < 1e-3
+    assert np.abs(reached.approach - pose.approach).max() < 1e-2
+    assert np.abs(puma.fk(free).approach - pose.approach).max() > 0.1  # it made a difference
+
+
+def test_joint_limits_and_training_boxes_are_corkes_and_the_papers():
+    np.testing.assert_allclose(np.rad2deg(puma.JOINT_LIMITS),
+                               [[-160, 160], [-45, 225], [-225, 45], [-110, 170], [-100, 100],
+                                [-266, 266]])
+    np.testing.assert_allclose(np.rad2deg(ra.RANGES), [[0, 180], [0, 120], [-120, 0], [-120, 0]])
+
+
+def test_pybullet_defaults_are_the_call_without_arguments():
+    import pybullet
+
+    targets = puma.fk(puma.sample_joints(3, np.random.default_rng(5))).position
+    with BulletArm("puma560") as sim:
+        q, _ = sim.ik(targets, puma.HOME, settings=IKSettings.pybullet_defaults())
+        for target, row in zip(targets, q, strict=True):
+            sim.set_joints(puma.HOME)
+            bare = pybullet.calculateInverseKinematics(sim.body, sim.tool_link, target.tolist(),
+                                                       physicsClientId=sim.client)
+            np.testing.assert_array_equal(row, bare[:sim.n_joints])

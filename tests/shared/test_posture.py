@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sensorimotor.errors import InvalidInputError
-from sensorimotor.hand import fingertips, sample_params
+from sensorimotor.hand import ParamRanges, fingertips, fingertips_world, sample_params
 from sensorimotor.models import build
 from sensorimotor.posture import (
     DIMS,
@@ -185,3 +185,75 @@ def test_fit_refuses_a_psom_of_another_model():
 def test_fingertips_that_are_not_pixel_positions_are_refused(estimators, tips, match):
     with pytest.raises(ObservationShapeError, match=match):
         estimators["single"].estimate(tips)
+
+
+def test_more_starts_than_nodes_count_as_one_per_node(psom):
+    est = PostureEstimator("multistart", n_starts=300).fit(psom)
+    assert est.estimate(observed_tips(MIRROR_CASE[None])).searches.tolist() == [243]
+
+
+def test_the_ensemble_keeps_the_proposal_all_members_agree_on_best(estimators):
+    """Each member proposes its one-start posture; the one with the lowest residual summed
+    over the members wins, and its tips are the first member's."""
+    est = estimators["ensemble"]
+    truth = sample_params(12, rng=11, placement=False)
+    obs = observed_tips(truth) + np.random.default_rng(11).normal(size=(12, 4, 2))
+    result = est.estimate(obs)
+    flat = obs.reshape(12, 8)
+    proposals = [m.complete_batch(np.c_[np.full((12, 5), np.nan), flat], n_starts=1).x[:, :5]
+                 for m in est.psoms_]
+
+    def summed(s):
+        return sum(((m.value(s)[:, 5:] - flat) ** 2).sum(axis=1) for m in est.psoms_)
+
+    best = np.min([summed(p) for p in proposals], axis=0)
+    np.testing.assert_allclose(summed(result.params), best, rtol=1e-9)
+    first = est.psoms_[0].value(result.params)[:, 5:]
+    np.testing.assert_allclose(result.tips.reshape(12, 8), first)
+    assert np.all(result.searches == 3)
+
+
+def test_a_restart_threshold_of_zero_searches_every_observation_again(psom):
+    obs = observed_tips(sample_params(4, rng=2, placement=False))
+    est = PostureEstimator("restart", restart_residual=0.0).fit(psom).estimate(obs)
+    assert np.all(est.searches == 9)
+    with pytest.raises(EstimatorConfigError, match="restart_residual"):
+        PostureEstimator("restart", restart_residual=-1e-9)
+
+
+def test_an_ensemble_without_members_is_refused():
+    with pytest.raises(EstimatorConfigError, match="at least one member"):
+        PostureEstimator("ensemble", ensemble_insets=())
+
+
+def test_fit_uses_the_given_psom_and_the_given_ranges():
+    own = hand_posture_psom(n_starts=2, max_iter=7)
+    assert own.max_iter == 7
+    assert PostureEstimator().fit(own).psoms_[0] is own
+    ranges = ParamRanges(pitch=(-0.2, 0.2))
+    fitted = PostureEstimator(ranges=ranges).fit().psoms_[0]
+    np.testing.assert_allclose(np.c_[fitted.lower_, fitted.upper_], posture_box(ranges))
+    assert posture_box(ranges)[4].tolist() == [-0.2, 0.2]
+
+
+def test_reprojection_error_is_the_mean_pixel_distance_over_the_four_tips():
+    truth = sample_params(3, rng=4, placement=False)
+    np.testing.assert_allclose(reprojection_error(truth, observed_tips(truth) + [3.0, 4.0]), 5.0)
+    shifted = observed_tips(truth)
+    shifted[:, 0] += [6.0, 8.0]  # one tip 10 px off, the others exact
+    np.testing.assert_allclose(reprojection_error(truth, shifted), 2.5)
+
+
+def test_tip_error_3d_is_the_mean_over_the_five_fingertips():
+    truth = sample_params(4, rng=6, placement=False)
+    off = truth.copy()
+    off[:, 2] = np.clip(off[:, 2] + 0.3, 0.0, 1.0)  # the grip moves thumb and index most
+    per_tip = 1e3 * np.linalg.norm(fingertips_world(off) - fingertips_world(truth), axis=-1)
+    assert per_tip.shape == (4, 5) and np.all(per_tip.max(axis=1) > 1.2 * per_tip.mean(axis=1))
+    np.testing.assert_allclose(tip_error_3d(off, truth), per_tip.mean(axis=1))
+
+
+def test_one_hand_may_be_given_as_eight_numbers(estimators):
+    tips = observed_tips(MIRROR_CASE[None])[0]
+    est = estimators["single"]
+    np.testing.assert_array_equal(est.estimate(tips.reshape(8)).params, est.estimate(tips).params)
