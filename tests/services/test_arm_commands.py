@@ -200,3 +200,66 @@ def test_a_preempted_move_reports_its_own_target(sim):
     assert (reply["outcome"], newer["outcome"]) == ("preempted", "settled")
     assert reply["target"] == pytest.approx(far) and newer["target"] == pytest.approx(home)
     assert reply["command"] < newer["command"]
+
+
+def test_lenient_parsing_and_the_echo_stop_at_their_sizes():
+    from sensorimotor_services.arm_sim.commands import ECHO_BYTES, echo, lenient
+
+    def sized(n: int) -> bytes:  # a command of exactly n bytes
+        head, tail = b'{"joints": [0], "id": "', b'"}'
+        return head + b"x" * (n - len(head) - len(tail)) + tail
+
+    at, over = sized(ECHO_BYTES), sized(ECHO_BYTES + 1)
+    assert len(at) == ECHO_BYTES and lenient(at) == json.loads(at)
+    assert lenient(over) is None
+    assert echo(lenient(at), at) == json.loads(at)  # the command itself, parsed
+    assert echo(None, at) == at.decode()  # whole text: not cut, no "..."
+    assert echo(None, over) == over[:ECHO_BYTES].decode() + "..."
+
+
+def test_lenient_parsing_keeps_what_strict_json_refuses_as_written():
+    from sensorimotor.strict_json import MAX_INT_DIGITS
+    from sensorimotor_services.arm_sim.commands import Refused, echo, lenient
+
+    digits = "9" * MAX_INT_DIGITS
+    assert lenient(f'{{"joints": [{digits}, -{digits}]}}'.encode())["joints"] == [
+        int(digits), -int(digits)]
+    assert lenient(f'{{"joints": [{digits}9]}}'.encode())["joints"] == [Refused(digits + "9")]
+    raw = b'{"joints": [NaN, 1e999, 0.5], "speed": -Infinity}'
+    assert echo(lenient(raw), raw) == {"joints": ["NaN", "1e999", 0.5], "speed": "-Infinity"}
+    # a shape the refusal schema has no room for is echoed as text
+    for raw in (b'{"joints": [[1, 2]]}', b'{"joints": [0], "extra": {"a": 1}}',
+                b'{"joints": 1}', b"[0, 1]"):
+        assert echo(lenient(raw), raw) == raw.decode(), raw
+
+
+def test_a_refused_number_is_named_at_its_place_and_cut_when_long():
+    from sensorimotor.service.errors import InvalidMessageError
+    from sensorimotor_services.arm_sim.commands import command_id, lenient, located
+
+    strict = InvalidMessageError("strict")
+    whole = "1" + "0" * 19 + "e999"  # 24 characters: named whole
+    long = "1" + "0" * 30 + "e999"
+    error = located(strict, lenient(f'{{"joints": [0, {whole}]}}'.encode()))
+    assert (error.code, error.where) == ("invalid_joints", "joints[1]")
+    assert error.message.startswith(f"joints[1] is {whole}: it must be a finite number")
+    error = located(strict, lenient(f'{{"joints": [0], "speed": {long}}}'.encode()))
+    assert error.where == "speed" and error.message.startswith(f"speed is {long[:20]}...: ")
+    for body in (None, [1], {"joints": [0, 1], "speed": 2}):  # nothing refused: as it was
+        assert located(strict, body) is strict
+    assert command_id({"id": "x" * 200}) == "x" * 128
+    assert command_id({"id": 7}) is None and command_id(["id"]) is None
+
+
+def test_stream_numbers_start_at_0_without_gaps_and_current_carries_the_latest():
+    simulator = ArmSimulator(ZenohSettings(namespace="t"))
+    assert simulator._last_sequence("t/arm/puma/state") is None  # none published yet
+    assert [simulator._next_sequence("t/arm/puma/state") for _ in range(3)] == [0, 1, 2]
+    assert simulator._last_sequence("t/arm/puma/state") == 2
+    assert simulator._next_sequence("table") == 0  # each stream counts its own
+    state = SimpleNamespace(time=0.0, joints=np.zeros(4), target=np.zeros(4), moving=False,
+                            command=0, tool_position=np.zeros(3),
+                            tool_orientation=np.array([0.0, 0.0, 0.0, 1.0]))
+    simulator.world = SimpleNamespace(state=lambda name: state)
+    assert simulator._state("redundant", 0)["sequence"] == 0
+    assert "sequence" not in simulator._state("redundant", None)

@@ -239,6 +239,23 @@ def test_http_routes_follow_the_completion_error_rules(sim):
         assert r.status_code == 200 and MoveReply.model_validate(r.json()).outcome == "settled"
 
 
+def test_the_hand_truth_is_that_of_the_image_with_its_sequence(sim):
+    hand = sim.streams.wait(sim.keys.camera_image("hand"), lambda m: True)
+    truth = sim.streams.wait(sim.keys.scene_hand(), lambda t: t["sequence"] == hand["sequence"]
+                             and t["timestamp"] == hand["timestamp"], since=0)
+    assert truth["camera"] == "hand"
+
+
+def test_a_move_that_cannot_settle_within_its_timeout_says_so(sim):
+    move = sim.keys.arm_op("redundant", "move")
+    park = list(REDUNDANT.park)
+    ask(sim, move, {"joints": park, "speed": 2.0})
+    far = [park[0] + 1.0, *park[1:]]
+    reply = ask(sim, move, {"joints": far, "speed": 0.2, "timeout_s": 0.3})  # 5 s to go
+    assert reply["outcome"] == "timeout" and reply["target"] == pytest.approx(far)
+    assert ask(sim, move, {"joints": park, "speed": 2.0})["outcome"] == "settled"
+
+
 def test_gateway_answers_503_at_once_without_the_simulator(sim, tools):
     # runs last in this module: it stops the simulator
     assert tools.stop(sim.arm_sim) == 0

@@ -192,3 +192,91 @@ def test_a_caller_during_the_posture_model_look_up_waits_for_its_answer(monkeypa
     first.join(10)
     second.join(10)
     assert out[1]["posture"] is not None and out[2]["posture"] is not None
+
+
+def test_the_posture_model_is_looked_up_again_only_after_a_while_saying_why_not(monkeypatch):
+    """Without the model every frame still gets its posture message, with the reason; the
+    PSOM server is asked again every MODEL_RETRY_S s, not at every frame; a model deleted
+    while in use is looked up again later."""
+    import sensorimotor_services.attention.service as attention
+    from sensorimotor.hand import FINGERS
+    from sensorimotor.service.config import ZenohSettings
+    from sensorimotor.service.errors import NotFoundError, ServiceTimeoutError
+
+    dims = [f"{f}_{c}" for f in FINGERS for c in "uv"] + ["open", "fist", "grip", "roll",
+                                                          "pitch"]
+    asked: list[str] = []
+    answers = {"info": NotFoundError("no such model"), "complete": None}
+
+    def psom(session, key, body=None, timeout=10.0, **kw):
+        what = key.rsplit("/", 1)[-1]
+        asked.append(what)
+        answer = answers[what]
+        if isinstance(answer, Exception):
+            raise answer
+        return answer
+
+    monkeypatch.setattr(attention, "query", psom)
+    service = attention.AttentionService(ZenohSettings(connect=()))
+    monkeypatch.setattr(type(service), "session", property(lambda self: None))
+    tips = np.full((5, 2), 40.0)
+
+    def later() -> None:  # as if MODEL_RETRY_S had passed since the last look-up
+        service._dims_checked -= attention.MODEL_RETRY_S
+
+    first = service._posture(tips)
+    assert (first["posture"], first["residual"]) == (None, None)
+    assert first["reason"] == ("the PSOM server does not serve 'hand-posture' (not_found); "
+                               "fingertips only")
+    assert service._posture(tips) == first and asked == ["info"]  # not asked again yet
+    later()
+    answers["info"] = ServiceTimeoutError("no answer")
+    assert service._posture(tips)["reason"] == ("the PSOM server did not answer (timeout); "
+                                                "fingertips only")
+    later()
+    answers["info"] = {"dims": dims}
+    answers["complete"] = {"values": {n: 0.25 for n in dims}, "residual": 0.5}
+    served = service._posture(tips)
+    assert served["posture"] == {n: 0.25 for n in ("open", "fist", "grip", "roll", "pitch")}
+    assert served["residual"] == 0.5 and "reason" not in served
+    assert asked == ["info", "info", "info", "complete"]
+    answers["complete"] = NotFoundError("model 'hand-posture' was deleted")
+    gone = service._posture(tips)
+    assert gone["posture"] is None and gone["reason"] == ("not_found: model 'hand-posture' "
+                                                          "was deleted")
+    again = service._posture(tips)  # the model is looked up again later, not asked now
+    assert again["reason"] == "the PSOM server does not serve 'hand-posture'"
+    assert asked == ["info", "info", "info", "complete", "complete"]
+
+
+def test_a_locate_query_starts_the_cascade_as_a_frame_does(monkeypatch):
+    """The cascade is made on the first frame or locate query: a system that only queries
+    must not wait for a frame that never comes."""
+    import sensorimotor_services.attention.service as attention
+    from sensorimotor.service.base import Request
+    from sensorimotor.service.config import ZenohSettings
+    from sensorimotor.service.errors import NotReadyError
+
+    service = attention.AttentionService(ZenohSettings(connect=()))
+    started = []
+    monkeypatch.setattr(service.model, "start", lambda on_ready=None: started.append(on_ready))
+    request = Request(service.keys.attention_locate(), "", hand_image(), 0)
+    with pytest.raises(NotReadyError):  # (the patched start trains nothing)
+        service.locate(request)
+    assert len(started) == 1
+
+
+def test_the_cascades_cache_key_is_what_shapes_it_and_a_hand_camera_is_needed():
+    import pydantic
+
+    from sensorimotor_services.attention.settings import AttentionSettings
+
+    base = AttentionSettings().recipe()
+    for change in ({"train_images": 50}, {"augment_to": 0}, {"seed": 1}):
+        assert AttentionSettings(**change).recipe() != base, change
+    for change in ({"cameras": "left,right"}, {"posture_model": "other"},
+                   {"posture_timeout_s": 1.0}):
+        assert AttentionSettings(**change).recipe() == base, change
+    for cameras in ("", " , "):
+        with pytest.raises(pydantic.ValidationError, match="at least one hand camera"):
+            AttentionSettings(cameras=cameras)

@@ -277,3 +277,100 @@ def test_a_sample_still_in_its_callback_at_the_stop_is_recorded(tmp_path, monkey
     late.join(10)
     stopper.join(10)
     assert [m.decoded()["i"] for m in McapScan(settings.path)] == [0, 1]
+
+
+def test_recorder_settings_make_the_writer_options():
+    from sensorimotor.recording import Rotation
+    from sensorimotor.recording.writer import Compression
+    from sensorimotor_services.recorder.service import RecorderSettings
+
+    plain = RecorderSettings(path=Path("r.mcap")).writer_options()
+    assert plain.rotation is None and plain.compression is Compression.ZSTD
+    assert plain.flush_interval == 0.5 and not plain.overwrite
+    for rotate, rotation in (({"rotate_bytes": 10**6}, Rotation(10**6, None)),
+                             ({"rotate_seconds": 60.0}, Rotation(None, 60.0)),
+                             ({"rotate_bytes": 10**6, "rotate_seconds": 60.0},
+                              Rotation(10**6, 60.0))):
+        assert RecorderSettings(path=Path("r.mcap"), **rotate).writer_options().rotation == \
+            rotation, rotate
+    options = RecorderSettings(path=Path("r.mcap"), flush_interval=2.0, compression="lz4",
+                               overwrite=True).writer_options()
+    assert (options.flush_interval, options.compression, options.overwrite) == (
+        2.0, Compression.LZ4, True)
+
+
+class FullDisk:
+    """A writer (as the sink uses it) whose disk fills up after its first message."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.paths = path, [path]
+        self.options = type("Options", (), {"flush_interval": 1.0})()
+        self.written: list[str] = []
+        self.closed = False
+
+    def write(self, topic, payload, **_stamps) -> None:
+        if self.written:
+            raise OSError(28, "No space left on device")
+        self.written.append(topic)
+
+    def poll(self) -> None:
+        pass
+
+    def add_metadata(self, name, data) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_after_a_write_failure_the_sink_says_so_once_and_queues_nothing_more(tmp_path):
+    from sensorimotor.recording.errors import RecordingError
+    from sensorimotor_services.recorder.sink import Received, RecordingSink
+
+    failures, failed = [], threading.Event()
+    writer = FullDisk(tmp_path / "full.mcap")
+    sink = RecordingSink(writer, on_failure=lambda exc: (failures.append(exc), failed.set()))
+    for i in range(2):
+        sink.put(Received("ns/x", b"{}", "application/json", i, None))
+    assert failed.wait(10), "the sink did not report the failure"
+    sink.put(Received("ns/x", b"{}", "application/json", 2, None))
+    assert sink.queued == 0  # it could never be written: not kept
+    with pytest.raises(RecordingError, match="No space left"):
+        sink.close()
+    assert writer.closed and sink.written == 1 and len(failures) == 1
+
+
+class FakeSample:
+    """What Zenoh hands the recorder's callback: a sample published now."""
+
+    encoding, key_expr = "application/json", "ns/demo/x"
+
+    def __init__(self, i: int, kind=zenoh.SampleKind.PUT) -> None:
+        self.i, self.kind, self.ns = i, kind, time.time_ns()
+        self.payload = self.timestamp = self
+
+    def to_bytes(self) -> bytes:
+        return json.dumps({"i": self.i}).encode()
+
+    def get_time_as_ntp64(self):
+        return self
+
+    def as_nanos(self) -> int:
+        return self.ns
+
+
+def test_a_delete_sample_is_not_recorded(tmp_path):
+    import sensorimotor_services.recorder.service as recorder
+    from sensorimotor.service.config import ZenohSettings
+    from sensorimotor_services.recorder.sink import RecordingSink
+    from sensorimotor_services.recorder.topics import topic_schemas
+
+    settings = recorder.RecorderSettings(path=tmp_path / "d.mcap", models_wait=0,
+                                         drain_quiet=0.05, drain_limit=1)
+    rec = recorder.Recorder(ZenohSettings(connect=()), settings)
+    rec.sink = RecordingSink(RecordingWriter(settings.path, schemas=topic_schemas(rec.keys),
+                                             options=settings.writer_options()))
+    for sample in (FakeSample(0), FakeSample(1, zenoh.SampleKind.DELETE), FakeSample(2)):
+        rec._on_sample(sample)
+    rec.teardown()
+    assert [m.decoded()["i"] for m in McapScan(settings.path)] == [0, 2]

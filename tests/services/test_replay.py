@@ -490,6 +490,15 @@ def test_replay_start_takes_the_recorded_up_options():
     assert _recorded_up_options(recording, "psom,gateway")[:2] == ["--objects", "duck,mug"]
 
 
+def test_replay_start_leaves_out_empty_up_options_and_keeps_zero():
+    from sensorimotor_services.recorder.system import recorded_up_options
+
+    system = {"command": "up", "services": "recorder", "objects": "", "scene_seed": 0,
+              "camera_rate": 0.0}
+    assert recorded_up_options({"configuration": {"system": system}}) == [
+        "--scene-seed", "0", "--camera-rate", "0.0"]
+
+
 def test_services_the_recording_needs_but_nobody_runs_are_named_before_replaying(fresh,
                                                                                  tmp_path):
     path = tmp_path / "arms.mcap"
@@ -651,3 +660,50 @@ def test_a_stream_nobody_answers_differs_and_says_how_many_came(tmp_path):
         "stream recorded/test/out (1 recorded messages)", "differ", "0 published in answer")
     assert outcome.log_time == 1_800_000_000_000_000_000 + 500_000  # the recorded answer's
     assert [d.reason for d in outcome.differences] == ["array length 1 became 0"]
+
+
+def test_plan_pairs_an_old_recordings_gateway_query_by_window_body_and_model(tmp_path):
+    """Without request ids a Zenoh exchange is the gateway's when it lies inside the HTTP
+    exchange (its ends included), has its body and the model of its path; one HTTP exchange
+    claims one Zenoh exchange at most."""
+    body = {"x": [1, None]}
+
+    def exchange(start, end, model):
+        return {"service": "psom", "operation": "complete", "key": f"ns/psom/{model}/complete",
+                "parameters": "", "model": model, "request": body, "reply": {},
+                "request_time": time_msg(start), "reply_time": time_msg(end),
+                "latency_ms": (end - start) / 1e6}
+
+    path = tmp_path / "window.mcap"
+    with RecordingWriter(path, metadata={"configuration": {"namespace": "ns"}}) as w:
+        w.write_json("ns/gateway/http", {
+            "method": "POST", "path": "/v1/models/m/complete", "query": "", "status": 200,
+            "request_body": body, "reply_body": {}, "request_time": time_msg(10),
+            "reply_time": time_msg(40), "latency_ms": 3e-5}, log_time=40)
+        w.write_json("ns/exchange/psom/complete", exchange(12, 30, "other"), log_time=30)
+        w.write_json("ns/exchange/psom/complete", exchange(15, 40, "m"), log_time=41)
+        w.write_json("ns/exchange/psom/complete", exchange(16, 39, "m"), log_time=39)
+    plan = make_plan(open_recording(path))
+    assert [s.number for s in plan.steps] == [1, 2, 4]  # the other model's, and a second one
+    assert plan.skipped == [("exchange #3 Zenoh ns/psom/m/complete", "made by the gateway for "
+                             "exchange #1 HTTP POST /v1/models/m/complete, which is replayed")]
+    assert plan.outputs == {}  # no inputs replayed: no stream to compare
+
+
+def test_plan_of_a_recording_without_its_namespace_takes_the_topics(tmp_path):
+    path = tmp_path / "bare.mcap"
+    with RecordingWriter(path) as w:
+        w.write_json("lab/exchange/psom/models", {
+            "service": "psom", "operation": "models", "key": "lab/psom/models",
+            "parameters": "", "model": None, "request": None, "reply": {},
+            "request_time": time_msg(1), "reply_time": time_msg(2), "latency_ms": 0.0},
+            log_time=2)
+        w.write_json("lab/camera/table/image", {"i": 0}, log_time=3)
+        w.write_json("lab/vision/table/objects", {"i": 0}, log_time=4)
+    recording = open_recording(path)
+    plan = make_plan(recording)
+    assert plan.namespace == "lab" and [s.kind for s in plan.steps] == ["zenoh"]
+    assert plan.outputs == {}
+    with_input = make_plan(recording, inputs=("camera/*/image",))
+    assert [s.kind for s in with_input.steps] == ["zenoh", "input"]
+    assert list(with_input.outputs) == ["lab/vision/table/objects"]

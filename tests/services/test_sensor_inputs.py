@@ -4,6 +4,7 @@ a ``latest`` query."""
 
 from __future__ import annotations
 
+import base64
 import copy
 import json
 
@@ -146,6 +147,15 @@ def test_a_streamed_frame_with_a_wrong_k_is_a_failed_frame(inputs):
     spare.close()
 
 
+def test_a_streamed_frame_that_is_not_rgb8_is_a_failed_frame_saying_so(inputs):
+    spare = Samples(inputs.session, inputs.keys.vision_objects("vspare"))
+    image = {**table_frame(inputs), "camera": "vspare", "encoding": "mono8", "step": 160,
+             "data": base64.b64encode(bytes(160 * 120)).decode()}
+    put_and_see_it_fail(inputs, inputs.table, inputs.keys.camera_image("vspare"), image)
+    assert spare.messages == [] and log_lines(inputs, "vision", "needs rgb8 images")
+    spare.close()
+
+
 def mono_image(**intrinsics) -> dict:
     """A 4 x 2 mono8 camera-image message with ``intrinsics``."""
     return {"timestamp": {"sec": 1, "nsec": 0}, "camera": "c", "sequence": 0, "width": 4,
@@ -188,6 +198,41 @@ def test_whole_floats_for_sizes_and_any_quaternion_scale_decode_alike():
         q = {"x": scale, "y": scale, "z": 0.0, "w": 0.0}
         scaled = decode_image({**image, "pose": {**image["pose"], "orientation": q}})
         np.testing.assert_allclose(scaled.rotation, plain.rotation, atol=1e-4)
+
+
+def test_decoding_refuses_stray_characters_extra_bytes_and_a_missing_camera_by_name():
+    """What the schema lets through, decoding refuses where it is wrong: base64 with a stray
+    character (a lenient decoder skips it), one byte too many, a located image without its
+    pose or its intrinsics, a zero quaternion."""
+    k = [100.0, 0, 2.0, 0, 100.0, 1.0, 0, 0, 1]
+    pose = {"position": {"x": 0.0, "y": 0.0, "z": 1.0},
+            "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+    image = {**mono_image(K=k), "pose": pose}  # 4 x 2 bytes: "AAAAAAAAAAA="
+    assert decode_image(image, need_camera=True).pixels.shape == (2, 4)
+    for data, what in (("AAAA!AAAAAAA=", "not base64"), ("AAAAAAAAAAAA", "holds 9 bytes")):
+        with pytest.raises(InvalidMessageError, match=what) as info:
+            decode_image({**image, "data": data})
+        assert info.value.where == "data"
+    for missing, where in (("pose", "pose"), ("intrinsics", "intrinsics")):
+        partial = {k: v for k, v in image.items() if k != missing}
+        decode_image(partial)  # fine, unless the camera is needed
+        with pytest.raises(InvalidMessageError, match="intrinsics and pose") as info:
+            decode_image(partial, need_camera=True)
+        assert info.value.where == where
+    zero = {**pose, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 0.0}}
+    with pytest.raises(InvalidMessageError, match="not all 0") as info:
+        decode_image({**image, "pose": zero})
+    assert info.value.where == "orientation"
+
+
+def test_a_frame_is_parsed_with_nan_refused_and_stamped_to_the_nanosecond():
+    from sensorimotor_services.sensor_messages import loads_frame, stamp_ns
+
+    assert loads_frame(b'{"a": [1, 2.5]}') == {"a": [1, 2.5]}
+    for raw in (b'{"a": NaN}', b'{"a": Infinity}', b"{a"):
+        with pytest.raises(InvalidMessageError, match="not valid JSON"):
+            loads_frame(raw)
+    assert stamp_ns({"sec": 2, "nsec": 5}) == 2_000_000_005
 
 
 # -- 3. latest ignores the payload -----------------------------------------------------------

@@ -236,3 +236,78 @@ def test_trained_model_is_unavailable_until_ready_then_cached(tmp_path, monkeypa
     assert other.ready.wait(10)
     with pytest.raises(ServiceUnavailableError, match="no data"):
         other.get()
+
+
+def test_a_frame_whose_processing_raises_counts_as_failed_and_the_worker_goes_on():
+    done = threading.Event()
+
+    def process(frame: Frame) -> bool:
+        if frame.key == "a":
+            raise ValueError("a bug in processing")
+        done.set()
+        return True
+
+    frames = NewestFrames(process)
+    frames.start()  # not paused: the default
+    frames.offer(Frame("a", b"0", 0))
+    frames.offer(Frame("b", b"1", 0))
+    assert done.wait(10), "the worker ended with the frame that raised (or never started)"
+    frames.stop()
+    assert frames.counters() == {"received": 2, "processed": 1, "dropped": 0, "failed": 1}
+
+
+def test_a_message_counts_its_own_frame_as_processed():
+    from sensorimotor_services.frames import FrameStream
+
+    seen, done = [], threading.Event()
+
+    def process(frame: Frame) -> bool:
+        seen.append(stream.counters_with_current())
+        done.set()
+        return True
+
+    stream = FrameStream(process, name="frames")
+    stream.frames.start()
+    stream.frames.offer(Frame("a", b"0", 0))
+    assert done.wait(10)
+    stream.stop()
+    assert seen == [{"received": 1, "processed": 1, "dropped": 0, "failed": 0}]
+    assert stream.counters()["processed"] == 1  # counted once, after the message
+
+
+def test_latest_of_a_watched_camera_is_not_yet_and_no_camera_named_watches_all():
+    from sensorimotor.service.config import ZenohSettings
+    from sensorimotor_services.vision.service import VisionService
+    from sensorimotor_services.vision.settings import VisionSettings
+
+    service = VisionService(ZenohSettings(connect=()), VisionSettings(cameras="table, burst"))
+    assert service.watched_cameras() == ["table", "burst"]
+    assert "no frame of camera 'burst' processed yet" in service.no_result("burst",
+                                                                           "frame").message
+    assert service.no_result("attic", "frame").message.endswith(
+        "watches no camera named 'attic'; it watches: table, burst")
+    every = VisionService(ZenohSettings(connect=()), VisionSettings(cameras=""))
+    assert every.watched_cameras() == ["*"]
+    assert "processed yet" in every.no_result("attic", "frame").message
+
+
+def test_the_models_cache_key_is_what_shapes_it_and_nothing_else():
+    from sensorimotor_services.vision.settings import VisionSettings
+
+    base = VisionSettings().recipe()
+    assert base["code"]  # the training code's digest
+    for change in ({"train_views_per_class": 3}, {"seed": 1}, {"camera_width": 80},
+                   {"camera_height": 60}, {"camera_fov_deg": 50.0}, {"camera_distance": 0.5}):
+        assert VisionSettings(**change).recipe() != base, change
+    for change in ({"cameras": "burst"}, {"table_height": 0.7}):  # used after training
+        assert VisionSettings(**change).recipe() == base, change
+
+
+def test_a_frame_stamped_in_the_future_is_given_no_negative_latency(vis):
+    image = {**table_frame(vis), "camera": "burst", "sequence": 1000,
+             "timestamp": messages.stamp(time.time_ns() + 3600 * 10**9)}
+    with Samples(vis.session, vis.keys.vision_objects("burst")) as burst:
+        vis.session.put(vis.keys.camera_image("burst"), messages.dumps(image),
+                        congestion_control=zenoh.CongestionControl.BLOCK)
+        reply = burst.wait(lambda m: m["sequence"] == 1000, timeout=60)
+    assert reply["latency_ms"] == 0.0 and reply["timestamp"] == image["timestamp"]
