@@ -151,8 +151,9 @@ def test_a_full_lane_answers_overloaded_and_the_other_lane_keeps_going(bus):
         assert [f.result()["done"] for f in futures] == [True, True]
 
 
-def test_every_exchange_is_published_with_request_and_reply(bus):
-    service, session, _ = bus
+@contextlib.contextmanager
+def published_exchanges(session, service):
+    """The exchanges ``service`` publishes while inside: an event set at each, and the list."""
     got, seen = threading.Event(), []
 
     def keep(sample):
@@ -161,12 +162,18 @@ def test_every_exchange_is_published_with_request_and_reply(bus):
 
     subscriber = session.declare_subscriber(service.keys.exchange_any(), keep)
     try:
+        yield got, seen
+    finally:
+        subscriber.undeclare()
+
+
+def test_every_exchange_is_published_with_request_and_reply(bus):
+    service, session, _ = bus
+    with published_exchanges(session, service) as (got, seen):
         deadline = time.monotonic() + 10
         while not got.is_set() and time.monotonic() < deadline:
             client.query(session, f"{service.keys.namespace}/echo/model-a", {"x": [3.0]})
         assert got.wait(5)
-    finally:
-        subscriber.undeclare()
     exchange = messages.validate("exchange", seen[0])
     assert exchange["service"] == "echo" and exchange["operation"] == "echo"
     assert exchange["model"] == "model-a" and exchange["request"] == {"x": [3.0]}
@@ -301,14 +308,7 @@ def test_the_options_bound_the_payload_and_may_skip_reply_validation():
         ns = service.keys.namespace
         at_limit = b'{"x": [1.0]' + b" " * (limit - 12) + b"}"
         assert len(at_limit) == limit
-        got, seen = threading.Event(), []
-
-        def keep(sample):
-            seen.append(messages.loads(sample.payload.to_bytes()))
-            got.set()
-
-        subscriber = session.declare_subscriber(service.keys.exchange_any(), keep)
-        try:
+        with published_exchanges(session, service) as (got, seen):
             deadline = time.monotonic() + 10
             while not got.is_set():  # until the service sees the subscriber
                 assert time.monotonic() < deadline, "no exchange was published"
@@ -326,8 +326,6 @@ def test_the_options_bound_the_payload_and_may_skip_reply_validation():
                 assert time.monotonic() < deadline, "the exchanges did not arrive"
                 got.clear()
                 got.wait(0.05)
-        finally:
-            subscriber.undeclare()
     exchanges = {e["key"].rsplit("/", 1)[1]: e for e in seen}
     assert exchanges["at-limit"]["request"] == {"x": [1.0]}
     over = exchanges["over-limit"]
