@@ -148,16 +148,16 @@ def run(args: argparse.Namespace) -> int:
     env = CommonSettings()  # what an option does not say, as every service reads it
     endpoint = check_endpoint(args.zenoh_endpoint or env.zenoh_endpoint)
     namespace = check_namespace(args.namespace or env.namespace)
-    args.zenoh_config = args.zenoh_config or env.zenoh_config
+    config_file = args.zenoh_config or env.zenoh_config
     names = _chosen(args)
     argvs = _serve_argvs(args, names)
     stop = threading.Event()
     stop_on_signals(stop)
     children: list[Child] = []
     common = ["--namespace", namespace, "--log-level", args.log_level]
-    if args.zenoh_config:
-        common += ["--zenoh-config", args.zenoh_config]
-    own = replace(remote_settings(endpoint, namespace), config_file=args.zenoh_config)
+    if config_file:
+        common += ["--zenoh-config", config_file]
+    own = replace(remote_settings(endpoint, namespace), config_file=config_file)
     zenoh_config(own)  # a missing or malformed --zenoh-config fails here, before any process
     try:
         router = _spawn(["serve", "router", "--listen", endpoint, *common])
@@ -171,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
             if not stop.is_set():
                 _banner(args, endpoint, namespace, names, children)
                 if args.demo:
-                    _run_demo(args, endpoint, namespace, stop)
+                    _run_demo(args, endpoint, namespace, config_file, stop)
                 _watch(children, stop)
         return 0 if all(c.process.returncode in (None, 0) for c in children) else 1
     except ServiceError as exc:
@@ -213,9 +213,10 @@ def _banner(args, endpoint: str, namespace: str, names: list[str], children) -> 
     print("\n".join(lines), flush=True)
 
 
-def _run_demo(args, endpoint: str, namespace: str, stop: threading.Event) -> None:
+def _run_demo(args, endpoint: str, namespace: str, config_file: str | None,
+              stop: threading.Event) -> None:
     """``sensorimotor demo NAME`` against this system; the system stays up whatever it says."""
-    extra = ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
+    extra = ["--zenoh-config", config_file] if config_file else []
     demo = _spawn(["demo", args.demo, "--connect", endpoint, "--namespace", namespace,
                    *extra, *shlex.split(args.demo_args)])
     while demo.poll() is None:
