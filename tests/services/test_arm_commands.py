@@ -156,6 +156,7 @@ def test_queries_of_current_leave_no_gaps_in_the_state_stream(sim):
     key = sim.keys.arm_state("puma")
     sim.streams.wait(key, lambda s: True)
     mark = sim.streams.mark(key)
+    before = sim.streams.samples[key][mark - 1]["sequence"]  # the latest state seen so far
     replies = []
     # by count, not for a fixed time: 50 queries spread over at least 10 states (the stream
     # runs at 20/s), however slow the machine
@@ -167,10 +168,16 @@ def test_queries_of_current_leave_no_gaps_in_the_state_stream(sim):
     sim.streams.wait(key, lambda s: True)
     sequences = [s["sequence"] for s in sim.streams.samples[key][mark:]]
     assert len(sequences) >= 10 and len(replies) >= 50
-    assert sequences == list(range(sequences[0], sequences[0] + len(sequences))), sequences
-    # a reply's sequence is that of the latest state on the stream then
-    assert replies == sorted(replies) and sequences[0] - 1 <= replies[0]
+    # The stream drops a sample rather than block (CongestionControl.DROP): on a loaded CI
+    # machine one state of the first half second was lost on the way. So a few gaps are
+    # losses; queries that took numbers from the stream would leave one per query (>= 40).
+    lost = set(range(before + 1, sequences[-1] + 1)) - set(sequences)
+    assert sequences == sorted(sequences) and len(lost) <= 2, sequences
+    # a reply's sequence is that of the latest state published then: one the stream carried
+    # (or lost), never older than a state already seen nor newer than one seen after it
+    assert replies == sorted(replies) and before <= replies[0]
     assert replies[-1] <= sequences[-1]
+    assert set(replies) <= {before, *sequences, *lost}, (before, replies, sequences)
 
 
 @pytest.mark.parametrize("payload", [b"not json", b'{"x": NaN}', b"\xff\xfe", b"[[[[[["])
