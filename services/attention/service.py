@@ -87,6 +87,11 @@ def posture_query(dims: list[str], tips: np.ndarray) -> dict[str, Any]:
     return {"given": given}
 
 
+def not_served(model: str, code: str) -> str:
+    """Why a frame has no posture while the PSOM server does not serve ``model``."""
+    return f"the PSOM server does not serve {model!r} ({code}); fingertips only"
+
+
 def _refuse_without_hand(cascade: ZoomCascade, pixels: np.ndarray) -> None:
     """Raise :class:`NoHandError` unless the image's foreground is like the training hands'."""
     fractions, accepted = cascade.foreground(pixels[None])
@@ -189,7 +194,7 @@ class AttentionService(FrameStreamService):
                 with self._dims_lock:  # the model went away; look again later
                     self._dims = None
                     self._dims_checked = time.monotonic()
-                    self._dims_error = f"the PSOM server does not serve {model!r}"
+                    self._dims_error = not_served(model, exc.code)
             return {"model": model, "posture": None, "residual": None,
                     "reason": f"{exc.code}: {exc.message}"}
         values = reply["values"]
@@ -212,8 +217,7 @@ class AttentionService(FrameStreamService):
             info = query(self.session, self.keys.psom_model_get(model), timeout=2.0)
             self._dims = list(info["dims"])
         except ServiceError as exc:
-            self._dims_error = (f"the PSOM server does not serve {model!r} ({exc.code}); "
-                                "fingertips only" if exc.status == 404 else
+            self._dims_error = (not_served(model, exc.code) if exc.status == 404 else
                                 f"the PSOM server did not answer ({exc.code}); fingertips only")
             self.log.warning("no hand posture: %s", self._dims_error)
 

@@ -245,7 +245,7 @@ def test_the_posture_model_is_looked_up_again_only_after_a_while_saying_why_not(
     assert gone["posture"] is None and gone["reason"] == ("not_found: model 'hand-posture' "
                                                           "was deleted")
     again = service._posture(tips)  # the model is looked up again later, not asked now
-    assert again["reason"] == "the PSOM server does not serve 'hand-posture'"
+    assert again["reason"] == first["reason"]  # the same words as before the model came
     assert asked == ["info", "info", "info", "complete", "complete"]
 
 
