@@ -337,6 +337,17 @@ def test_plan_pairs_gateway_queries_by_request_id_even_when_times_overlap(tmp_pa
                                          "request=a"] + " "
 
 
+def test_a_request_id_is_read_from_the_selector_parameters_by_its_whole_name():
+    from sensorimotor_services.recorder.plan import _parameter
+
+    assert _parameter("origin=gateway;request=b", "request") == "b"
+    assert _parameter("request=", "request") == ""  # present, empty
+    # a bare name has no value, a longer name is another parameter: neither is an id
+    assert _parameter("request;origin=gateway", "request") is None
+    assert _parameter("requests=b;xrequest=c", "request") is None
+    assert _parameter("", "request") is None
+
+
 def test_a_query_nothing_serves_is_said_to_have_ended_early_not_timed_out(tmp_path):
     def exchange(start, end):
         return {"service": "psom", "operation": "complete", "key": "ns/psom/m/complete",
