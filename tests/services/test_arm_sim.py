@@ -25,6 +25,7 @@ from sensorimotor_services.gateway.sensor_models import (
     MoveReply,
 )
 from sensorimotor_services.sensor_messages import decode_image, stamp_ns, vec
+from tests.services.conftest import wait_until
 
 PUMA, REDUNDANT = default_arms()
 HOME = [float(v) for v in puma.HOME]
@@ -240,9 +241,16 @@ def test_http_routes_follow_the_completion_error_rules(sim):
 
 
 def test_the_hand_truth_is_that_of_the_image_with_its_sequence(sim):
-    hand = sim.streams.wait(sim.keys.camera_image("hand"), lambda m: True)
-    truth = sim.streams.wait(sim.keys.scene_hand(), lambda t: t["sequence"] == hand["sequence"]
-                             and t["timestamp"] == hand["timestamp"], since=0)
+    # Both streams drop rather than block (CongestionControl.DROP), so the truth of one
+    # given image may be lost on the way: take a truth whose image arrived too, whichever.
+    images, truths = sim.keys.camera_image("hand"), sim.keys.scene_hand()
+    mark = sim.streams.mark(truths)
+
+    def image_of(truth: dict) -> dict | None:  # the hand image of the same sequence
+        return next((m for m in sim.streams.samples[images]
+                     if m["sequence"] == truth["sequence"]), None)
+    truth = sim.streams.wait(truths, lambda t: image_of(t) is not None, since=mark)
+    assert truth["timestamp"] == image_of(truth)["timestamp"]  # the same capture
     assert truth["camera"] == "hand"
 
 
@@ -261,6 +269,9 @@ def test_gateway_answers_503_at_once_without_the_simulator(sim, tools):
     assert tools.stop(sim.arm_sim) == 0
     sim.wait_alive("arm-sim", sim.arm_sim, alive=False)
     with httpx.Client(base_url=sim.url, timeout=30.0) as http:
+        # the gateway learns of the token's end on its own session: only its answers tell
+        wait_until(lambda: "arm-sim" not in http.get("/healthz").json()["services"], 30,
+                   "the gateway saw the simulator's token go", interval=0.02)
         for method, path, body in (("GET", "/v1/arms", None), ("GET", "/v1/arms/puma", None),
                                    ("POST", "/v1/arms/puma/move", {"joints": HOME})):
             started = time.monotonic()

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import httpx
 import pytest
+import zenoh
 
 from sensorimotor.recording import open_recording
 from sensorimotor.recording.reader import recover
@@ -142,7 +143,12 @@ def _publisher(system, topic: str, rate_hz: float, stop: threading.Event,
                sent: list[tuple[int, float]], limit: int = 50_000) -> threading.Thread:
     """Publish ``{"i": n}`` on ``topic`` at ``rate_hz`` until ``stop``; ``sent`` gets (n, when)."""
     def run() -> None:
-        publisher = system.session.declare_publisher(topic)
+        # BLOCK: the default (DROP) loses samples when a queue is full, e.g. the router's to
+        # the recorder (at nice 10) on a busy machine, which the test would count as lost
+        # by the recorder
+        publisher = system.session.declare_publisher(
+            topic, congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE)
         try:
             period, due = 1.0 / rate_hz, time.monotonic()
             for i in range(limit):

@@ -190,7 +190,10 @@ def publish_garbage(system, wheres: list[str], examples: int = 60) -> list[str]:
     @given(garbage=GARBAGE, where=st.sampled_from(wheres))
     def put(garbage: bytes, where: str) -> None:
         key = f"{system.namespace}/{where}"
-        system.session.put(key, garbage)
+        # BLOCK: a put's default (DROP) loses samples when a queue is full, as one of these
+        # back-to-back samples of up to 300 kB would on a busy machine, and the recorder
+        # test counts every one
+        system.session.put(key, garbage, congestion_control=zenoh.CongestionControl.BLOCK)
         published.append(key)
 
     put()

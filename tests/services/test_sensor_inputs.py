@@ -10,6 +10,7 @@ import json
 
 import numpy as np
 import pytest
+import zenoh
 from samples import Samples  # tests/services/
 from test_attention_service import hand_image
 from test_vision_service import table_frame
@@ -58,10 +59,18 @@ def failed_so_far(stream: Samples) -> int:
     return stream.wait(lambda m: True)["frames"]["failed"]
 
 
+def put_frame(system, camera_key: str, image: dict) -> None:
+    """Publish ``image`` on the camera key with BLOCK: a put's default (DROP) loses a sample
+    when a queue is full (the vision burst test saw frames of this size lost on a busy
+    machine), and these tests wait for what this one frame does."""
+    system.session.put(camera_key, messages.dumps(image),
+                       congestion_control=zenoh.CongestionControl.BLOCK)
+
+
 def put_and_see_it_fail(system, stream: Samples, camera_key: str, image: dict) -> None:
     """Publish ``image`` on the camera key; wait until the service counted it as failed."""
     before = failed_so_far(stream)
-    system.session.put(camera_key, messages.dumps(image))
+    put_frame(system, camera_key, image)
     stream.wait(lambda m: m["frames"]["failed"] > before, timeout=60)
 
 
@@ -87,7 +96,7 @@ def test_a_frame_naming_another_camera_than_its_key_is_refused(inputs, service, 
         query(inputs.session, latest(fake), timeout=30)
     assert len(log_lines(inputs, service, f"names camera {fake!r}")) == 1
     # the same frame naming its key's camera goes through, under that camera
-    inputs.session.put(keys.camera_image(spare), messages.dumps({**image, "camera": spare}))
+    put_frame(inputs, keys.camera_image(spare), {**image, "camera": spare})
     assert spared.wait(lambda m: True, timeout=60)["camera"] == spare
     assert faked.messages == []
     for latest_stream in (faked, spared):

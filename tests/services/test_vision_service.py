@@ -93,10 +93,25 @@ def test_a_burst_is_dropped_newest_wins_and_counted(vis):
     burst.close()
 
 
+def streamed_frame(vis) -> tuple[dict, dict]:
+    """A table image (taken after this call) and the result the stream published for it.
+
+    Not the stream's answer to one given image: the service skips frames when it lags
+    (newest wins) and the camera drops them rather than block (CongestionControl.DROP), so
+    any one frame may have no result. Whichever frame got one, seen here too, is taken."""
+    after = time.time_ns()
+    with Samples(vis.session, vis.keys.camera_image("table")) as images:
+        def image_of(result: dict) -> dict | None:
+            return next((m for m in list(images.messages) if m["sequence"] == result["sequence"]
+                         and stamp_ns(m["timestamp"]) > after), None)
+        streamed = vis.objects.wait(lambda m: image_of(m) is not None, timeout=60,
+                                    since=vis.objects.mark())
+        return image_of(streamed), streamed
+
+
 def test_detect_answers_what_the_stream_publishes(vis):
-    image = table_frame(vis)
+    image, streamed = streamed_frame(vis)
     reply = query(vis.session, vis.keys.vision_detect(), image, timeout=30)
-    streamed = vis.objects.wait(lambda m: m["sequence"] == image["sequence"], timeout=30)
     # The same image through the query and the stream: the same objects. Confidences agree
     # to rounding only (seen 1e-7 apart: OpenCV's filters are not bitwise reproducible
     # across threads).

@@ -12,6 +12,7 @@ import uuid
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
+import zenoh
 
 from sensorimotor.errors import InvalidInputError
 from sensorimotor.service import client, messages
@@ -275,7 +276,9 @@ def test_a_lagging_subscription_drops_beyond_its_bound_and_then_catches_up():
     with running(lambda settings: Listener(settings, ServiceOptions(max_pending=3))) as (
             service, session, _):
         key = f"{service.keys.namespace}/in"
-        publisher = session.declare_publisher(key)
+        # BLOCK: only the subscription may drop samples here, not Zenoh's queues
+        publisher = session.declare_publisher(
+            key, congestion_control=zenoh.CongestionControl.BLOCK)
         deadline = time.monotonic() + 10
         i = 0
         while service.dropped(key) < 5:  # the callback is blocked: 3 are held, the rest drop
@@ -285,18 +288,21 @@ def test_a_lagging_subscription_drops_beyond_its_bound_and_then_catches_up():
             time.sleep(0.002)  # pace the publisher, not a synchronisation
         # samples before the first were put before the route existed; wait for the ones
         # still in flight: all but the three held must be dropped before the callback runs
-        while service.dropped(key) < i - service.first - 3:
+        # (whose first call may not have begun yet on a busy machine: first is then None)
+        while service.first is None or service.dropped(key) < i - service.first - 3:
             assert time.monotonic() < deadline, "samples were neither held nor dropped"
             time.sleep(0.005)
+        first = service.first
+        # every later one dropped, counted now: after the release the first -1 may still
+        # find the three held samples in the lane (their worker not yet woken) and drop too
+        assert service.dropped(key) == i - first - 3
         service.release.set()
         while not service.all_in.is_set():  # once it caught up, samples get through again
             assert time.monotonic() < deadline, "the subscription did not recover"
             publisher.put(messages.dumps({"i": -1}))
             service.all_in.wait(0.05)
-        first = service.first
         assert service.got[:3] == [first, first + 1, first + 2]  # three held, in order
         assert len(service.got) - service.got.count(-1) == 3
-        assert service.dropped(key) == i - first - 3  # every later one dropped
 
 
 def test_the_options_bound_the_payload_and_may_skip_reply_validation():
