@@ -7,7 +7,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from sensorimotor_services.common import check_camera_names
 
-TRAINING_CODE = ("sensorimotor.zoom.cascade", "sensorimotor.zoom.features",
+TRAINING_CODE = ("sensorimotor.zoom.cascade", "sensorimotor.zoom.features", "sensorimotor.zoom.hog",
                  "sensorimotor.zoom.augment", "sensorimotor.zoom.config",
                  "sensorimotor.llm.estimators", "sensorimotor.hand.render",
                  "sensorimotor.hand.dataset", "sensorimotor.hand.postures",

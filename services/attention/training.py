@@ -15,7 +15,7 @@ from pathlib import Path
 
 from sensorimotor.hand import render_dataset
 from sensorimotor.llm.io import load_model, save_model
-from sensorimotor.zoom import AugmentConfig, FeatureConfig, StageConfig, ZoomCascade, ZoomConfig
+from sensorimotor.zoom import AugmentConfig, ZoomCascade, ZoomConfig
 from sensorimotor_services.attention.settings import AttentionSettings
 
 CASCADE_FILE = "cascade.json"
@@ -46,12 +46,9 @@ def save(cascade: ZoomCascade, folder: Path) -> None:
 def load(folder: Path) -> ZoomCascade:
     """Read what :func:`save` wrote."""
     state = json.loads((folder / CASCADE_FILE).read_text())
-    c = state["config"]
-    config = ZoomConfig(
-        stages=tuple(StageConfig(**stage) for stage in c["stages"]),
-        features=FeatureConfig(**{**c["features"], "lattice": tuple(c["features"]["lattice"])}),
-        augment=AugmentConfig(**c["augment"]) if c["augment"] else None,
-        jitter_copies=c["jitter_copies"], share_first_stage=c["share_first_stage"])
+    # every field, nested ones from their dicts (ZoomConfig rebuilds them): a loaded cascade
+    # recalls as the saved one did (refinement, per-stage features and HOG included)
+    config = ZoomConfig(**state["config"])
     cascade = ZoomCascade(config, random_state=state["random_state"])
     cascade.image_shape_ = tuple(state["image_shape"])
     cascade.n_landmarks_ = int(state["n_landmarks"])

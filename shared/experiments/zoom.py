@@ -1,15 +1,15 @@
 """Neural zooming: a cascade of LLM networks locates fingertips in hand images (paper §4, Fig. 6).
 
-The paper's protocol on rendered hands (:mod:`sensorimotor.hand`, 80 x 80 monochrome,
-black background, random posture, rotation, position and size): 50 training images and
-an independent test set of 50 further images, the index fingertip (its tip must be
-visible), a three-stage cascade (whole image, 40 x 40, 20 x 20). The paper's 36 Gabor
-wavelets per stage (:func:`~sensorimotor.zoom.paper_config`) run as a peer; the cascade
-itself uses the measured default (a second wavelength at every lattice point and 8
-orientations, 144 features, and rotation augmentation; see
-:mod:`sensorimotor.zoom.config`). Then the same with 200 and 1000 training images,
-and the cascade alone at sizes between (a learning curve: how many training images the
-within-3-px goal needs). Every figure is also given on a larger test set of 500 images
+The paper's protocol on rendered hands (:mod:`sensorimotor.hand`, 80 x 80 monochrome, black
+background, random posture, rotation, position and size): 50 training images and an
+independent test set of 50 further images, the index fingertip (its tip must be visible), a
+three-stage cascade (whole image, 40 x 40, 20 x 20). The paper's 36 Gabor wavelets per stage
+(:func:`~sensorimotor.zoom.paper_config`) run as a peer; the cascade itself uses the
+measured default (a second wavelength at every lattice point and 8 orientations, 144
+features, histograms of oriented gradients beside them in the 40 x 40 stage, and rotation
+augmentation; see :mod:`sensorimotor.zoom.config`). Then the same with 200 and 1000 training
+images, and the cascade alone at sizes between (a learning curve: how many training images
+the within-3-px goal needs). Every figure is also given on a larger test set of 500 images
 (50 images make a noisy p90), and split into tips on the hand's silhouette (background
 around the tip) and tips seen in front of the hand.
 

@@ -1,5 +1,6 @@
-"""The zoom cascade's validation protocol: the baseline every variant in
-``docs/zoom-validation.md`` was compared with.
+"""The zoom cascade's validation protocol: the baseline the variants in
+``docs/zoom-validation.md`` were compared with (the default of their time: the figures
+before the 40 x 40 stage's HOG are those of the four-deviation default).
 
 The defaults of :class:`~sensorimotor.zoom.ZoomConfig` were chosen on hands that
 ``reproduce zoom`` never sees: training sets of 50 rendered hands from seeds 9101-9103,

@@ -9,6 +9,7 @@ from sensorimotor.zoom.cascade import RegressorFactory, ZoomCascade, llm_regress
 from sensorimotor.zoom.config import (
     AugmentConfig,
     FeatureConfig,
+    HogConfig,
     StageConfig,
     ZoomConfig,
     paper_config,
@@ -20,11 +21,12 @@ from sensorimotor.zoom.errors import (
     ZoomConfigError,
     ZoomError,
 )
-from sensorimotor.zoom.features import crop_windows, window_features
+from sensorimotor.zoom.features import crop_windows, window_features, window_hog
+from sensorimotor.zoom.hog import hog_features
 
 __all__ = [
-    "AugmentConfig", "CascadeNotFittedError", "FeatureConfig", "ImageBatchError",
+    "AugmentConfig", "CascadeNotFittedError", "FeatureConfig", "HogConfig", "ImageBatchError",
     "LandmarkShapeError", "RegressorFactory", "StageConfig", "ZoomCascade", "ZoomConfig",
-    "ZoomConfigError", "ZoomError", "crop_windows", "llm_regressor", "paper_config",
-    "window_features",
+    "ZoomConfigError", "ZoomError", "crop_windows", "hog_features", "llm_regressor",
+    "paper_config", "window_features", "window_hog",
 ]

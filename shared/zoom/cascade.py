@@ -33,7 +33,7 @@ from sensorimotor.zoom.errors import (
     LandmarkShapeError,
     ZoomConfigError,
 )
-from sensorimotor.zoom.features import as_image_batch, is_uint8, window_features
+from sensorimotor.zoom.features import as_image_batch, is_uint8, window_features, window_hog
 
 FOREGROUND_LEVEL = 0.1
 """A pixel is foreground above this fraction of the brightest training pixel."""
@@ -135,6 +135,17 @@ class ZoomCascade:
             centres[1:] += rng.uniform(-1, 1, (copies - 1, n, 2)) * stage.jitter * stage.size
         return np.rint(centres).reshape(-1, 2), np.tile(np.arange(n), copies)
 
+    def _features(self, k: int, imgs: np.ndarray, centres: np.ndarray,
+                  index: np.ndarray | None = None) -> np.ndarray:
+        """Stage ``k``'s features of windows at ``centres`` (m, 2) in ``imgs[index]``: its
+        Gabor jets, then its HOG if it has one, shape (m, F)."""
+        stage = self.config.stages[k]
+        jets = window_features(imgs, centres, stage.size, self.config.stage_features(k),
+                               index=index)
+        if stage.hog is None:
+            return jets
+        return np.hstack([jets, window_hog(imgs, centres, stage.size, stage.hog, index=index)])
+
     # ------------------------------------------------------------------ fitting
     def fit(self, images: np.ndarray, landmarks: np.ndarray,
             mask: np.ndarray | None = None) -> ZoomCascade:
@@ -212,7 +223,7 @@ class ZoomCascade:
         """Fit stage ``k`` for landmarks (m, K', 2) (K' > 1 only for a shared first stage)."""
         stage = self.config.stages[k]
         centres, idx = self._window_centres(k, landmarks[:, 0], rng)
-        X = window_features(imgs[idx], centres, stage.size, self.config.stage_features(k))
+        X = self._features(k, imgs, centres, index=idx)
         targets = self._nominal(k, landmarks[idx])  # (m, K', 2)
         Y = ((targets - centres[:, None, :]) / stage.size).reshape(len(idx), -1)
         seed = int(rng.integers(2**31 - 1))
@@ -243,7 +254,7 @@ class ZoomCascade:
             return (empty, path) if return_path else empty
         c0 = np.broadcast_to(self._centre(), (n, 2))
         path[:, :, 0] = c0[:, None]
-        x0 = window_features(imgs, c0, stages[0].size, self.config.stage_features(0))
+        x0 = self._features(0, imgs, c0)
         est = np.empty((n, k_land, 2))
         for j, reg in enumerate(self.regressors_[0]):
             out = reg.predict(x0).reshape(n, -1, 2) * stages[0].size + c0[:, None]
@@ -260,8 +271,8 @@ class ZoomCascade:
             centre = np.rint(est)  # (n, K, 2)
             path[:, :, k] = centre
             size = stages[k].size
-            x = window_features(imgs, centre.reshape(-1, 2), size, self.config.stage_features(k),
-                                index=image_of).reshape(n, k_land, -1)
+            x = self._features(k, imgs, centre.reshape(-1, 2), index=image_of
+                               ).reshape(n, k_land, -1)
             for j in range(k_land):
                 est[:, j] = centre[:, j] + self.regressors_[k][j].predict(x[:, j]) * size
         if len(stages) > 1:
@@ -291,9 +302,8 @@ class ZoomCascade:
 
     def _stage_step(self, k: int, j: int, imgs: np.ndarray, centre: np.ndarray) -> np.ndarray:
         """Stage ``k``'s estimate for landmark ``j`` from windows at integer ``centre`` (n, 2)."""
-        size = self.config.stages[k].size
-        x = window_features(imgs, centre, size, self.config.stage_features(k))
-        return centre + self.regressors_[k][j].predict(x) * size
+        x = self._features(k, imgs, centre)
+        return centre + self.regressors_[k][j].predict(x) * self.config.stages[k].size
 
     def _refine(self, imgs: np.ndarray, est: np.ndarray, j: int) -> np.ndarray:
         """Re-centre the last window on its own estimate, up to ``refine_iterations`` times.

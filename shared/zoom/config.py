@@ -5,12 +5,13 @@ of the whole 80 x 80 image, then 40 x 40 and 20 x 20 windows; per stage 36 Gabor
 wavelets (a 3 x 3 lattice over the central half of the window, 4 orientations 45 deg
 apart) whose wavelength shrinks with the window.
 
-The default :class:`ZoomConfig` deviates from it in four ways, each measured on
+The default :class:`ZoomConfig` deviates from it in five ways, each measured on
 validation images of seeds disjoint from the experiment's: a second, twice as long
 wavelength at every lattice point, 8 orientations instead of 4 (144 features per stage),
-rotations up to 10 deg in the placement augmentation, and 60 sharper LLM nodes in the
-40 x 40 and 20 x 20 stages (:data:`FINE_LLM`). The figures behind each choice, and the
-~50 variants tried and not adopted, are in ``docs/zoom-validation.md``.
+rotations up to 10 deg in the placement augmentation, 60 sharper LLM nodes in the
+40 x 40 and 20 x 20 stages (:data:`FINE_LLM`), and histograms of oriented gradients
+(:class:`HogConfig`, 576 features) beside the jets of the 40 x 40 stage. The figures behind
+each choice, and the ~60 variants tried and not adopted, are in ``docs/zoom-validation.md``.
 """
 
 from __future__ import annotations
@@ -93,6 +94,35 @@ class FeatureConfig:
 
 
 @dataclass(frozen=True)
+class HogConfig:
+    """Histograms of oriented gradients appended to a stage's Gabor features
+    (:mod:`sensorimotor.zoom.hog`).
+
+    Attributes
+    ----------
+    cells : cells per window side (the window is cut into cells x cells; 5 cells of 8 px in
+        a 40 x 40 window); blocks of 2 x 2 cells, one cell apart.
+    bins : unsigned orientation bins over 0-180 deg.
+    """
+
+    cells: int = 5
+    bins: int = 9
+
+    @property
+    def n_features(self) -> int:
+        return (self.cells - 1) ** 2 * 4 * self.bins
+
+    def validate(self, size: int) -> None:
+        """Raise :class:`ZoomConfigError` unless usable in windows of ``size`` px."""
+        if not (is_integer(self.cells) and is_integer(self.bins) and self.cells >= 2
+                and self.bins >= 1):
+            raise ZoomConfigError(f"hog: cells must be an integer >= 2 and bins one >= 1, got "
+                                  f"cells {self.cells!r}, bins {self.bins!r}")
+        if self.cells > size:
+            raise ZoomConfigError(f"hog: {self.cells} cells do not fit a {size} px window")
+
+
+@dataclass(frozen=True)
 class StageConfig:
     """One stage: its window and its LLM.
 
@@ -110,6 +140,8 @@ class StageConfig:
         must use 1.
     features : this stage's own :class:`FeatureConfig`, or ``None`` for the cascade's
         shared ``ZoomConfig.features``.
+    hog : a :class:`HogConfig` to append histograms of oriented gradients of the window
+        to its Gabor features, or ``None`` for none (the default 40 x 40 stage has them).
     """
 
     size: int
@@ -120,11 +152,14 @@ class StageConfig:
     jitter: float = 0.15
     interpolation: float = 1.0
     features: FeatureConfig | None = None
+    hog: HogConfig | None = None
 
     def __post_init__(self) -> None:
-        # JSON round trips give a plain dict for the nested feature config.
+        # JSON round trips give plain dicts for the nested configs.
         if isinstance(self.features, dict):
             object.__setattr__(self, "features", FeatureConfig(**self.features))
+        if isinstance(self.hog, dict):
+            object.__setattr__(self, "hog", HogConfig(**self.hog))
 
 
 @dataclass(frozen=True)
@@ -180,7 +215,7 @@ module docstring; the paper's configuration keeps 20 nodes at beta 2)."""
 
 
 def _default_stages() -> tuple[StageConfig, ...]:
-    return (StageConfig(80, n_nodes=10, jitter=0.0), StageConfig(40, **FINE_LLM),
+    return (StageConfig(80, n_nodes=10, jitter=0.0), StageConfig(40, **FINE_LLM, hog=HogConfig()),
             StageConfig(20, **FINE_LLM))
 
 
@@ -258,6 +293,8 @@ class ZoomConfig:
         for stage in self.stages:
             if stage.features is not None:
                 stage.features.validate()
+            if stage.hog is not None:
+                stage.hog.validate(stage.size)
 
     def _validate_kinds(self) -> None:
         """Raise :class:`ZoomConfigError` unless every part is of its configuration class."""
@@ -266,6 +303,8 @@ class ZoomConfig:
                 raise ZoomConfigError(f"stage {i} must be a StageConfig, got {stage!r}")
             if not isinstance(stage.features, FeatureConfig | None):
                 raise ZoomConfigError(f"stage {i}: features must be a FeatureConfig or None")
+            if not isinstance(stage.hog, HogConfig | None):
+                raise ZoomConfigError(f"stage {i}: hog must be a HogConfig or None")
         if not isinstance(self.features, FeatureConfig):
             raise ZoomConfigError(f"features must be a FeatureConfig, got {self.features!r}")
         if not isinstance(self.augment, AugmentConfig | None):

@@ -20,8 +20,9 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from sensorimotor.checks import as_real_array, is_integer
 from sensorimotor.vision import GaborBank, GaborBankConfig
-from sensorimotor.zoom.config import FeatureConfig
+from sensorimotor.zoom.config import FeatureConfig, HogConfig
 from sensorimotor.zoom.errors import ImageBatchError, LandmarkShapeError, ZoomConfigError
+from sensorimotor.zoom.hog import hog_features
 
 
 def is_uint8(images) -> bool:
@@ -170,14 +171,7 @@ def window_features(images: np.ndarray, centres: np.ndarray, size: int,
         odd parts, per wavelength).
     """
     images = np.asarray(images)
-    if index is None:
-        index = np.arange(len(images))
-    else:
-        index = np.asarray(index)
-        if index.ndim != 1 or index.dtype.kind not in "iu" or (
-                index.size and (index.min() < 0 or index.max() >= len(images))):
-            raise LandmarkShapeError(f"index must be image numbers in 0..{len(images) - 1}, "
-                                     f"one per centre")
+    index = _as_index(images, index)
     centres = _pixel_centres(images, centres, size, len(index))
     pts, margin, scales = _feature_plan(config, size)
     windows = _crop(images, index, centres, size, margin)
@@ -185,6 +179,35 @@ def window_features(images: np.ndarray, centres: np.ndarray, size: int,
               for half, kernels in scales]
     out = blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=2)
     return out.reshape(len(windows), -1).astype(np.float64)
+
+
+def window_hog(images: np.ndarray, centres: np.ndarray, size: int, config: HogConfig,
+               index: np.ndarray | None = None) -> np.ndarray:
+    """Histograms of oriented gradients of one window per image (or per ``index`` entry),
+    pixels outside the image 0; arguments as for :func:`window_features`.
+
+    Returns
+    -------
+    features : array, shape (n, config.n_features) (or (m, ...)), see
+        :func:`sensorimotor.zoom.hog.hog_features`.
+    """
+    images = np.asarray(images)
+    index = _as_index(images, index)
+    centres = _pixel_centres(images, centres, size, len(index))
+    config.validate(size)
+    return hog_features(_crop(images, index, centres, size, 0), config)
+
+
+def _as_index(images: np.ndarray, index: np.ndarray | None) -> np.ndarray:
+    """The image of each window: ``index`` checked, or one window per image."""
+    if index is None:
+        return np.arange(len(images))
+    index = np.asarray(index)
+    if index.ndim != 1 or index.dtype.kind not in "iu" or (
+            index.size and (index.min() < 0 or index.max() >= len(images))):
+        raise LandmarkShapeError(f"index must be image numbers in 0..{len(images) - 1}, "
+                                 f"one per centre")
+    return index
 
 
 def _single_scale(windows: np.ndarray, pts: np.ndarray, half: int, kernels: np.ndarray,

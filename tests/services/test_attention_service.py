@@ -280,3 +280,22 @@ def test_the_cascades_cache_key_is_what_shapes_it_and_a_hand_camera_is_needed():
     for cameras in ("", " , "):
         with pytest.raises(pydantic.ValidationError, match="at least one hand camera"):
             AttentionSettings(cameras=cameras)
+
+
+@pytest.mark.filterwarnings("ignore:Number of distinct clusters")  # 10 hands, no augmentation
+def test_a_saved_cascade_loads_with_its_whole_configuration(tmp_path):
+    """The loader once rebuilt the configuration field by field and dropped the refinement;
+    now every field comes back, the 40 x 40 stage's HOG included, and so do the estimates."""
+    from dataclasses import replace
+
+    from sensorimotor.hand import render_dataset
+    from sensorimotor_services.attention import training
+    from sensorimotor_services.attention.settings import AttentionSettings
+
+    cascade = training.train(AttentionSettings(train_images=10, augment_to=0))
+    cascade.config = replace(cascade.config, refine_iterations=2, refine_tolerance=0.25)
+    training.save(cascade, tmp_path)
+    loaded = training.load(tmp_path)
+    assert loaded.config == cascade.config and loaded.config.stages[1].hog is not None
+    images = render_dataset(4, 77, placement=False, progress=False).images
+    np.testing.assert_allclose(loaded.predict(images), cascade.predict(images))

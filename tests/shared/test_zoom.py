@@ -338,7 +338,7 @@ def test_a_stage_with_its_own_features_uses_them_and_the_others_the_shared_ones(
     images, pts = blob_images(40, rng)
     own = FeatureConfig(lattice=(4, 4), lattice_fraction=0.2)
     base = small_config()
-    stages = (base.stages[0], replace(base.stages[1], features=own), base.stages[2])
+    stages = (base.stages[0], replace(base.stages[1], features=own, hog=None), base.stages[2])
     cfg = replace(base, stages=stages)
     assert cfg.stage_features(1) is own and cfg.stage_features(2) is base.features
     cascade = ZoomCascade(cfg, random_state=0).fit(images, pts[:, 0])
