@@ -24,7 +24,7 @@ def register(subparsers) -> None:
     parser.add_argument("experiment", choices=[*names, "all"], metavar="EXPERIMENT",
                         help="one of: " + ", ".join([*names, "all"]) + " (on 2 cores about: "
                         "puma-position 10 s, puma-ik 25 s, redundant-arm and hand-posture 1 min, "
-                        "objects 5.5 min, zoom 8 min, zoom-validation 3 min)")
+                        "objects 5.5 min, zoom 8 min, zoom-validation 5 min)")
     parser.add_argument("--json", metavar="FILE",
                         help="write the result JSON here (default: print it after the table)")
     parser.add_argument("--plot", metavar="FILE", help="write the picture (PNG) here")
