@@ -1,4 +1,4 @@
-"""Windows and their Gabor-jet features, batched over many windows of one size.
+"""Windows and their features (Gabor jets, HOG), batched over many windows of one size.
 
 A window of size ``s`` centred on the integer pixel ``c`` covers the pixels
 ``c - s // 2 .. c - s // 2 + s - 1`` per axis; pixels outside the image are 0 (the
@@ -7,7 +7,9 @@ background is black). The features of a window are the jets of a
 centre, computed on the window alone (pixels outside it are 0), with the wavelets scaled
 to the window. :func:`window_features` gives the same numbers as calling
 ``GaborBank.jet(window, points, scale)`` for each window, but gathers the patches of all
-windows in one step (``tests/shared/test_zoom.py`` checks the equality).
+windows in one step (``tests/shared/test_zoom.py`` checks the equality). A stage may also
+read the histograms of oriented gradients of its windows, :func:`window_hog`
+(:mod:`sensorimotor.zoom.hog`).
 """
 
 from __future__ import annotations
