@@ -39,7 +39,10 @@ def hog_features(windows: np.ndarray, config: HogConfig) -> np.ndarray:
     n, h, w = windows.shape
     c, bins = config.cells, config.bins
     gy, gx = np.gradient(windows.astype(np.float64), axis=(1, 2))
-    magnitude = np.hypot(gx, gy)
+    # Profiled (500 windows of 40 x 40, one thread): np.hypot took 14-20 us a window, the
+    # plain root 4; arctan2 (about 20 us) is the largest part left, and float32 would not
+    # make it cheaper (19 us).
+    magnitude = np.sqrt(gx * gx + gy * gy)
     angle = np.mod(np.arctan2(gy, gx), np.pi)
     bin_of = np.minimum((angle * (bins / np.pi)).astype(np.intp), bins - 1)
     cell_y = np.minimum(np.arange(h) // (h // c), c - 1)
