@@ -6,6 +6,7 @@ import argparse
 import logging
 import os
 import signal
+import sys
 import threading
 
 from sensorimotor.service.base import stop_on_signals
@@ -41,12 +42,30 @@ def run(args: argparse.Namespace, zenoh_settings) -> int:
     try:
         stop.wait()
     finally:
-        # A router whose peers vanished at once has been seen to hang in close for good
-        # (an orphan after 'up' was SIGKILLed in CI): give it CLOSE_TIMEOUT, then leave.
-        watchdog = threading.Timer(CLOSE_TIMEOUT, os._exit, args=(0,))
-        watchdog.daemon = True
-        watchdog.start()
-        session.close()
-        watchdog.cancel()
-        log.info("router stopped")
-    return 0
+        _close_and_leave(session)
+    return 0  # not reached: _close_and_leave exits
+
+
+def _close_and_leave(session) -> None:
+    """Close the router's session and end the process at once, whatever hangs.
+
+    A router whose peers vanished at once has been seen to hang in close for good (an
+    orphan after 'up' was SIGKILLed in CI), and a TLS router in CI did not end within 15 s
+    of SIGTERM although its close had a 5 s watchdog: the hang was past the watchdog, in
+    the interpreter's exit, or kept the watchdog's thread from running. So: a watchdog
+    thread for close, the kernel's alarm (no GIL needed; SIGALRM's default ends the process,
+    exit -14, a visible failure rather than a hang) for a close that never lets it run, and
+    os._exit instead of the interpreter's finalization, which a router (no state) needs
+    none of.
+    """
+    watchdog = threading.Timer(CLOSE_TIMEOUT, os._exit, args=(0,))
+    watchdog.daemon = True
+    watchdog.start()
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    signal.alarm(int(2 * CLOSE_TIMEOUT))
+    session.close()
+    log.info("router stopped")
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
