@@ -8,6 +8,7 @@ import os
 import signal
 import sys
 import threading
+from typing import NoReturn
 
 from sensorimotor.service.base import stop_on_signals
 from sensorimotor.service.config import DEFAULT_ROUTER_ENDPOINT, open_session, router_settings
@@ -42,11 +43,10 @@ def run(args: argparse.Namespace, zenoh_settings) -> int:
     try:
         stop.wait()
     finally:
-        _close_and_leave(session)
-    return 0  # not reached: _close_and_leave exits
+        _close_and_leave(session)  # ends the process: run never returns
 
 
-def _close_and_leave(session) -> None:
+def _close_and_leave(session) -> NoReturn:
     """Close the router's session and end the process at once, whatever hangs.
 
     A router whose peers vanished at once has been seen to hang in close for good (an
