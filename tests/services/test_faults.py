@@ -184,7 +184,7 @@ def test_recorder_killed_under_load_keeps_everything_older_than_1s(killable, too
     with Load(system.url, threads=2) as load:
         publisher = _publisher(system, topic, 500.0, stop, sent)
         assert load.wait_for(lambda r: len(r) >= 50 and len(sent) >= 1000, 60)
-        signalled = time.monotonic()
+        signalled, signalled_ns = time.monotonic(), time.time_ns()
         recorder.send_signal(sig)
         code = recorder.wait(30)
         stop.set()
@@ -205,12 +205,15 @@ def test_recorder_killed_under_load_keeps_everything_older_than_1s(killable, too
         assert report.messages >= len(old)
         assert set(before_recovery := old) <= _recorded(report.output, topic)
         assert before_recovery
-    # the gateway's exchanges came along: an HTTP exchange and its Zenoh exchange, by id
-    http = [json.loads(m.data) for m in recording.messages if m.topic.endswith("/gateway/http")]
+    # the gateway's exchanges came along: every HTTP exchange logged more than 1 s before the
+    # signal has its Zenoh exchange, by id (younger ones may have lost their pair to the signal)
+    http = [json.loads(m.data) for m in recording.messages if m.topic.endswith("/gateway/http")
+            and m.log_time < signalled_ns - 1_000_000_000]
     zenoh_ids = {json.loads(m.data).get("parameters", "")
                  for m in recording.messages if m.topic.endswith("/exchange/psom/complete")}
-    assert http and all(f"origin=gateway;request={h['request_id']}" in zenoh_ids
-                        for h in http[:-5])
+    unpaired = [h["request_id"] for h in http
+                if f"origin=gateway;request={h['request_id']}" not in zenoh_ids]
+    assert http and not unpaired, f"{len(unpaired)} of {len(http)} HTTP exchanges unpaired"
     print(f"\nfaults: recorder {sig.name} after {len(sent)} samples: "
           f"{len(got)} recorded, {len(old)} older than 1 s all kept")
 
