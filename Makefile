@@ -22,7 +22,7 @@ run: install
 	$(BIN)/sensorimotor up --demo reach
 
 lint: install-test
-	$(BIN)/ruff check shared services tests
+	$(BIN)/ruff check shared services tests docs/examples
 
 test: install-test lint
 	$(BIN)/python -m pytest -q
