@@ -63,6 +63,9 @@ def register(subparsers) -> None:
                         help="also skip the values of object keys matching KEY (shell "
                         f"pattern; repeatable; always skipped: {', '.join(VARYING_FIELDS)})")
     parser.add_argument("--json", metavar="REPORT", help="write the full report as JSON")
+    parser.add_argument("--junit", metavar="XML",
+                        help="also write the report as JUnit XML, one test case per replayed "
+                        "exchange (for CI systems' test views)")
     parser.add_argument("--start", action="store_true",
                         help="start a system of its own (sensorimotor up on free ports, fresh "
                         "models folder) instead of using the running one; a recording made "
@@ -111,8 +114,9 @@ def http_url(text: str) -> str:
 def run(args) -> int:
     setup_logging("WARNING" if args.log_level == "INFO" else args.log_level)
     refuse_empty(args.file)
-    if args.json:  # refused now, not after a whole replay
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    for report_path in (args.json, args.junit):  # refused now, not after a whole replay
+        if report_path:
+            Path(report_path).parent.mkdir(parents=True, exist_ok=True)
     recording = open_recording(args.file)
     options = _options_from(args)
     _refuse_unmatched_inputs(recording, tuple(args.input))
@@ -122,8 +126,10 @@ def run(args) -> int:
         print(f"error: {part} is damaged: {text}; the replay fails whatever it finds")
     plan = make_plan(recording, via=options.via, inputs=options.inputs)
     if args.start and not plan.steps:  # no system started for nothing
-        _emit(ReplayReport(str(args.file), options.tolerance, skipped=plan.skipped), args)
-        return 1 if recording.damaged else 0
+        report = ReplayReport(str(args.file), options.tolerance, skipped=plan.skipped,
+                              damaged={str(p): t for p, t in recording.damaged.items()})
+        _emit(report, args)
+        return report.exit_code()
     report = None
     try:
         with ExitStack() as stack:
@@ -151,7 +157,7 @@ def run(args) -> int:
         if report is None:
             raise
         print(f"warning: closing the Zenoh session failed ({exc})", file=sys.stderr)
-    return max(report.exit_code(), 1 if recording.damaged else 0)
+    return report.exit_code()
 
 
 def _options_from(args) -> ReplayOptions:
@@ -204,3 +210,6 @@ def _emit(report, args) -> None:
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report.as_dict(), indent=2) + "\n")
+    if args.junit:
+        Path(args.junit).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.junit).write_text(report.as_junit(), encoding="utf-8")

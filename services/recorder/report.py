@@ -1,7 +1,10 @@
-"""The result of a replay: one outcome per exchange or stream, printable and as JSON."""
+"""The result of a replay: one outcome per exchange or stream, printable, as JSON and as
+JUnit XML (the test report format CI systems show: one test case per replayed exchange)."""
 
 from __future__ import annotations
 
+import re
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -10,6 +13,13 @@ from sensorimotor.recording.compare import Difference, Tolerance
 Status = Literal["match", "differ", "error"]
 MAX_SHOWN = 8
 """Differences printed per exchange (the JSON report has them all)."""
+_NOT_XML = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+def _xml(text: str) -> str:
+    """``text`` with the characters XML 1.0 cannot hold (control characters, lone
+    surrogates: a recorded payload may have any) written as ``\\uXXXX``."""
+    return _NOT_XML.sub(lambda m: f"\\u{ord(m.group()):04x}", text)
 
 
 @dataclass
@@ -33,19 +43,23 @@ class Outcome:
 
 @dataclass
 class ReplayReport:
-    """Everything a replay found; :meth:`exit_code` is 0 only when all matched."""
+    """Everything a replay found; :meth:`exit_code` is 0 only when all matched in an
+    undamaged recording (a damaged part's lost exchanges cannot be vouched for)."""
 
     source: str
     tolerance: Tolerance
     outcomes: list[Outcome] = field(default_factory=list)
     skipped: list[tuple[str, str]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    damaged: dict[str, str] = field(default_factory=dict)
+    """Damaged parts of the recording and what is wrong with each."""
 
     def count(self, status: Status) -> int:
         return sum(o.status == status for o in self.outcomes)
 
     def exit_code(self) -> int:
-        return 0 if self.outcomes and all(o.status == "match" for o in self.outcomes) else 1
+        matched = self.outcomes and all(o.status == "match" for o in self.outcomes)
+        return 0 if matched and not self.damaged else 1
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -58,7 +72,46 @@ class ReplayReport:
             "outcomes": [o.as_dict() for o in self.outcomes],
             "skipped": [{"label": label, "reason": reason} for label, reason in self.skipped],
             "warnings": self.warnings,
+            "damaged": [{"part": part, "problem": text} for part, text in self.damaged.items()],
         }
+
+    def as_junit(self) -> str:
+        """The report as JUnit XML: a test suite named for the recording, one test case per
+        outcome (a failure where it differs, an error where it could not be replayed), one
+        skipped case per exchange left out, and an error case per damaged part."""
+        suite = ET.Element("testsuite", name=_xml(f"replay {self.source}"))
+        for outcome in self.outcomes:
+            case = ET.SubElement(suite, "testcase", classname=f"replay.{outcome.kind}",
+                                 name=_xml(outcome.label))
+            if outcome.status != "match":
+                tag = "failure" if outcome.status == "differ" else "error"
+                first = str(outcome.differences[0]) if outcome.differences else outcome.detail
+                problem = ET.SubElement(case, tag, message=_xml(first or outcome.status))
+                problem.text = _xml("\n".join([outcome.detail] * bool(outcome.detail)
+                                              + [str(d) for d in outcome.differences]))
+        for label, reason in self.skipped:
+            ET.SubElement(ET.SubElement(suite, "testcase", classname="replay.skipped",
+                                        name=_xml(label)), "skipped", message=_xml(reason))
+        for part, text in self.damaged.items():
+            case = ET.SubElement(suite, "testcase", classname="replay.recording",
+                                 name=_xml(f"{part} is whole"))
+            ET.SubElement(case, "error", message=_xml(f"{part} is damaged: {text}"))
+        if not self.outcomes:
+            case = ET.SubElement(suite, "testcase", classname="replay.recording",
+                                 name="something to replay")
+            ET.SubElement(case, "failure", message="nothing to replay in this recording")
+        cases = suite.findall("testcase")
+        suite.set("tests", str(len(cases)))
+        for tag, attribute in (("failure", "failures"), ("error", "errors"),
+                               ("skipped", "skipped")):
+            suite.set(attribute, str(sum(c.find(tag) is not None for c in cases)))
+        if self.warnings:
+            ET.SubElement(suite, "system-out").text = _xml("\n".join(
+                f"warning: {w}" for w in self.warnings))
+        tree = ET.ElementTree(ET.Element("testsuites"))
+        tree.getroot().append(suite)
+        ET.indent(tree)
+        return ET.tostring(tree.getroot(), encoding="unicode", xml_declaration=True) + "\n"
 
     def format(self, verbose: bool = False) -> str:
         lines = [f"warning: {w}" for w in self.warnings]

@@ -5,6 +5,7 @@ compared; ``up --record`` writes what replay needs."""
 from __future__ import annotations
 
 import json
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import httpx
@@ -122,9 +123,10 @@ def edit_one_reply(source: Path, target: Path) -> str:
 def test_an_edited_reply_fails_replay_and_is_named(fresh, tmp_path):
     copy = tmp_path / "edited.mcap"
     path = edit_one_reply(ROOT / "recordings" / "psom-http.mcap", copy)
-    report_path = tmp_path / "report.json"
+    report_path, junit_path = tmp_path / "report.json", tmp_path / "junit" / "replay.xml"
     run = cli("replay", str(copy), "--gateway", fresh.url, "--connect", fresh.endpoint,
-              "--namespace", fresh.namespace, "--json", str(report_path))
+              "--namespace", fresh.namespace, "--json", str(report_path),
+              "--junit", str(junit_path))
     assert run.returncode == 1, run.stdout + run.stderr
     report = json.loads(report_path.read_text())
     differing = [o for o in report["outcomes"] if o["status"] != "match"]
@@ -133,6 +135,11 @@ def test_an_edited_reply_fails_replay_and_is_named(fresh, tmp_path):
     assert label.endswith(f"HTTP POST {path}") and label in run.stdout
     assert [d["path"] for d in differing[0]["differences"]] == ["$.body.x[3]"]
     assert "$.body.x[3]" in run.stdout
+    # the same in JUnit XML, for a CI system's test view: the one failure, named
+    suite = ET.parse(junit_path).getroot().find("testsuite")
+    assert int(suite.get("tests")) >= report["replayed"] and suite.get("failures") == "1"
+    [failed] = [case for case in suite if case.find("failure") is not None]
+    assert failed.get("name") == label and "$.body.x[3]" in failed.find("failure").text
     # the same file is clean with a tolerance that covers the edit
     loose = run_replay(fresh, copy, tolerance=Tolerance(atol=0.02))
     assert loose.exit_code() == 0
@@ -148,13 +155,17 @@ def test_a_damaged_recording_fails_replay_even_where_the_rest_matches(fresh, tmp
     data[chunk.chunk_start_offset + 9 + 24 + 4 + 8 + 8 + 20] ^= 0xFF  # inside its zstd data
     damaged = tmp_path / "damaged.mcap"
     damaged.write_bytes(bytes(data))
-    report_path = tmp_path / "report.json"
+    report_path, junit_path = tmp_path / "report.json", tmp_path / "replay.xml"
     run = cli("replay", str(damaged), "--gateway", fresh.url, "--connect", fresh.endpoint,
-              "--namespace", fresh.namespace, "--json", str(report_path))
+              "--namespace", fresh.namespace, "--json", str(report_path),
+              "--junit", str(junit_path))
     assert run.returncode == 1, run.stdout + run.stderr
     assert "is damaged: 1 corrupt chunk(s) skipped" in run.stdout
     report = json.loads(report_path.read_text())
     assert report["matched"] == report["replayed"]  # what is left matches; the file does not
+    assert not report["ok"] and "1 corrupt chunk(s)" in report["damaged"][0]["problem"]
+    suite = ET.parse(junit_path).getroot().find("testsuite")
+    assert suite.get("failures") == "0" and suite.get("errors") == "1"
     # recovered, the file is whole; its replay passes but says what the recovery dropped
     run = cli("recordings", "recover", str(damaged))
     assert run.returncode == 0, run.stderr
@@ -541,14 +552,18 @@ def test_replay_usage_errors_are_refused_before_anything_runs(tmp_path):
     run = cli("replay", golden, "--json", str(blocker / "report.json"))
     assert run.returncode == 2 and "cannot use" in run.stderr
     assert "replayed" not in run.stdout
+    run = cli("replay", golden, "--junit", str(blocker / "replay.xml"))
+    assert run.returncode == 2 and "cannot use" in run.stderr
+    assert "replayed" not in run.stdout
 
 
 def test_replay_start_of_a_recording_with_nothing_to_replay_starts_nothing(tmp_path):
     path = tmp_path / "streams.mcap"
     stream_recording(path, [1.0, 2.0])
     run = cli("replay", str(path), "--start")
-    assert run.returncode == 0, run.stdout + run.stderr
+    assert run.returncode == 1, run.stdout + run.stderr  # nothing checked is no pass
     assert "nothing to replay in this recording" in run.stdout
+    assert "starting the system" not in run.stderr
 
 
 ODD_BODIES = [  # (content type, body): each is answered differently, and must replay so
