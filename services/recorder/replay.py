@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from sensorimotor.recording import Recording
 from sensorimotor.recording.compare import Tolerance, compare
-from sensorimotor.recording.reader import lost_in_recovery
+from sensorimotor.recording.recovery import lost_in_recovery
 from sensorimotor.recording.schemas import RAW_PAYLOAD
 from sensorimotor.service.client import AliveServices
 from sensorimotor.service.keys import Keys

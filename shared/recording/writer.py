@@ -10,7 +10,7 @@ closes the chunk and flushes the file at least every ``flush_interval`` seconds
 (:meth:`RecordingWriter.poll` is meant to be called while idle). A process killed
 with SIGKILL therefore loses at most the last interval; the complete chunks
 before it are read by :class:`sensorimotor.recording.reader.McapScan` and copied to
-a complete file by :func:`sensorimotor.recording.reader.recover`.
+a complete file by :func:`sensorimotor.recording.recovery.recover`.
 
 Rotation: with :class:`Rotation`, the files are ``<stem>_0000<suffix>``,
 ``<stem>_0001<suffix>``, ...; the message that would overflow a file is the first

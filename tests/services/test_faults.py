@@ -18,7 +18,7 @@ import pytest
 import zenoh
 
 from sensorimotor.recording import open_recording
-from sensorimotor.recording.reader import recover
+from sensorimotor.recording.recovery import recover
 from sensorimotor.service import client
 from sensorimotor.service.base import Request, Service
 from sensorimotor.service.config import local_settings

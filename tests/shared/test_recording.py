@@ -50,7 +50,7 @@ from sensorimotor.recording.compare import Tolerance, compare
 from sensorimotor.recording.errors import InvalidRecordingOptionError
 from sensorimotor.recording.info import format_info, summarize
 from sensorimotor.recording.reader import damaged as damaged_parts
-from sensorimotor.recording.reader import lost_in_recovery
+from sensorimotor.recording.recovery import lost_in_recovery
 from sensorimotor.recording.writer import rotated_parts
 
 T0 = 1_700_000_000_000_000_000
