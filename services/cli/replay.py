@@ -127,7 +127,7 @@ def run(args) -> int:
     plan = make_plan(recording, via=options.via, inputs=options.inputs)
     if args.start and not plan.steps:  # no system started for nothing
         report = ReplayReport(str(args.file), options.tolerance, skipped=plan.skipped,
-                              damaged={str(p): t for p, t in recording.damaged.items()})
+                              damaged=recording.damaged)
         _emit(report, args)
         return report.exit_code()
     report = None

@@ -100,7 +100,7 @@ def replay(recording: Recording, session: zenoh.Session, *, namespace: str | Non
     target = namespace or plan.namespace
     report = ReplayReport(source or ", ".join(map(str, recording.paths)), options.tolerance,
                           skipped=list(plan.skipped),
-                          damaged={str(p): text for p, text in recording.damaged.items()})
+                          damaged=recording.damaged)
     runner = _Runner(session, plan, target, options)
     lost = lost_in_recovery(recording.metadata)
     if lost:

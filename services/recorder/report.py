@@ -52,7 +52,10 @@ class ReplayReport:
     skipped: list[tuple[str, str]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     damaged: dict[str, str] = field(default_factory=dict)
-    """Damaged parts of the recording and what is wrong with each."""
+    """Damaged parts of the recording (paths, kept as text) and what is wrong with each."""
+
+    def __post_init__(self) -> None:
+        self.damaged = {str(part): text for part, text in self.damaged.items()}
 
     def count(self, status: Status) -> int:
         return sum(o.status == status for o in self.outcomes)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 from hypothesis import given
 from hypothesis import strategies as st
@@ -79,3 +80,9 @@ def test_any_recorded_text_makes_well_formed_xml(label, value):
     assert counts(suite) == (1, 1, 0, 0)
     if all(c.isprintable() and not 0xD800 <= ord(c) <= 0xDFFF for c in label):
         assert suite.find("testcase").get("name") == label
+
+
+def test_damaged_parts_given_as_paths_are_kept_as_text():
+    rep = report(Outcome("a", "http", "match"), damaged={Path("run_0001.mcap"): "cut"})
+    assert rep.damaged == {"run_0001.mcap": "cut"}
+    assert rep.as_dict()["damaged"] == [{"part": "run_0001.mcap", "problem": "cut"}]
