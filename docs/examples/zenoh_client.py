@@ -66,13 +66,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     ns = args.namespace
 
-    recorded = threading.Event()
+    recorded, seen = threading.Event(), []
 
-    def on_exchange(sample: zenoh.Sample) -> None:
+    def on_exchange(sample: zenoh.Sample) -> None:  # runs on a Zenoh thread: keep it short
         record = json.loads(sample.payload.to_bytes())
         if record.get("model") == "puma-ik" and not recorded.is_set():
-            print(f"exchange on {sample.key_expr}: {record['operation']} answered in "
-                  f"{record['latency_ms']:.2f} ms")
+            seen.append(f"exchange on {sample.key_expr}: {record['operation']} answered in "
+                        f"{record['latency_ms']:.2f} ms")
             recorded.set()
 
     with open_client(args.connect) as session:
@@ -98,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     if not recorded.is_set():
         print("error: no exchange record arrived", file=sys.stderr)
         return 1
+    print(seen[0])
     return 0
 
 

@@ -20,8 +20,9 @@ def _run(script: str, *argv: str) -> subprocess.CompletedProcess:
 def test_zenoh_client_completes_and_sees_its_exchange(system):
     run = _run("zenoh_client.py", "--connect", system.endpoint, "--namespace", system.namespace)
     assert run.returncode == 0, run.stderr
-    assert "joint angles (rad): theta1" in run.stdout
-    assert f"exchange on {system.namespace}/exchange/psom/complete" in run.stdout
+    answer, record = run.stdout.splitlines()
+    assert answer.startswith("joint angles (rad): theta1 ") and "residual" in answer
+    assert record.startswith(f"exchange on {system.namespace}/exchange/psom/complete: ")
 
 
 def test_zenoh_client_says_when_nobody_answers(system):
