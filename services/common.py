@@ -5,14 +5,17 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import errno
 import logging
 import math
 import os
 import signal
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Literal
 
 import zenoh
@@ -101,6 +104,49 @@ def key_expression(text: str) -> str:
 
 
 key_expression.__name__ = "a key expression"
+
+
+def check_output(path: str | Path, *, folder: bool = False) -> None:
+    """Raise the ``OSError`` that writing to ``path`` would raise, before the work that
+    makes what is written: a benchmark or experiment of minutes must not end in a folder
+    where its result file belongs, or in a place nobody can write (and lose its result).
+
+    The folder is made (as writing would make it) and a scratch file is written and removed
+    in it: permission bits alone do not tell (root passes them; ``/proc`` refuses anyway).
+    ``folder``: ``path`` names a folder for several files.
+    """
+    path = Path(path)
+    if not folder and path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "a folder where a file is named", str(path))
+    if folder and path.exists() and not path.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, "a file where a folder is named", str(path))
+    where = path if folder else path.parent
+    ancestor = where
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, "a file on the way to it", str(ancestor))
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=where, prefix=".sensorimotor-check-"):
+            pass
+    except OSError as exc:  # named by the folder: the scratch file's name means nothing
+        raise type(exc)(exc.errno, exc.strerror, str(where)) from None
+    if not folder and path.exists() and not os.access(path, os.W_OK):
+        raise PermissionError(errno.EACCES, "not writable", str(path))
+
+
+def output_file(text: str) -> str:
+    """An argparse ``type``: a file the command writes when it is done (:func:`check_output`
+    at once, so the error names the option instead of ending the work)."""
+    try:
+        check_output(text)
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"cannot use {exc.filename}: {exc.strerror}") from None
+    return text
+
+
+output_file.__name__ = "an output file"
 
 
 def check_camera_names(text: str, *, every: bool = False) -> str:

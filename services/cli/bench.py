@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from sensorimotor_services.bench import BENCHMARKS
+from sensorimotor_services.common import output_file
 
 
 def register(subparsers) -> None:
@@ -20,7 +21,8 @@ def register(subparsers) -> None:
             continue
         module = importlib.import_module(module_name)
         p = sub.add_parser(name, help=module.DESCRIPTION, description=module.DESCRIPTION)
-        p.add_argument("--json", metavar="FILE", help="also write the JSON document here")
+        p.add_argument("--json", metavar="FILE", type=output_file,
+                       help="also write the JSON document here")
         module.add_arguments(p)
         p.set_defaults(func=_runner(module))
 

@@ -29,6 +29,7 @@ from sensorimotor_services.common import (
     add_zenoh_arguments,
     key_expression,
     non_negative_float,
+    output_file,
     positive_float,
     setup_logging,
     zenoh_settings_from,
@@ -62,8 +63,9 @@ def register(subparsers) -> None:
     parser.add_argument("--ignore", action="append", default=[], metavar="KEY",
                         help="also skip the values of object keys matching KEY (shell "
                         f"pattern; repeatable; always skipped: {', '.join(VARYING_FIELDS)})")
-    parser.add_argument("--json", metavar="REPORT", help="write the full report as JSON")
-    parser.add_argument("--junit", metavar="XML",
+    parser.add_argument("--json", metavar="REPORT", type=output_file,
+                        help="write the full report as JSON")
+    parser.add_argument("--junit", metavar="XML", type=output_file,
                         help="also write the report as JUnit XML, one test case per replayed "
                         "exchange (for CI systems' test views)")
     parser.add_argument("--start", action="store_true",
@@ -114,9 +116,6 @@ def http_url(text: str) -> str:
 def run(args) -> int:
     setup_logging("WARNING" if args.log_level == "INFO" else args.log_level)
     refuse_empty(args.file)
-    for report_path in (args.json, args.junit):  # refused now, not after a whole replay
-        if report_path:
-            Path(report_path).parent.mkdir(parents=True, exist_ok=True)
     recording = open_recording(args.file)
     options = _options_from(args)
     _refuse_unmatched_inputs(recording, tuple(args.input))

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from sensorimotor import experiments
-from sensorimotor_services.common import non_negative_int
+from sensorimotor_services.common import check_output, non_negative_int
 
 
 def register(subparsers) -> None:
@@ -37,6 +37,9 @@ def register(subparsers) -> None:
 def _run(args) -> int:
     names = experiments.available() if args.experiment == "all" else [args.experiment]
     many = args.experiment == "all"
+    for output in (args.json, args.plot):  # refused now, not after minutes of work
+        if output:
+            check_output(output, folder=many)
     for name in names:
         module = experiments.load(name)
         result = module.run(seed=args.seed, progress=not args.no_progress)

@@ -394,11 +394,13 @@ def add_arguments(parser) -> None:
         add_zenoh_arguments,
         non_negative_float,
         non_negative_int,
+        output_file,
         positive_float,
     )
 
-    parser.add_argument("--json", metavar="FILE", help="write the results as JSON")
-    parser.add_argument("--plot", metavar="FILE",
+    parser.add_argument("--json", metavar="FILE", type=output_file,
+                        help="write the results as JSON")
+    parser.add_argument("--plot", metavar="FILE", type=output_file,
                         help="draw the scene, the detections and the reached poses (PNG)")
     parser.add_argument("--arms", default="puma,redundant", metavar="LIST",
                         help="arms to reach with, in order (default puma,redundant)")

@@ -330,3 +330,59 @@ def test_the_router_refuses_the_services_options(option, capsys):
         cli.main(["serve", "router", "--help"])
     text = capsys.readouterr().out
     assert "--listen" in text and option[0] not in text
+
+
+# -- output files: refused before the work, not after it ------------------------------------
+
+@pytest.fixture
+def blockers(tmp_path):
+    """A folder where a file is named, and a path through a file."""
+    folder = tmp_path / "a-folder"
+    folder.mkdir()
+    (tmp_path / "a-file").write_text("")
+    return {"folder": str(folder), "through a file": str(tmp_path / "a-file" / "out.json")}
+
+
+@pytest.mark.parametrize("argv", [
+    ["bench", "completion", "--json"], ["replay", "F", "--json"], ["replay", "F", "--junit"],
+    ["demo", "reach", "--json"], ["demo", "reach", "--plot"],
+])
+@pytest.mark.parametrize("kind", ["folder", "through a file"])
+def test_an_output_that_cannot_be_written_is_an_option_error(argv, kind, blockers, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main([*argv, blockers[kind]])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {argv[-1]}: cannot use " in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(("experiment", "option", "kind"), [
+    ("puma-position", "--json", "folder"), ("puma-position", "--plot", "through a file"),
+    ("all", "--json", "through a file"),
+])
+def test_reproduce_refuses_its_outputs_before_running(experiment, option, kind, blockers,
+                                                      monkeypatch, capsys):
+    ran = []
+    monkeypatch.setattr(experiments, "load", lambda name: types.SimpleNamespace(
+        run=lambda seed, progress: ran.append(name)))
+    assert cli.main(["reproduce", experiment, option, blockers[kind], "--no-progress"]) == 2
+    assert ran == [] and "cannot use " in capsys.readouterr().err
+
+
+def test_reproduce_all_refuses_a_file_where_its_folder_belongs(tmp_path, monkeypatch, capsys):
+    (tmp_path / "results").write_text("")
+    monkeypatch.setattr(experiments, "load", lambda name: pytest.fail("ran"))
+    assert cli.main(["reproduce", "all", "--json", str(tmp_path / "results")]) == 2
+    assert "a file where a folder is named" in capsys.readouterr().err
+
+
+def test_check_output_makes_the_folder_and_leaves_nothing_else(tmp_path):
+    from sensorimotor_services.common import check_output
+
+    check_output(tmp_path / "new" / "deeper" / "result.json")
+    assert [p.name for p in (tmp_path / "new" / "deeper").iterdir()] == []
+    check_output(tmp_path / "plots", folder=True)
+    assert (tmp_path / "plots").is_dir() and list((tmp_path / "plots").iterdir()) == []
+    (tmp_path / "old.json").write_text("{}")
+    check_output(tmp_path / "old.json")  # an existing file is overwritten, as before
+    assert (tmp_path / "old.json").read_text() == "{}"
