@@ -9,6 +9,7 @@ from sensorimotor.recording import McapScan, NotARecordingError, recover, resolv
 from sensorimotor.recording.errors import InvalidRecordingOptionError
 from sensorimotor.recording.info import format_info, summarize
 from sensorimotor.recording.reader import damaged
+from sensorimotor_services.common import check_output
 from sensorimotor_services.recorder.golden import SETS, make_golden
 
 
@@ -125,6 +126,7 @@ def _recover_one(path: Path, output: str | None, overwrite: bool) -> None:
 
 
 def _golden(args) -> int:
+    check_output(args.out, folder=True)  # before the first system is started
     for name in args.sets or list(SETS):  # argparse checked every name before the first run
         path = make_golden(name, args.out)
         print(f"wrote {path} and {path.with_suffix('.json')}")

@@ -386,3 +386,12 @@ def test_check_output_makes_the_folder_and_leaves_nothing_else(tmp_path):
     (tmp_path / "old.json").write_text("{}")
     check_output(tmp_path / "old.json")  # an existing file is overwritten, as before
     assert (tmp_path / "old.json").read_text() == "{}"
+
+
+def test_golden_refuses_a_file_as_its_folder_before_making_any(tmp_path, monkeypatch, capsys):
+    made = []
+    monkeypatch.setattr("sensorimotor_services.cli.recordings.make_golden",
+                        lambda name, out: made.append(name))
+    (tmp_path / "out").write_text("")
+    assert cli.main(["recordings", "golden", "--out", str(tmp_path / "out")]) == 2
+    assert made == [] and "a file where a folder is named" in capsys.readouterr().err
