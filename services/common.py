@@ -111,29 +111,39 @@ def check_output(path: str | Path, *, folder: bool = False) -> None:
     makes what is written: a benchmark or experiment of minutes must not end in a folder
     where its result file belongs, or in a place nobody can write (and lose its result).
 
-    The folder is made (as writing would make it) and a scratch file is written and removed
-    in it: permission bits alone do not tell (root passes them; ``/proc`` refuses anyway).
-    ``folder``: ``path`` names a folder for several files.
+    Nothing is made: an existing file is opened for appending (``/dev/null`` passes though
+    its folder is not writable), and for a new one a scratch file is written and removed in
+    the nearest folder that exists (permission bits alone do not tell: root passes them,
+    ``/proc`` refuses anyway). ``folder``: ``path`` names a folder for several files.
     """
     path = Path(path)
+    if path.is_symlink() and not path.exists():
+        raise FileNotFoundError(errno.ENOENT, "a link to nothing", _shown(path))
     if not folder and path.is_dir():
-        raise IsADirectoryError(errno.EISDIR, "a folder where a file is named", str(path))
+        raise IsADirectoryError(errno.EISDIR, "a folder where a file is named", _shown(path))
     if folder and path.exists() and not path.is_dir():
-        raise NotADirectoryError(errno.ENOTDIR, "a file where a folder is named", str(path))
-    where = path if folder else path.parent
-    ancestor = where
+        raise NotADirectoryError(errno.ENOTDIR, "a file where a folder is named",
+                                 _shown(path))
+    if not folder and path.exists():
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_APPEND | os.O_NONBLOCK))
+        except OSError as exc:
+            raise type(exc)(exc.errno, exc.strerror, _shown(path)) from None
+        return
+    ancestor = path if folder else path.parent
     while not ancestor.exists() and ancestor != ancestor.parent:
         ancestor = ancestor.parent
     if not ancestor.is_dir():
-        raise NotADirectoryError(errno.ENOTDIR, "a file on the way to it", str(ancestor))
+        raise NotADirectoryError(errno.ENOTDIR, "a file on the way to it", _shown(ancestor))
     try:
-        where.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=where, prefix=".sensorimotor-check-"):
+        with tempfile.TemporaryFile(dir=ancestor, prefix=".sensorimotor-check-"):
             pass
     except OSError as exc:  # named by the folder: the scratch file's name means nothing
-        raise type(exc)(exc.errno, exc.strerror, str(where)) from None
-    if not folder and path.exists() and not os.access(path, os.W_OK):
-        raise PermissionError(errno.EACCES, "not writable", str(path))
+        raise type(exc)(exc.errno, f"{exc.strerror} (writing in it)", _shown(ancestor)) from None
+
+
+def _shown(path: Path) -> str:
+    return os.path.abspath(path)
 
 
 def output_file(text: str) -> str:

@@ -24,11 +24,13 @@ completion), ``move_ms`` (command to settled, bounded joint speed).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -451,14 +453,13 @@ def main(args) -> int:
             result, demo = _run(session, settings.keys, options)
     print(format_table(result))
     if args.json:
-        import json
-        from pathlib import Path
-
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
         print(f"wrote {args.json}")
     if args.plot:
         from sensorimotor_services.demos.reach_plot import plot
 
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
         plot(result, demo, args.plot)
         print(f"wrote {args.plot}")
     return 0 if result["summary"]["completed"] == result["summary"]["reaches"] else 1

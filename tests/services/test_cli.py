@@ -376,16 +376,34 @@ def test_reproduce_all_refuses_a_file_where_its_folder_belongs(tmp_path, monkeyp
     assert "a file where a folder is named" in capsys.readouterr().err
 
 
-def test_check_output_makes_the_folder_and_leaves_nothing_else(tmp_path):
+def test_check_output_makes_nothing_and_takes_what_can_be_written(tmp_path):
     from sensorimotor_services.common import check_output
 
     check_output(tmp_path / "new" / "deeper" / "result.json")
-    assert [p.name for p in (tmp_path / "new" / "deeper").iterdir()] == []
     check_output(tmp_path / "plots", folder=True)
-    assert (tmp_path / "plots").is_dir() and list((tmp_path / "plots").iterdir()) == []
+    assert list(tmp_path.iterdir()) == []  # the writers make their folders, not the check
     (tmp_path / "old.json").write_text("{}")
     check_output(tmp_path / "old.json")  # an existing file is overwritten, as before
     assert (tmp_path / "old.json").read_text() == "{}"
+    check_output("/dev/null")  # its folder is not writable for a user; the file is
+
+
+def test_check_output_refuses_a_link_to_nothing(tmp_path):
+    from sensorimotor_services.common import check_output
+
+    (tmp_path / "link.json").symlink_to(tmp_path / "gone" / "x.json")
+    with pytest.raises(FileNotFoundError, match="a link to nothing"):
+        check_output(tmp_path / "link.json")
+
+
+def test_options_that_never_ran_leave_no_folders(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for argv in (["replay", "F", "--json", "a/r.json", "--help"],
+                 ["bench", "completion", "--json", "b/c.json", "--bogus"],
+                 ["replay", "F", "--junit", "c/r.xml", "--rtol", "-1"]):
+        with pytest.raises(SystemExit):
+            cli.main(argv)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_golden_refuses_a_file_as_its_folder_before_making_any(tmp_path, monkeypatch, capsys):
