@@ -173,9 +173,10 @@ class _Runner:
         while outcome.not_ready and time.monotonic() - started < self.options.timeout:
             time.sleep(RETRY_S[min(attempts, len(RETRY_S) - 1)])
             outcome, attempts = send(step), attempts + 1
+        outcome.seconds = time.monotonic() - started
         if attempts:
             outcome.detail = (outcome.detail + " " if outcome.detail else "") + (
-                f"(asked {attempts + 1} times over {time.monotonic() - started:.1f} s: the "
+                f"(asked {attempts + 1} times over {outcome.seconds:.1f} s: the "
                 "service answered not_ready while it made its model)")
         return outcome
 

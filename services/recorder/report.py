@@ -34,10 +34,12 @@ class Outcome:
     log_time: int = 0
     not_ready: bool = False
     """Answered ``not_ready`` where the recording has another answer (a model being made)."""
+    seconds: float = 0.0
+    """How long its replay took (asking again while ``not_ready`` included)."""
 
     def as_dict(self) -> dict[str, Any]:
         return {"label": self.label, "kind": self.kind, "status": self.status,
-                "detail": self.detail, "log_time": self.log_time,
+                "detail": self.detail, "log_time": self.log_time, "seconds": self.seconds,
                 "differences": [d.as_dict() for d in self.differences]}
 
 
@@ -85,7 +87,7 @@ class ReplayReport:
         suite = ET.Element("testsuite", name=_xml(f"replay {self.source}"))
         for outcome in self.outcomes:
             case = ET.SubElement(suite, "testcase", classname=f"replay.{outcome.kind}",
-                                 name=_xml(outcome.label))
+                                 name=_xml(outcome.label), time=f"{outcome.seconds:.3f}")
             if outcome.status != "match":
                 tag = "failure" if outcome.status == "differ" else "error"
                 first = str(outcome.differences[0]) if outcome.differences else outcome.detail
@@ -104,7 +106,10 @@ class ReplayReport:
                                  name="something to replay")
             ET.SubElement(case, "failure", message="nothing to replay in this recording")
         cases = suite.findall("testcase")
+        for case in cases:  # some readers (test-reporter, surefire's) require a time
+            case.set("time", case.get("time", "0.000"))
         suite.set("tests", str(len(cases)))
+        suite.set("time", f"{sum(o.seconds for o in self.outcomes):.3f}")
         for tag, attribute in (("failure", "failures"), ("error", "errors"),
                                ("skipped", "skipped")):
             suite.set(attribute, str(sum(c.find(tag) is not None for c in cases)))

@@ -30,10 +30,12 @@ def counts(suite: ET.Element) -> tuple[int, ...]:
 
 
 def test_all_matching_is_one_passing_case_per_exchange():
-    rep = report(Outcome("HTTP POST /v1/models/puma-ik/complete", "http", "match"),
-                 Outcome("zenoh psom/models", "zenoh", "match"))
+    rep = report(Outcome("HTTP POST /v1/models/puma-ik/complete", "http", "match",
+                         seconds=0.0125),
+                 Outcome("zenoh psom/models", "zenoh", "match", seconds=0.25))
     suite = suite_of(rep)
     assert rep.exit_code() == 0 and counts(suite) == (2, 0, 0, 0)
+    assert [c.get("time") for c in suite] == ["0.013", "0.250"] and suite.get("time") == "0.263"
     assert [c.get("name") for c in suite] == ["HTTP POST /v1/models/puma-ik/complete",
                                              "zenoh psom/models"]
     assert [c.get("classname") for c in suite] == ["replay.http", "replay.zenoh"]
@@ -49,6 +51,7 @@ def test_a_difference_is_a_failure_and_an_unreplayable_exchange_an_error():
     assert failure.get("message") == str(DIFF) and failure.text.count("$.body.x[3]") == 2
     assert suite.find("testcase[@name='b']/error").get("message") == "no reply within 30 s"
     assert suite.find("testcase[@name='GET /healthz']/skipped").get("message") == "health"
+    assert all(c.get("time") is not None for c in suite)  # every case, skipped ones too
 
 
 def test_a_damaged_recording_fails_even_when_every_exchange_matches():
@@ -70,7 +73,10 @@ def test_warnings_go_to_system_out():
     assert suite.find("system-out").text == "warning: model mine is gone"
 
 
-@given(st.text(), st.text())
+ANY_TEXT = st.text(st.characters(codec=None, exclude_categories=()))  # lone surrogates too
+
+
+@given(ANY_TEXT, ANY_TEXT)
 def test_any_recorded_text_makes_well_formed_xml(label, value):
     # labels and differences come from recorded payloads: control characters, lone
     # surrogates and markup must still give a parseable report that names the case
