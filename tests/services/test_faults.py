@@ -205,10 +205,11 @@ def test_recorder_killed_under_load_keeps_everything_older_than_1s(killable, too
         assert report.messages >= len(old)
         assert set(before_recovery := old) <= _recorded(report.output, topic)
         assert before_recovery
-    # the gateway's exchanges came along: every HTTP exchange logged more than 1 s before the
-    # signal has its Zenoh exchange, by id (younger ones may have lost their pair to the signal)
+    # the gateway's exchanges came along: every HTTP exchange logged more than 1.5 s before
+    # the signal has its Zenoh exchange, by id (younger ones may have lost their pair to the
+    # signal: the PSOM server publishes its exchange after its reply, so it can come later)
     http = [json.loads(m.data) for m in recording.messages if m.topic.endswith("/gateway/http")
-            and m.log_time < signalled_ns - 1_000_000_000]
+            and m.log_time < signalled_ns - 1_500_000_000]
     zenoh_ids = {json.loads(m.data).get("parameters", "")
                  for m in recording.messages if m.topic.endswith("/exchange/psom/complete")}
     unpaired = [h["request_id"] for h in http
