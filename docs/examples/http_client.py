@@ -5,7 +5,8 @@ What a program does to use the PSOM associative memory over HTTP:
 1. complete a partial vector by name: the redundant arm's joint angles for a tool position,
    once freely and once with a soft constraint (a dimension given with a small weight);
 2. send several completions in one batch;
-3. read the error document of a refused request (``{"error": {"code", "message", "where"}}``).
+3. read the error document of a refused request
+   (``{"error": {"code", "status", "message", "where"}}``).
 
 Run it beside a running system::
 
@@ -71,7 +72,10 @@ def main(argv: list[str] | None = None) -> int:
                      args.timeout)
         print(f"batch of {len(batch['results'])}: residuals "
               + ", ".join(f"{r['residual']:.1e}" for r in batch["results"]))
-    except (GatewayError, urllib.error.URLError, TimeoutError) as error:
+    except GatewayError as error:
+        print(f"error: the gateway refused: {error}", file=sys.stderr)
+        return 1
+    except OSError as error:  # URLError, a timeout, a connection closed without an answer
         print(f"error: {error} (is the system up at {args.url}?)", file=sys.stderr)
         return 1
     try:  # a value missing where its weight is > 0: refused with a reason

@@ -66,8 +66,9 @@ from sensorimotor.recording.writer import rotated_parts
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 RECOVERED = "recovered"
-"""Metadata record :func:`recover` adds: the source file, its corrupt chunks skipped and
-the bytes lost after its last complete record (what the recovered file does not hold)."""
+"""Metadata record :func:`~sensorimotor.recording.recovery.recover` adds: the source file,
+its corrupt chunks skipped and the bytes lost after its last complete record (what the
+recovered file does not hold)."""
 _CORRUPT_RECORD = (McapError, struct.error, UnicodeDecodeError, OverflowError)
 """What mcap's record readers raise on damaged bytes: a field running past the record's
 end (EndOfFile, or a short struct), a string that is not UTF-8, a length of 2**63 or more
