@@ -142,6 +142,14 @@ def check_output(path: str | Path, *, folder: bool = False) -> None:
         raise type(exc)(exc.errno, f"{exc.strerror} (writing in it)", _shown(ancestor)) from None
 
 
+def write_output(path: str | Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to the output file ``path``, making its folder first (the
+    writing half of :func:`check_output`)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+
+
 def _shown(path: Path) -> str:
     return os.path.abspath(path)
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import json
-from pathlib import Path
 
 from sensorimotor_services.bench import BENCHMARKS
-from sensorimotor_services.common import output_file
+from sensorimotor_services.common import output_file, write_output
 
 
 def register(subparsers) -> None:
@@ -33,7 +32,6 @@ def _runner(module):
         text = json.dumps(result, indent=2)
         print(text)
         if args.json:
-            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-            Path(args.json).write_text(text + "\n")
+            write_output(args.json, text + "\n")
         return 0
     return run

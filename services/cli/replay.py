@@ -15,7 +15,6 @@ import os
 import sys
 import time
 from contextlib import ExitStack
-from pathlib import Path
 from urllib.parse import urlsplit
 
 import zenoh
@@ -32,6 +31,7 @@ from sensorimotor_services.common import (
     output_file,
     positive_float,
     setup_logging,
+    write_output,
     zenoh_settings_from,
 )
 from sensorimotor_services.recorder.plan import make_plan, recorded_namespace, unmatched_inputs
@@ -207,8 +207,6 @@ def _recorded_up_options(recording, services: str | None) -> list[str]:
 def _emit(report, args) -> None:
     print(report.format(verbose=args.verbose), flush=True)
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report.as_dict(), indent=2) + "\n")
+        write_output(args.json, json.dumps(report.as_dict(), indent=2) + "\n")
     if args.junit:
-        Path(args.junit).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.junit).write_text(report.as_junit(), encoding="utf-8")
+        write_output(args.junit, report.as_junit())

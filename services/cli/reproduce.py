@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from sensorimotor import experiments
-from sensorimotor_services.common import check_output, non_negative_int
+from sensorimotor_services.common import check_output, non_negative_int, write_output
 
 
 def register(subparsers) -> None:
@@ -47,8 +47,7 @@ def _run(args) -> int:
         print()
         if args.json:
             path = Path(args.json) / f"{name}.json" if many else Path(args.json)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(result, indent=2) + "\n")
+            write_output(path, json.dumps(result, indent=2) + "\n")
         else:
             json.dump(result, sys.stdout)
             print()

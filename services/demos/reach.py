@@ -433,7 +433,7 @@ def add_arguments(parser) -> None:
 def main(args) -> int:
     """Run the demo against the running system (or one of its own with ``--start``)."""
     from sensorimotor.service.config import open_session, remote_settings
-    from sensorimotor_services.common import zenoh_settings_from
+    from sensorimotor_services.common import write_output, zenoh_settings_from
     from sensorimotor_services.recorder.system import LocalSystem
 
     options = ReachOptions(arms=tuple(a.strip() for a in args.arms.split(",") if a.strip()),
@@ -453,8 +453,7 @@ def main(args) -> int:
             result, demo = _run(session, settings.keys, options)
     print(format_table(result))
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+        write_output(args.json, json.dumps(result, indent=1) + "\n")
         print(f"wrote {args.json}")
     if args.plot:
         from sensorimotor_services.demos.reach_plot import plot
